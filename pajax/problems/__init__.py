@@ -1,0 +1,1 @@
+"""pajax.problems"""

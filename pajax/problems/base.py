@@ -1,0 +1,186 @@
+"""The POMDP problem interface that the planners search.
+
+A problem is a frozen (hashable) dataclass whose methods are pure JAX functions of **one**
+episode: one belief, one state, one action. The search (``pajax/search/batched.py``) is the
+only place that jits them and vmaps them over the ``B`` episodes of a lockstep batch, so a
+problem never deals with batching. Actions are integers in ``[0, num_actions)``;
+observations are fixed-shape arrays; states, beliefs and contexts are pytrees of fixed shape.
+
+Four kinds of object flow through the interface:
+
+* ``belief``: the agent's belief between real steps (``reset`` makes it, ``update_belief``
+  conditions it on a real observation).
+* ``ctx``: the *planning context*, ``context(belief)``, computed once per planning step and
+  shared by every simulation of that step's search (for the GP task: the root posterior and
+  its factors; for small problems: the belief itself).
+* ``state``: a simulation state, drawn from the root by ``sample_state(key, ctx)`` and moved
+  by ``step``. For the sensor task it holds only what a simulation touched (lazy sampling).
+* ``node belief`` (PA-POMCPOW only): the root belief updated along a tree path,
+  ``root_node_belief(ctx)`` then ``update_node_belief(ctx, nb, action, obs)`` per tree step,
+  scored by ``score_terms(ctx, nb)`` over all actions at once.
+
+The real environment is separate (``reset``/``env_step``), because a task's true state may be
+much larger than a simulation state (the sensor task's true state is the whole field).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any, Hashable, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from pajax.types import Array, PRNGKey, PyTree
+
+__all__ = ["Problem", "Step", "EnvStep", "uniform_valid_action"]
+
+
+class Step(NamedTuple):
+    """Output of the generative model ``G(s, a) -> (s', o, r)``."""
+
+    state: PyTree  # next state s'
+    obs: Array  # observation o, fixed shape
+    reward: Array  # [] r(s, a, s')
+
+
+class EnvStep(NamedTuple):
+    """Output of one real environment step."""
+
+    env_state: PyTree
+    obs: Array
+    reward: Array  # []
+    done: Array  # [] bool
+
+
+def uniform_valid_action(key: PRNGKey, valid: Array) -> Array:
+    """A uniformly random index among ``valid`` ([A] bool); Gumbel-max, exact. Returns []."""
+    noise = jax.random.gumbel(key, valid.shape)
+    return jnp.argmax(jnp.where(valid, noise, -jnp.inf)).astype(jnp.int32)
+
+
+@dataclasses.dataclass(frozen=True)
+class Problem:
+    """Base class of a POMDP. Subclasses are frozen dataclasses of static settings.
+
+    Required (raise ``NotImplementedError`` here): ``num_actions``, ``discount``,
+    ``reset``, ``env_step``, ``update_belief``, ``sample_state``, ``step``,
+    ``is_terminal``, ``valid_actions``, ``obs_weight``. PA-POMCPOW additionally needs
+    ``score_terms`` (and, where the node belief is not the belief, ``root_node_belief`` and
+    ``update_node_belief``).
+    """
+
+    # ------------------------------------------------------------------ static facts
+    @property
+    def num_actions(self) -> int:
+        """A, the size of the (fixed) action index space."""
+        raise NotImplementedError
+
+    @property
+    def discount(self) -> float:
+        """gamma in (0, 1]."""
+        raise NotImplementedError
+
+    # ------------------------------------------------------------------ real environment
+    def reset(self, key: PRNGKey) -> tuple[PyTree, PyTree]:
+        """A new episode: ``(env_state, initial belief)``."""
+        raise NotImplementedError
+
+    def env_step(self, key: PRNGKey, env_state: PyTree, action: Array) -> EnvStep:
+        """One real step of the true environment."""
+        raise NotImplementedError
+
+    def update_belief(self, belief: PyTree, action: Array, obs: Array) -> PyTree:
+        """The agent's belief after a real ``(action, obs)``."""
+        raise NotImplementedError
+
+    # ------------------------------------------------------------------ planning model
+    def context(self, belief: PyTree) -> PyTree:
+        """What every simulation of one search shares (default: the belief itself)."""
+        return belief
+
+    def sample_state(self, key: PRNGKey, ctx: PyTree) -> PyTree:
+        """Draw s ~ b from the root context."""
+        raise NotImplementedError
+
+    def step(self, key: PRNGKey, ctx: PyTree, state: PyTree, action: Array) -> Step:
+        """The generative model G(s, a)."""
+        raise NotImplementedError
+
+    def is_terminal(self, ctx: PyTree, state: PyTree) -> Array:
+        """[] bool."""
+        raise NotImplementedError
+
+    def valid_actions(self, ctx: PyTree, state: PyTree) -> Array:
+        """[A] bool mask of the actions allowed in ``state``."""
+        raise NotImplementedError
+
+    def root_valid_actions(self, ctx: PyTree) -> Array:
+        """[A] bool mask of the actions allowed at the root (default: all)."""
+        return jnp.ones((self.num_actions,), bool)
+
+    def obs_weight(
+        self, ctx: PyTree, state: PyTree, action: Array, next_state: PyTree, obs: Array
+    ) -> Array:
+        """Z(o | s, a, s'), [] >= 0, used to weight POMCPOW's node particles."""
+        raise NotImplementedError
+
+    def rollout_action(self, key: PRNGKey, ctx: PyTree, state: PyTree) -> Array:
+        """The rollout policy (default: uniformly random valid action)."""
+        return uniform_valid_action(key, self.valid_actions(ctx, state))
+
+    def obs_key(self, obs: np.ndarray) -> Hashable:
+        """Host-side key under which two observations count as equal (exact match)."""
+        return np.asarray(obs).tobytes()
+
+    # ------------------------------------------------------------------ PA-POMCPOW
+    def root_node_belief(self, ctx: PyTree) -> PyTree:
+        """The belief at the root node (default: the context, i.e. the belief)."""
+        return ctx
+
+    def update_node_belief(
+        self, ctx: PyTree, node_belief: PyTree, action: Array, obs: Array
+    ) -> PyTree:
+        """The node belief one tree step down (default: ``update_belief``)."""
+        del ctx
+        return self.update_belief(node_belief, action, obs)
+
+    def score_terms(self, ctx: PyTree, node_belief: PyTree) -> Any:
+        """``pajax.scoring.ScoreTerms`` (reward [A], info [A], valid [A]) at a node."""
+        raise NotImplementedError
+
+    # ------------------------------------------------------------------ leaf estimate
+    def rollout(
+        self, key: PRNGKey, ctx: PyTree, state: PyTree, steps: Array, max_steps: int
+    ) -> Array:
+        """Discounted return of ``rollout_action`` from ``state`` for ``steps`` steps.
+
+        ``steps`` ([] int) may vary per episode; ``max_steps`` (static) fixes the scan
+        length. Stops early (masks the rest) once a state is terminal, as POMDPTools'
+        ``RolloutSimulator`` does. Override for a cheaper task-specific rollout.
+        """
+
+        def body(carry, key_t):
+            state, ret, disc, alive = carry
+            act_key, step_key = jax.random.split(key_t)
+            alive = alive & ~self.is_terminal(ctx, state)
+            action = self.rollout_action(act_key, ctx, state)
+            out = self.step(step_key, ctx, state, action)
+            ret = ret + jnp.where(alive, disc * out.reward, 0.0)
+            state = jax.tree_util.tree_map(
+                lambda new, old: jnp.where(alive, new, old), out.state, state
+            )
+            return (state, ret, disc * self.discount, alive), None
+
+        alive = jnp.arange(max_steps) < steps
+        keys = jax.random.split(key, max_steps)
+
+        def masked_body(carry, xs):
+            key_t, alive_t = xs
+            state, ret, disc, alive_c = carry
+            return body((state, ret, disc, alive_c & alive_t), key_t)
+
+        init = (state, jnp.zeros((), jnp.float32), jnp.ones((), jnp.float32), True)
+        (_, ret, _, _), _ = jax.lax.scan(masked_body, init, (keys, alive))
+        return ret
