@@ -1,0 +1,390 @@
+"""GP sensor placement (the paper's first task), as a :class:`pajax.problems.Problem`.
+
+An H x W information field is one draw of a zero-mean GP. A few cells are known at the
+start. Each step the agent picks a cell and either **places** a sensor there (reward =
+value - 1) or only **observes** it (reward 0); either way the cell's value is revealed.
+No action may target a cell within ``delta`` cells (Chebyshev distance) of a placed
+sensor. The episode ends after ``horizon`` placements or ``max_observations``
+observations (initial ones included).
+
+Action ``a`` in ``[0, 2N)``: ``a < N`` places at cell ``a``, ``a >= N`` observes cell
+``a - N`` (row-major cells, ``N = H * W``). Observations are the value clipped to
+``[-obs_clip, obs_clip]`` and rounded to ``obs_resolution``, as an integer code
+(``value = code * obs_resolution``), so POMCPOW can match them exactly (the authors did
+the same). The true field is clipped and rounded the same way, so an observation equals
+the true value.
+
+Lazy states (DESIGN.md part 1). A simulation never draws the 10,000-cell field: its
+state holds only the cells it has drawn (a fixed-capacity path buffer); each new value
+is drawn from the GP conditioned on the root belief and on the earlier draws of the same
+simulation (:func:`pajax.beliefs.gp.sample_path_at`), which has the distribution of
+drawing the field once and reading cells. The planning context is the root belief; a
+PA-POMCPOW node belief is the same path buffer, scored by one block update of the root
+posterior (:func:`pajax.beliefs.gp.condition_path`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import math
+
+import chex
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from pajax.beliefs import gp as gpb
+from pajax.problems.base import EnvStep, Problem, Step
+from pajax.scoring import ScoreTerms, info_gain_gp
+from pajax.types import Array, PRNGKey
+
+__all__ = [
+    "SensorBelief",
+    "SensorEnvState",
+    "SensorPath",
+    "SensorPlacement",
+    "greedy_action",
+]
+
+SCORE_FORMS = ("paper", "authors")
+_MAX_TRIES = 64  # rejection tries of the rollout policy before the exact fallback
+
+
+@chex.dataclass(frozen=True)
+class SensorEnvState:
+    """The true environment.
+
+    Attributes:
+      field: [N] the field, clipped and rounded like an observation.
+      blocked: [N] bool cells within delta of a placed sensor.
+      num_placed: [] int32 sensors placed.
+      num_obs: [] int32 observations made (initial ones included).
+    """
+
+    field: Array
+    blocked: Array
+    num_placed: Array
+    num_obs: Array
+
+
+@chex.dataclass(frozen=True)
+class SensorBelief:
+    """The agent's belief: the GP posterior plus what it knows for sure.
+
+    Attributes:
+      gp: the GP posterior given every observation so far.
+      blocked: [N] bool cells within delta of a placed sensor.
+      num_placed: [] int32.
+      num_obs: [] int32.
+    """
+
+    gp: gpb.GPBelief
+    blocked: Array
+    num_placed: Array
+    num_obs: Array
+
+
+@chex.dataclass(frozen=True)
+class SensorPath:
+    """What a simulation (or a tree node) added to the root: a fixed-capacity path.
+
+    Attributes:
+      cells: [K] int32 cells drawn, in order.
+      codes: [K] int32 observation codes (value / obs_resolution).
+      placed: [K] bool, True where the step placed a sensor.
+      mask: [K] bool, True for the used slots.
+      count: [] int32 used slots.
+    """
+
+    cells: Array
+    codes: Array
+    placed: Array
+    mask: Array
+    count: Array
+
+
+@dataclasses.dataclass(frozen=True)
+class SensorPlacement(Problem):
+    """The sensor-placement POMDP. Defaults: see ``experiments/sensor_config.py``.
+
+    Attributes:
+      height, width: grid size (H, W).
+      kernel: GP kernel name ("exponential" = the paper's linear-exponential).
+      length_scale: kernel length scale in cells.
+      variance: kernel signal variance.
+      noise_std: observation noise std of the belief GP.
+      num_initial: cells observed before the first step (drawn with replacement).
+      horizon: T, placements per episode.
+      max_observations: cap on observations per episode (initial ones included).
+      delta: exclusion radius (Chebyshev) around placed sensors.
+      gamma: discount.
+      place_cost: reward of placing = value - place_cost.
+      obs_resolution: observation rounding step.
+      obs_clip: observations are clipped to [-obs_clip, obs_clip].
+      path_capacity: K, most steps one simulation takes from the root (the planners'
+        max depth must not exceed it; a simulation that fills it is terminal).
+      score_form: "paper" (E[r] = mu - cost or 0, I = var - sigma_o) or "authors"
+        (place mu - gamma sigma, observe -max(mu)(1 - gamma), I = sigma).
+    """
+
+    height: int = 25
+    width: int = 25
+    kernel: str = "exponential"
+    length_scale: float = 2.5
+    variance: float = 1.0
+    noise_std: float = math.exp(-3.0)
+    num_initial: int = 2
+    horizon: int = 10
+    max_observations: int = 50
+    delta: int = 2
+    gamma: float = 0.9
+    place_cost: float = 1.0
+    obs_resolution: float = 0.1
+    obs_clip: float = 3.0
+    path_capacity: int = 25
+    score_form: str = "paper"
+
+    def __post_init__(self):
+        for name in ("height", "width", "horizon", "max_observations", "path_capacity"):
+            value = getattr(self, name)
+            if int(value) != value or value < 1:
+                raise ValueError(f"{name}: expected a positive integer, got {value!r}")
+        for name in ("num_initial", "delta"):
+            value = getattr(self, name)
+            if int(value) != value or value < 0:
+                raise ValueError(f"{name}: expected a non-negative integer, got {value!r}")
+        if self.num_initial >= self.max_observations:
+            raise ValueError(
+                f"num_initial: must be below max_observations={self.max_observations}, "
+                f"got {self.num_initial}"
+            )
+        if not 0.0 < self.gamma <= 1.0:
+            raise ValueError(f"gamma: expected a value in (0, 1], got {self.gamma!r}")
+        for name in ("obs_resolution", "obs_clip", "length_scale", "variance"):
+            if not getattr(self, name) > 0.0:
+                raise ValueError(f"{name}: expected a positive value, got {getattr(self, name)!r}")
+        if self.score_form not in SCORE_FORMS:
+            raise ValueError(f"score_form: expected one of {SCORE_FORMS}, got {self.score_form!r}")
+        self.prior  # validates kernel, noise_std
+
+    # ------------------------------------------------------------------ static facts
+    @functools.cached_property
+    def prior(self) -> gpb.GridGP:
+        return gpb.grid_gp(
+            self.kernel,
+            height=self.height,
+            width=self.width,
+            length_scale=self.length_scale,
+            variance=self.variance,
+            noise_std=self.noise_std,
+        )
+
+    @property
+    def num_cells(self) -> int:
+        return self.height * self.width
+
+    @property
+    def num_actions(self) -> int:
+        return 2 * self.num_cells
+
+    @property
+    def discount(self) -> float:
+        return float(self.gamma)
+
+    # ------------------------------------------------------------------ small helpers
+    def split_action(self, action: Array) -> tuple[Array, Array]:
+        """``(cell [] int32, place [] bool)`` of an action index."""
+        action = jnp.asarray(action, jnp.int32)
+        return action % self.num_cells, action < self.num_cells
+
+    def _code(self, value: Array) -> Array:
+        """Observation code of a value: clipped, rounded to the resolution, int32."""
+        limit = round(self.obs_clip / self.obs_resolution)
+        return jnp.clip(jnp.round(value / self.obs_resolution), -limit, limit).astype(jnp.int32)
+
+    def _value(self, code: Array) -> Array:
+        return code.astype(jnp.float32) * jnp.float32(self.obs_resolution)
+
+    def _near(self, cell: Array) -> Array:
+        """[N] bool cells within delta (Chebyshev) of ``cell``."""
+        rows, cols = jnp.divmod(jnp.arange(self.num_cells, dtype=jnp.int32), self.width)
+        r, c = jnp.divmod(cell, self.width)
+        return (jnp.abs(rows - r) <= self.delta) & (jnp.abs(cols - c) <= self.delta)
+
+    def _near_path_sensors(self, path: SensorPath) -> Array:
+        """[N] bool cells within delta of a sensor placed along ``path``."""
+        rows, cols = jnp.divmod(jnp.arange(self.num_cells, dtype=jnp.int32), self.width)
+        r, c = jnp.divmod(path.cells, self.width)
+        near = (jnp.abs(rows[:, None] - r[None, :]) <= self.delta) & (
+            jnp.abs(cols[:, None] - c[None, :]) <= self.delta
+        )
+        return jnp.any(near & (path.placed & path.mask)[None, :], axis=1)
+
+    def _cell_blocked_on_path(self, path: SensorPath, cell: Array) -> Array:
+        """[] bool: is ``cell`` within delta of a sensor placed along ``path``?"""
+        r, c = jnp.divmod(cell, self.width)
+        pr, pc = jnp.divmod(path.cells, self.width)
+        near = (jnp.abs(pr - r) <= self.delta) & (jnp.abs(pc - c) <= self.delta)
+        return jnp.any(near & path.placed & path.mask)
+
+    def empty_path(self) -> SensorPath:
+        k = self.path_capacity
+        return SensorPath(
+            cells=jnp.zeros(k, jnp.int32),
+            codes=jnp.zeros(k, jnp.int32),
+            placed=jnp.zeros(k, bool),
+            mask=jnp.zeros(k, bool),
+            count=jnp.int32(0),
+        )
+
+    def _append(self, path: SensorPath, cell: Array, code: Array, place: Array) -> SensorPath:
+        slot = jnp.minimum(path.count, self.path_capacity - 1)
+        room = path.count < self.path_capacity
+        return path.replace(
+            cells=path.cells.at[slot].set(jnp.where(room, cell, path.cells[slot])),
+            codes=path.codes.at[slot].set(jnp.where(room, code, path.codes[slot])),
+            placed=path.placed.at[slot].set(jnp.where(room, place, path.placed[slot])),
+            mask=path.mask.at[slot].set(room | path.mask[slot]),
+            count=path.count + room.astype(jnp.int32),
+        )
+
+    def _path_values(self, path: SensorPath) -> Array:
+        return self._value(path.codes)
+
+    # ------------------------------------------------------------------ real environment
+    def reset(self, key: PRNGKey) -> tuple[SensorEnvState, SensorBelief]:
+        """A new field, ``num_initial`` known cells, and the belief conditioned on them."""
+        field_key, cells_key = jax.random.split(key)
+        latent = gpb.sample_field(field_key, self.prior).reshape(self.num_cells)
+        field = self._value(self._code(latent))
+        cells = jax.random.randint(cells_key, (self.num_initial,), 0, self.num_cells)
+        gp = gpb.init_belief(self.prior, self.max_observations)
+        gp = gpb.condition_many(gp, cells, field[cells])
+        blocked = jnp.zeros(self.num_cells, bool)
+        count = jnp.int32(self.num_initial)
+        env = SensorEnvState(field=field, blocked=blocked, num_placed=jnp.int32(0), num_obs=count)
+        belief = SensorBelief(gp=gp, blocked=blocked, num_placed=jnp.int32(0), num_obs=count)
+        return env, belief
+
+    def _done(self, num_placed: Array, num_obs: Array) -> Array:
+        return (num_placed >= self.horizon) | (num_obs >= self.max_observations)
+
+    def env_step(self, key: PRNGKey, env_state: SensorEnvState, action: Array) -> EnvStep:
+        del key  # the field is static and placement deterministic
+        cell, place = self.split_action(action)
+        value = env_state.field[cell]
+        reward = jnp.where(place, value - self.place_cost, 0.0)
+        blocked = env_state.blocked | (place & self._near(cell))
+        num_placed = env_state.num_placed + place.astype(jnp.int32)
+        num_obs = env_state.num_obs + 1
+        new = env_state.replace(blocked=blocked, num_placed=num_placed, num_obs=num_obs)
+        return EnvStep(new, self._code(value), reward, self._done(num_placed, num_obs))
+
+    def update_belief(self, belief: SensorBelief, action: Array, obs: Array) -> SensorBelief:
+        cell, place = self.split_action(action)
+        gp = gpb.condition(belief.gp, cell, self._value(obs))
+        return belief.replace(
+            gp=gp,
+            blocked=belief.blocked | (place & self._near(cell)),
+            num_placed=belief.num_placed + place.astype(jnp.int32),
+            num_obs=belief.num_obs + 1,
+        )
+
+    # ------------------------------------------------------------------ planning model
+    def sample_state(self, key: PRNGKey, ctx: SensorBelief) -> SensorPath:
+        """A lazy state: nothing drawn yet (the root belief is the rest of it)."""
+        del key, ctx
+        return self.empty_path()
+
+    def step(self, key: PRNGKey, ctx: SensorBelief, state: SensorPath, action: Array) -> Step:
+        cell, place = self.split_action(action)
+        value = gpb.sample_path_at(
+            key, ctx.gp, state.cells, self._path_values(state), state.mask, cell
+        )
+        code = self._code(value)
+        reward = jnp.where(place, self._value(code) - self.place_cost, 0.0)
+        return Step(self._append(state, cell, code, place), code, reward)
+
+    def is_terminal(self, ctx: SensorBelief, state: SensorPath) -> Array:
+        num_placed = ctx.num_placed + jnp.sum(state.placed & state.mask)
+        full = state.count >= self.path_capacity
+        return self._done(num_placed, ctx.num_obs + state.count) | full
+
+    def _valid_cells(self, ctx: SensorBelief, path: SensorPath) -> Array:
+        return ~(ctx.blocked | self._near_path_sensors(path))
+
+    def valid_actions(self, ctx: SensorBelief, state: SensorPath) -> Array:
+        cells = self._valid_cells(ctx, state)
+        return jnp.concatenate([cells, cells])
+
+    def root_valid_actions(self, ctx: SensorBelief) -> Array:
+        return jnp.concatenate([~ctx.blocked, ~ctx.blocked])
+
+    def obs_weight(self, ctx, state, action, next_state: SensorPath, obs: Array) -> Array:
+        """1 if the value the particle drew equals the observation, else 0 (authors)."""
+        last = jnp.maximum(next_state.count - 1, 0)
+        return (next_state.codes[last] == obs).astype(jnp.float32)
+
+    def obs_key(self, obs: np.ndarray) -> int:
+        return int(np.asarray(obs).reshape(()))
+
+    def rollout_action(self, key: PRNGKey, ctx: SensorBelief, state: SensorPath) -> Array:
+        """A uniformly random valid action by rejection sampling, O(K) per try.
+
+        Exact unless ``_MAX_TRIES`` draws in a row are rejected (probability f^64 for a
+        blocked fraction f, below 1e-19 for f <= 0.5); then it walks forward from the
+        last draw to the next valid action (slightly non-uniform). A ``lax.cond``
+        fallback to a Gumbel draw over all [2N] actions would be exact, but under vmap
+        both branches run on every call, which costs O(N) per rollout step.
+        """
+
+        def invalid(carry):
+            tries, _, action = carry
+            cell, _ = self.split_action(action)
+            bad = ctx.blocked[cell] | self._cell_blocked_on_path(state, cell)
+            return bad & (tries < _MAX_TRIES + self.num_actions)
+
+        def draw(carry):
+            tries, key, action = carry
+            key, sub = jax.random.split(key)
+            fresh = jax.random.randint(sub, (), 0, self.num_actions, jnp.int32)
+            walked = (action + 1) % self.num_actions
+            return tries + 1, key, jnp.where(tries < _MAX_TRIES, fresh, walked)
+
+        _, _, action = jax.lax.while_loop(invalid, draw, draw((0, key, jnp.int32(0))))
+        return action
+
+    # ------------------------------------------------------------------ PA-POMCPOW
+    def root_node_belief(self, ctx: SensorBelief) -> SensorPath:
+        return self.empty_path()
+
+    def update_node_belief(self, ctx, node_belief: SensorPath, action, obs) -> SensorPath:
+        cell, place = self.split_action(action)
+        return self._append(node_belief, cell, jnp.asarray(obs, jnp.int32), place)
+
+    def score_terms(self, ctx: SensorBelief, node_belief: SensorPath) -> ScoreTerms:
+        """E[r] and information gain of every action at a node: [2N] each."""
+        mean, var = gpb.condition_path(
+            ctx.gp, node_belief.cells, self._path_values(node_belief), node_belief.mask
+        )
+        cells_ok = self._valid_cells(ctx, node_belief)
+        valid = jnp.concatenate([cells_ok, cells_ok])
+        if self.score_form == "paper":
+            place = mean - self.place_cost
+            observe = jnp.zeros_like(mean)
+            info = info_gain_gp(var, self.noise_std)
+        else:  # the authors' action_values
+            std = jnp.sqrt(var)
+            place = mean - self.gamma * std
+            best = jnp.max(jnp.where(cells_ok, mean, -jnp.inf))
+            observe = jnp.full_like(mean, -best * (1.0 - self.gamma))
+            info = std
+        reward = jnp.concatenate([place, observe])
+        return ScoreTerms(reward=reward, info=jnp.concatenate([info, info]), valid=valid)
+
+
+def greedy_action(problem: SensorPlacement, belief: SensorBelief) -> Array:
+    """The Greedy baseline: place a sensor at the valid cell of highest posterior mean."""
+    mean = jnp.where(belief.blocked, -jnp.inf, belief.gp.mean)
+    return jnp.argmax(mean).astype(jnp.int32)

@@ -1,0 +1,193 @@
+"""The sensor-placement task against brute-force NumPy references."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from pajax.tasks.sensor_placement import SensorPlacement, greedy_action
+
+H = W = 6
+
+
+@pytest.fixture(scope="module")
+def problem():
+    return SensorPlacement(height=H, width=W, length_scale=2.0, delta=1, horizon=3,
+                           max_observations=12, path_capacity=8, num_initial=2)
+
+
+def _np_kernel(problem, cells_a, cells_b):
+    ra, ca = np.divmod(np.asarray(cells_a), problem.width)
+    rb, cb = np.divmod(np.asarray(cells_b), problem.width)
+    r = np.hypot(ra[:, None] - rb[None, :], ca[:, None] - cb[None, :])
+    return problem.variance * np.exp(-r / problem.length_scale)
+
+
+def _np_posterior(problem, cells, values, query):
+    """float64 mean and covariance of the latent field at ``query`` given noisy data."""
+    cells = np.asarray(cells)
+    noise = problem.noise_std**2
+    k_oo = _np_kernel(problem, cells, cells) + noise * np.eye(len(cells))
+    k_qo = _np_kernel(problem, query, cells)
+    k_qq = _np_kernel(problem, query, query)
+    mean = k_qo @ np.linalg.solve(k_oo, np.asarray(values, np.float64))
+    cov = k_qq - k_qo @ np.linalg.solve(k_oo, k_qo.T)
+    return mean, cov
+
+
+def _chebyshev_blocked(problem, sensors):
+    rows, cols = np.divmod(np.arange(problem.num_cells), problem.width)
+    blocked = np.zeros(problem.num_cells, bool)
+    for s in sensors:
+        r, c = divmod(int(s), problem.width)
+        blocked |= (np.abs(rows - r) <= problem.delta) & (np.abs(cols - c) <= problem.delta)
+    return blocked
+
+
+def test_reset_conditions_belief_on_known_cells(problem):
+    env, belief = problem.reset(jax.random.key(3))
+    cells = np.asarray(belief.gp.cells[: problem.num_initial])
+    field = np.asarray(env.field)
+    np.testing.assert_allclose(np.asarray(belief.gp.values[: problem.num_initial]), field[cells])
+    mean, cov = _np_posterior(problem, cells, field[cells], np.arange(problem.num_cells))
+    np.testing.assert_allclose(np.asarray(belief.gp.mean), mean, atol=2e-4)
+    np.testing.assert_allclose(np.asarray(belief.gp.var), np.diag(cov), atol=2e-4)
+    # The field is rounded to the observation resolution and clipped.
+    codes = field / problem.obs_resolution
+    np.testing.assert_allclose(codes, np.round(codes), atol=1e-4)
+    assert np.all(np.abs(field) <= problem.obs_clip + 1e-6)
+
+
+def test_env_step_rewards_blocking_and_termination(problem):
+    env, belief = problem.reset(jax.random.key(0))
+    field = np.asarray(env.field)
+    sensors, total = [], 0.0
+    actions = [7, problem.num_cells + 20, 29]  # place, observe, place
+    for t, a in enumerate(actions):
+        out = problem.env_step(jax.random.key(t), env, jnp.int32(a))
+        cell, place = a % problem.num_cells, a < problem.num_cells
+        expected = field[cell] - problem.place_cost if place else 0.0
+        assert float(out.reward) == pytest.approx(expected, abs=1e-6)
+        assert int(out.obs) == round(field[cell] / problem.obs_resolution)
+        total += float(out.reward)
+        sensors += [cell] if place else []
+        env, belief = out.env_state, problem.update_belief(belief, jnp.int32(a), out.obs)
+        np.testing.assert_array_equal(np.asarray(env.blocked), _chebyshev_blocked(problem, sensors))
+        np.testing.assert_array_equal(np.asarray(belief.blocked), np.asarray(env.blocked))
+        assert not bool(out.done)
+    out = problem.env_step(jax.random.key(9), env, jnp.int32(0))
+    assert bool(out.done)  # third placement reaches the horizon of 3
+
+
+def test_update_belief_matches_direct_posterior(problem):
+    env, belief = problem.reset(jax.random.key(1))
+    cells = list(np.asarray(belief.gp.cells[: problem.num_initial]))
+    for a in (problem.num_cells + 3, 14, problem.num_cells + 33):
+        out = problem.env_step(jax.random.key(0), env, jnp.int32(a))
+        env, belief = out.env_state, problem.update_belief(belief, jnp.int32(a), out.obs)
+        cells.append(a % problem.num_cells)
+    field = np.asarray(env.field)
+    mean, cov = _np_posterior(problem, cells, field[cells], np.arange(problem.num_cells))
+    np.testing.assert_allclose(np.asarray(belief.gp.mean), mean, atol=3e-4)
+    np.testing.assert_allclose(np.asarray(belief.gp.var), np.diag(cov), atol=3e-4)
+
+
+def test_lazy_simulation_draws_match_joint_gaussian(problem):
+    """Two cells drawn in sequence by ``step`` have the joint posterior of the field."""
+    _, belief = problem.reset(jax.random.key(5))
+    root_cells = np.asarray(belief.gp.cells[: problem.num_initial])
+    root_values = np.asarray(belief.gp.values[: problem.num_initial])
+    query = np.array([4, 31])
+
+    def draw_two(key):
+        k1, k2 = jax.random.split(key)
+        state = problem.sample_state(key, belief)
+        out1 = problem.step(k1, belief, state, jnp.int32(query[0]))
+        out2 = problem.step(k2, belief, out1.state, jnp.int32(problem.num_cells + query[1]))
+        return jnp.stack([out1.obs, out2.obs]).astype(jnp.float32) * problem.obs_resolution
+
+    draws = np.asarray(jax.jit(jax.vmap(draw_two))(jax.random.split(jax.random.key(0), 6000)))
+    mean, cov = _np_posterior(problem, root_cells, root_values, query)
+    # Draws are noisy observations, rounded to the resolution (variance + step^2 / 12).
+    cov = cov + (problem.noise_std**2 + problem.obs_resolution**2 / 12) * np.eye(2)
+    emp_mean, emp_cov = draws.mean(0), np.cov(draws.T)
+    se = np.sqrt(np.diag(cov) / len(draws))
+    np.testing.assert_array_less(np.abs(emp_mean - mean), 4 * se + 0.01)
+    np.testing.assert_allclose(emp_cov, cov, atol=0.06 * cov.max())
+
+
+def test_valid_actions_match_brute_force(problem):
+    _, belief = problem.reset(jax.random.key(2))
+    out = problem.env_step(jax.random.key(0), *problem.reset(jax.random.key(2))[:1], jnp.int32(8))
+    belief = problem.update_belief(belief, jnp.int32(8), out.obs)
+    state = problem.sample_state(jax.random.key(0), belief)
+    for a in (22, problem.num_cells + 1, 35):
+        state = problem.step(jax.random.key(a), belief, state, jnp.int32(a)).state
+    sensors = [8, 22, 35]
+    blocked = _chebyshev_blocked(problem, sensors)
+    expected = np.concatenate([~blocked, ~blocked])
+    np.testing.assert_array_equal(np.asarray(problem.valid_actions(belief, state)), expected)
+    terms = problem.score_terms(belief, state)
+    np.testing.assert_array_equal(np.asarray(terms.valid), expected)
+
+
+def test_rollout_action_is_uniform_over_valid(problem):
+    _, belief = problem.reset(jax.random.key(4))
+    state = problem.sample_state(jax.random.key(0), belief)
+    state = problem.step(jax.random.key(1), belief, state, jnp.int32(14)).state
+    valid = np.asarray(problem.valid_actions(belief, state))
+    keys = jax.random.split(jax.random.key(7), 20000)
+    actions = np.asarray(jax.jit(jax.vmap(lambda k: problem.rollout_action(k, belief, state)))(keys))
+    assert valid[actions].all()
+    counts = np.bincount(actions, minlength=problem.num_actions)[valid]
+    expected = len(actions) / valid.sum()
+    chi2 = ((counts - expected) ** 2 / expected).sum()
+    dof = valid.sum() - 1
+    assert chi2 < dof + 5 * np.sqrt(2 * dof)
+
+
+def test_score_terms_use_the_node_posterior(problem):
+    _, belief = problem.reset(jax.random.key(6))
+    nb = problem.root_node_belief(belief)
+    path = [(9, 4), (problem.num_cells + 20, -7)]  # (action, observation code)
+    for a, code in path:
+        nb = problem.update_node_belief(belief, nb, jnp.int32(a), jnp.int32(code))
+    cells = list(np.asarray(belief.gp.cells[: problem.num_initial])) + [9, 20]
+    values = list(np.asarray(belief.gp.values[: problem.num_initial])) + [0.4, -0.7]
+    mean, cov = _np_posterior(problem, cells, values, np.arange(problem.num_cells))
+    terms = problem.score_terms(belief, nb)
+    n = problem.num_cells
+    np.testing.assert_allclose(np.asarray(terms.reward[:n]), mean - problem.place_cost, atol=3e-4)
+    np.testing.assert_allclose(np.asarray(terms.reward[n:]), 0.0)
+    np.testing.assert_allclose(np.asarray(terms.info[:n]), np.diag(cov) - problem.noise_std,
+                               atol=3e-4)
+    np.testing.assert_array_equal(np.asarray(terms.valid[:n]), ~_chebyshev_blocked(problem, [9]))
+
+
+def test_obs_weight_is_exact_match(problem):
+    _, belief = problem.reset(jax.random.key(8))
+    state = problem.sample_state(jax.random.key(0), belief)
+    out = problem.step(jax.random.key(1), belief, state, jnp.int32(3))
+    w_same = problem.obs_weight(belief, state, jnp.int32(3), out.state, out.obs)
+    w_other = problem.obs_weight(belief, state, jnp.int32(3), out.state, out.obs + 1)
+    assert float(w_same) == 1.0 and float(w_other) == 0.0
+
+
+def test_greedy_places_at_best_unblocked_mean(problem):
+    _, belief = problem.reset(jax.random.key(11))
+    action = int(greedy_action(problem, belief))
+    mean = np.asarray(belief.gp.mean)
+    assert action < problem.num_cells and action == int(np.argmax(mean))
+    belief = belief.replace(blocked=belief.blocked.at[action].set(True))
+    second = int(greedy_action(problem, belief))
+    assert second != action and mean[second] == np.sort(mean)[-2]
+
+
+@pytest.mark.parametrize(
+    "field, value",
+    [("height", 0), ("delta", -1), ("gamma", 1.5), ("kernel", "cubic"), ("score_form", "x"),
+     ("noise_std", -0.1), ("length_scale", 0.0), ("num_initial", 50)],
+)
+def test_bad_config_names_the_field(field, value):
+    with pytest.raises(ValueError, match=field):
+        SensorPlacement(**{field: value})
