@@ -1,0 +1,615 @@
+"""Tests of pajax.sweep: exactly-once records, resuming after kills, validation, CLI.
+
+The runner is a toy module written to a temporary directory: its records are a
+deterministic function of (task, planner, budget, seed), computed here again as the
+reference, and it logs every call to the file named by $SWEEP_TOY_CALLS.
+"""
+
+from __future__ import annotations
+
+import datetime
+import hashlib
+import json
+import os
+import resource
+import signal
+import socket
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+import pajax
+from pajax import sweep
+from pajax.sweep_backends import RunnerError
+from pajax.sweep_store import OutputLockedError, open_output, read_records
+
+TOY_MODULE = "sweep_toy"
+TOY_SOURCE = '''
+import hashlib, json, os, time
+import numpy as np
+
+def figures(task, planner, budget, seed):
+    """Deterministic episode figures of one (task, planner, budget, seed)."""
+    text = json.dumps([task, planner, budget, seed], sort_keys=True)
+    digest = hashlib.sha256(text.encode()).digest()
+    u = int.from_bytes(digest[:8], "little") / 2**64
+    steps = 1 + digest[8] % 5
+    return {
+        "total_reward": u * budget,
+        "discounted_return": 0.9 * u,
+        "steps": steps,
+        "planning_time_s": [u / (i + 1) for i in range(steps)],
+        "simulations": budget * steps,
+        "nodes": int(digest[9]) + budget,
+        "max_depth": int(digest[10] % 7),
+        "pad": "x" * task.get("pad", 0),
+    }
+
+def run(task, planner, budget, seeds):
+    calls = os.environ.get("SWEEP_TOY_CALLS")
+    if calls:
+        line = json.dumps({"task": task, "planner": planner, "budget": budget,
+                           "seeds": seeds})
+        with open(calls, "a") as handle:
+            handle.write(line + "\\n")
+    time.sleep(task.get("sleep", 0.0))
+    if task.get("fail_seed") in seeds:
+        raise RuntimeError("toy runner failure")
+    records = [figures(task, planner, budget, seed) for seed in seeds]
+    if task.get("numpy"):
+        records = [{k: np.asarray(v) if k != "pad" else v for k, v in r.items()}
+                   for r in records]
+    return records[:-1] if task.get("short") else records
+
+def validate(task, planner, budget):
+    if "bad" in planner:
+        raise ValueError(f"planner option bad={planner['bad']!r} is not allowed")
+
+def reject_budget_10(task, planner, budget):
+    if budget == 10:
+        raise ValueError("rejected by reject_budget_10")
+
+def run_with_validator(task, planner, budget, seeds):
+    return run(task, planner, budget, seeds)
+
+run_with_validator.validate = reject_budget_10
+'''
+SWEEP_FIELDS = (
+    "sweep", "point", "runner", "task", "planner", "budget", "seed",
+    "pajax_version", "timestamp", "host",
+)  # fmt: skip
+
+
+@pytest.fixture(scope="session")
+def toy_dir(tmp_path_factory):
+    """A directory holding the toy runner module, on sys.path for this session."""
+    directory = tmp_path_factory.mktemp("toy")
+    (directory / f"{TOY_MODULE}.py").write_text(TOY_SOURCE)
+    sys.path.insert(0, str(directory))
+    yield directory
+    sys.path.remove(str(directory))
+
+
+@pytest.fixture
+def toy(toy_dir):
+    """The toy runner module (the reference for every record's figures)."""
+    import importlib
+
+    return importlib.import_module(TOY_MODULE)
+
+
+@pytest.fixture
+def calls_file(tmp_path, monkeypatch):
+    path = tmp_path / "calls.jsonl"
+    monkeypatch.setenv("SWEEP_TOY_CALLS", str(path))
+    return path
+
+
+def make_raw(tmp_path, **changes):
+    """A valid raw spec: 2 tasks x 2 planners x 2 budgets x 5 seeds, B = 2."""
+    raw = {
+        "name": "toy_sweep",
+        "runner": f"{TOY_MODULE}:run",
+        "tasks": [{"name": "grid", "size": 3}, {"name": "fire", "wind": 0.5}],
+        "planners": [{"name": "pomcp"}, {"name": "pa_pomcpow", "lambdas": [0.0, 1.0]}],
+        "budgets": [10, 100],
+        "seeds": {"start": 3, "count": 5},
+        "batch_size": 2,
+        "output": str(tmp_path / "out" / "sweep.jsonl"),
+    }
+    raw.update(changes)
+    return raw
+
+
+def write_spec(tmp_path, raw, name="spec.json"):
+    path = tmp_path / name
+    path.write_text(json.dumps(raw))
+    return path
+
+
+def expected_seeds(raw):
+    seeds = raw["seeds"]
+    if isinstance(seeds, dict):
+        return list(range(seeds["start"], seeds["start"] + seeds["count"]))
+    return list(seeds)
+
+
+def reference_point_id(task, planner, budget):
+    """Independent reference: SHA-256 of the key-sorted, compact JSON."""
+    text = json.dumps(
+        {"budget": budget, "planner": planner, "task": task},
+        sort_keys=True,
+        separators=(",", ":"),
+    )
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def expected_episodes(raw):
+    """{(point id, seed): (task, planner, budget)} over the whole grid."""
+    return {
+        (reference_point_id(t, p, b), s): (t, p, b)
+        for t in raw["tasks"]
+        for p in raw["planners"]
+        for b in raw["budgets"]
+        for s in expected_seeds(raw)
+    }
+
+
+def check_exactly_once(records, raw, toy, episodes=None):
+    """Every expected episode appears once, with the toy runner's figures."""
+    episodes = expected_episodes(raw) if episodes is None else episodes
+    keys = [(r["point"], r["seed"]) for r in records]
+    assert len(keys) == len(set(keys)), "a record was written twice"
+    assert set(keys) == set(episodes), "records are missing or unexpected"
+    for record in records:
+        task, planner, budget = episodes[(record["point"], record["seed"])]
+        figures = {k: v for k, v in record.items() if k not in SWEEP_FIELDS}
+        assert figures == toy.figures(task, planner, budget, record["seed"])
+        assert (record["task"], record["planner"], record["budget"]) == (
+            task, planner, budget)  # fmt: skip
+        assert record["sweep"] == raw["name"] and record["runner"] == raw["runner"]
+
+
+def read_calls(path):
+    if not path.exists():
+        return []
+    return [json.loads(line) for line in path.read_text().splitlines()]
+
+
+def sweep_command(spec_path, *args):
+    return [sys.executable, "-m", "pajax.sweep", "run", str(spec_path),
+            "--no-progress", *args]  # fmt: skip
+
+
+def subprocess_env(toy_dir, calls_file):
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join(
+        [str(toy_dir), *filter(None, [env.get("PYTHONPATH")])]
+    )
+    env["SWEEP_TOY_CALLS"] = str(calls_file)
+    return env
+
+
+# ---------------------------------------------------------------------------------
+# Full sweeps, batching and filters.
+
+
+def test_full_sweep_writes_each_episode_once(tmp_path, toy, calls_file):
+    raw = make_raw(tmp_path)
+    before = datetime.datetime.now(datetime.UTC).replace(microsecond=0)
+    summary = sweep.run_sweep(sweep.parse_spec(raw), progress=False)
+    records = read_records(raw["output"])
+    check_exactly_once(records, raw, toy)
+    assert summary == (40, 0, 40, raw["output"])
+    for record in records:
+        assert record["pajax_version"] == pajax.__version__
+        assert record["host"] == socket.gethostname()
+        stamp = datetime.datetime.fromisoformat(record["timestamp"])
+        assert before <= stamp <= datetime.datetime.now(datetime.UTC)
+
+
+def test_rerun_of_a_finished_sweep_runs_nothing(tmp_path, toy, calls_file):
+    spec = sweep.parse_spec(make_raw(tmp_path))
+    sweep.run_sweep(spec, progress=False)
+    contents, calls = open(spec.output, "rb").read(), len(read_calls(calls_file))
+    summary = sweep.run_sweep(spec, progress=False)
+    assert (summary.ran, summary.done_before) == (0, 40)
+    assert open(spec.output, "rb").read() == contents
+    assert len(read_calls(calls_file)) == calls
+
+
+@pytest.mark.parametrize("batch_size", [1, 3, 5, 8])
+def test_runner_gets_at_most_batch_size_seeds_of_one_point(
+    tmp_path, toy, calls_file, batch_size
+):
+    raw = make_raw(tmp_path, batch_size=batch_size)
+    sweep.run_sweep(sweep.parse_spec(raw), progress=False)
+    calls = read_calls(calls_file)
+    seeds = expected_seeds(raw)
+    assert all(1 <= len(c["seeds"]) <= batch_size for c in calls)
+    n_points = len(raw["tasks"]) * len(raw["planners"]) * len(raw["budgets"])
+    assert len(calls) == n_points * -(-len(seeds) // batch_size)
+    called = [(reference_point_id(c["task"], c["planner"], c["budget"]), s)
+              for c in calls for s in c["seeds"]]  # fmt: skip
+    assert sorted(called) == sorted(expected_episodes(raw))
+    check_exactly_once(read_records(raw["output"]), raw, toy)
+
+
+def test_batches_go_seed_chunk_first(tmp_path, toy):
+    spec = sweep.parse_spec(make_raw(tmp_path, batch_size=2))
+    points = sweep.grid_points(spec)
+    done = {(points[0].point_id, 3), (points[1].point_id, 4), (points[1].point_id, 5)}
+    batches = sweep.plan_batches(spec, points, done)
+    covered = [(b.point.point_id, s) for b in batches for s in b.seeds]
+    everything = {(p.point_id, s) for p in points for s in spec.seeds}
+    assert len(covered) == len(set(covered)) and set(covered) == everything - done
+    # A point's k-th batch never comes before another point's (k-1)-th batch.
+    rank: dict[str, int] = {}
+    chunk_of = []
+    for batch in batches:
+        rank[batch.point.point_id] = rank.get(batch.point.point_id, -1) + 1
+        chunk_of.append(rank[batch.point.point_id])
+    assert chunk_of == sorted(chunk_of)
+    for point in points:  # each point's batches: its missing seeds, in spec order
+        seeds = [s for b in batches if b.point == point for s in b.seeds]
+        assert seeds == [s for s in spec.seeds if (point.point_id, s) not in done]
+        assert all(len(b.seeds) <= 2 for b in batches)
+
+
+def test_only_and_max_points_select_points(tmp_path, toy, calls_file):
+    raw = make_raw(tmp_path)
+    spec = sweep.parse_spec(raw)
+    sweep.run_sweep(spec, only=["planner=pomcp", "budget=100", "budget=10"],
+                    progress=False)  # fmt: skip
+    wanted = {
+        k: v for k, v in expected_episodes(raw).items() if v[1]["name"] == "pomcp"
+    }
+    check_exactly_once(read_records(spec.output), raw, toy, wanted)
+    # The first fire point is (fire, pomcp, 10), done by the pomcp run: nothing new.
+    assert sweep.run_sweep(spec, only=["task.wind=0.5"], max_points=1,
+                           progress=False).ran == 0  # fmt: skip
+    sweep.run_sweep(spec, only=["planner.lambdas=[0.0, 1.0]", "task=fire"],
+                    max_points=1, progress=False)  # fmt: skip
+    new = (raw["tasks"][1], raw["planners"][1], raw["budgets"][0])
+    wanted.update({(reference_point_id(*new), s): new for s in expected_seeds(raw)})
+    check_exactly_once(read_records(spec.output), raw, toy, wanted)
+
+
+@pytest.mark.parametrize("bad", ["nope=1", "task", "budget.x=1", "task.=3"])
+def test_malformed_filter_is_rejected(tmp_path, toy, bad):
+    spec = sweep.parse_spec(make_raw(tmp_path))
+    with pytest.raises(sweep.SpecError, match="--only"):
+        sweep.run_sweep(spec, only=[bad], progress=False)
+    assert not os.path.exists(spec.output)
+
+
+def test_point_id_is_stable_and_ignores_key_order():
+    task, planner = {"name": "grid", "size": 3, "noise": 0.1}, {"name": "pomcp"}
+    reordered = dict(reversed(list(task.items())))
+    assert sweep.point_id(task, planner, 10) == reference_point_id(task, planner, 10)
+    assert sweep.point_id(reordered, planner, 10) == sweep.point_id(task, planner, 10)
+    assert sweep.point_id(task, planner, 11) != sweep.point_id(task, planner, 10)
+
+
+def test_toml_and_json_specs_agree(tmp_path):
+    toml_path = tmp_path / "spec.toml"
+    toml_path.write_text(
+        'name = "toy_sweep"\nrunner = "sweep_toy:run"\n'
+        'tasks = [{name = "grid", size = 3}]\nplanners = [{name = "pomcp"}]\n'
+        'budgets = [10]\nseeds = [4, 2, 9]\nbatch_size = 2\noutput = "o.jsonl"\n'
+    )
+    raw = {
+        "name": "toy_sweep",
+        "runner": "sweep_toy:run",
+        "tasks": [{"name": "grid", "size": 3}],
+        "planners": [{"name": "pomcp"}],
+        "budgets": [10],
+        "seeds": [4, 2, 9],
+        "batch_size": 2,
+        "output": "o.jsonl",
+    }
+    assert sweep.load_spec(toml_path) == sweep.load_spec(write_spec(tmp_path, raw))
+    assert sweep.load_spec(toml_path, {"batch_size": 5}).batch_size == 5
+
+
+def test_numpy_figures_are_written_as_plain_json(tmp_path, toy, calls_file):
+    raw = make_raw(tmp_path, tasks=[{"name": "grid", "numpy": True}])
+    sweep.run_sweep(sweep.parse_spec(raw), progress=False)
+    check_exactly_once(read_records(raw["output"]), raw, toy)
+
+
+# ---------------------------------------------------------------------------------
+# Resuming: partial lines, kills at random moments, writes cut short.
+
+
+def test_partial_trailing_line_is_dropped_and_rerun(tmp_path, toy, calls_file):
+    raw = make_raw(tmp_path)
+    spec = sweep.parse_spec(raw)
+    sweep.run_sweep(spec, progress=False)
+    data = open(spec.output, "rb").read()
+    cut = data.rindex(b"\n", 0, len(data) - 1) + 1 + 25  # 25 bytes into the last
+    lost = json.loads(data[data.rindex(b"\n", 0, len(data) - 1) + 1 :])
+    open(spec.output, "wb").write(data[:cut])
+    assert len(read_records(spec.output)) == 39  # readers ignore the partial line
+    calls_before = len(read_calls(calls_file))
+    summary = sweep.run_sweep(spec, progress=False)
+    assert (summary.done_before, summary.ran) == (39, 1)
+    assert [c["seeds"] for c in read_calls(calls_file)[calls_before:]] == [
+        [lost["seed"]]]  # fmt: skip
+    check_exactly_once(read_records(spec.output), raw, toy)
+
+
+def test_unterminated_complete_last_line_is_kept(tmp_path, toy, calls_file):
+    spec = sweep.parse_spec(make_raw(tmp_path))
+    sweep.run_sweep(spec, progress=False)
+    data = open(spec.output, "rb").read()
+    open(spec.output, "wb").write(data[:-1])  # killed between '}' and '\n'
+    calls_before = len(read_calls(calls_file))
+    assert sweep.run_sweep(spec, progress=False).ran == 0
+    assert open(spec.output, "rb").read() == data
+    assert len(read_calls(calls_file)) == calls_before
+
+
+def test_corrupt_line_inside_the_file_is_an_error(tmp_path, toy, calls_file):
+    spec = sweep.parse_spec(make_raw(tmp_path))
+    sweep.run_sweep(spec, max_points=1, progress=False)
+    lines = open(spec.output, "rb").read().split(b"\n")
+    lines[2] = lines[2][:10]
+    open(spec.output, "wb").write(b"\n".join(lines))
+    with pytest.raises(sweep.SpecError, match="line 3"):
+        sweep.run_sweep(spec, progress=False)
+
+
+def _run_until(command, env, calls_file, min_new_calls, delay):
+    """Starts a sweep, waits for its runner's first calls, then SIGKILLs it."""
+    start_calls = len(read_calls(calls_file))
+    process = subprocess.Popen(command, env=env, stdout=subprocess.DEVNULL,
+                               stderr=subprocess.PIPE)  # fmt: skip
+    deadline = time.monotonic() + 30
+    while len(read_calls(calls_file)) < start_calls + min_new_calls:
+        if process.poll() is not None or time.monotonic() > deadline:
+            break
+        time.sleep(0.002)
+    time.sleep(delay)
+    process.send_signal(signal.SIGKILL)
+    process.wait()
+    return process.returncode
+
+
+def test_sigkill_at_random_moments_loses_and_duplicates_nothing(
+    tmp_path, toy_dir, toy, calls_file
+):
+    # Many tiny batches with big records, so kills often land in or near a write.
+    raw = make_raw(
+        tmp_path,
+        batch_size=1,
+        seeds={"start": 0, "count": 6},
+        tasks=[{"name": "grid", "pad": 300_000}, {"name": "fire"}],
+    )
+    spec_path = write_spec(tmp_path, raw)
+    env = subprocess_env(toy_dir, calls_file)
+    rng = np.random.default_rng(0)
+    partial_lines = kills = 0
+    for _ in range(8):
+        code = _run_until(sweep_command(spec_path), env, calls_file,
+                          min_new_calls=int(rng.integers(1, 4)),
+                          delay=float(rng.uniform(0.0, 0.02)))  # fmt: skip
+        if code == 0:
+            break
+        kills += code == -signal.SIGKILL
+        data = open(raw["output"], "rb").read()
+        partial_lines += bool(data) and not data.endswith(b"\n")
+    done = subprocess.run(sweep_command(spec_path), env=env, capture_output=True)
+    assert done.returncode == 0, done.stderr.decode()
+    check_exactly_once(read_records(raw["output"]), raw, toy)
+    assert kills >= 4, "the sweep finished before it could be killed"
+    print(f"{kills} kills, {partial_lines} left a partial line")
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_write_cut_short_at_a_random_byte_is_repaired(
+    tmp_path, toy_dir, toy, calls_file, seed
+):
+    # RLIMIT_FSIZE makes the kernel stop a write at an exact byte, mid-record.
+    raw = make_raw(tmp_path, tasks=[{"name": "grid", "pad": 20_000}])
+    spec_path = write_spec(tmp_path, raw)
+    env = subprocess_env(toy_dir, calls_file)
+    limit = int(np.random.default_rng(seed).integers(50_000, 300_000))
+
+    def limit_file_size():
+        resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
+
+    cut = subprocess.run(sweep_command(spec_path), env=env, capture_output=True,
+                         preexec_fn=limit_file_size)  # fmt: skip
+    assert cut.returncode == 1 and b"File too large" in cut.stderr
+    data = open(raw["output"], "rb").read()
+    assert len(data) == limit and not data.endswith(b"\n")
+    done = subprocess.run(sweep_command(spec_path), env=env, capture_output=True)
+    assert done.returncode == 0, done.stderr.decode()
+    check_exactly_once(read_records(raw["output"]), raw, toy)
+    assert open(raw["output"], "rb").read().startswith(
+        data[: data.rindex(b"\n") + 1])  # fmt: skip
+
+
+def test_second_writer_is_refused(tmp_path, toy, calls_file):
+    spec = sweep.parse_spec(make_raw(tmp_path))
+    with open_output(spec.output):
+        with pytest.raises(OutputLockedError, match="locked"):
+            sweep.run_sweep(spec, progress=False)
+        assert sweep.main(["run", str(write_spec(tmp_path, make_raw(tmp_path))),
+                           "--no-progress"]) == 3  # fmt: skip
+    assert read_calls(calls_file) == [] and read_records(spec.output) == []
+    assert sweep.run_sweep(spec, progress=False).ran == 40  # the lock is released
+
+
+def test_output_of_another_sweep_is_refused(tmp_path, toy, calls_file):
+    raw = make_raw(tmp_path)
+    sweep.run_sweep(sweep.parse_spec(raw), max_points=1, progress=False)
+    calls = len(read_calls(calls_file))
+    other = sweep.parse_spec({**raw, "name": "other_sweep"})
+    with pytest.raises(sweep.SpecError, match="toy_sweep"):
+        sweep.run_sweep(other, progress=False)
+    assert len(read_calls(calls_file)) == calls
+
+
+# ---------------------------------------------------------------------------------
+# Validation before anything runs, and the command line.
+
+MALFORMED = [
+    ({"colour": "red"}, "colour"),
+    ({"tasks": []}, "tasks"),
+    ({"planners": []}, "planners"),
+    ({"budgets": []}, "budgets"),
+    ({"seeds": []}, "seeds"),
+    ({"seeds": [0, 1.5]}, r"seeds\[1\]"),
+    ({"seeds": [0, "2"]}, r"seeds\[1\]"),
+    ({"seeds": [True]}, r"seeds\[0\]"),
+    ({"seeds": [0, -1]}, r"seeds\[1\]"),
+    ({"seeds": [2**32]}, r"seeds\[0\]"),
+    ({"seeds": [1, 2, 1]}, r"seeds\[2\] duplicates seeds\[0\]"),
+    ({"seeds": {"start": 0}}, "seeds"),
+    ({"seeds": {"start": 0, "count": 0}}, "seeds.count"),
+    ({"seeds": {"start": -2, "count": 3}}, "seeds.start"),
+    ({"budgets": [10, 0]}, r"budgets\[1\]"),
+    ({"budgets": [-5]}, r"budgets\[0\]"),
+    ({"budgets": [2.5]}, r"budgets\[0\]"),
+    ({"budgets": [10, 10]}, "budgets"),
+    ({"batch_size": 0}, "batch_size"),
+    ({"batch_size": "4"}, "batch_size"),
+    ({"tasks": [{"size": 3}]}, r"tasks\[0\].name"),
+    ({"tasks": [{"name": ""}]}, r"tasks\[0\].name"),
+    ({"tasks": ["grid"]}, r"tasks\[0\]"),
+    ({"planners": [{"name": "pomcp"}, {"c": 1}]}, r"planners\[1\].name"),
+    ({"tasks": [{"name": "grid"}, {"name": "grid"}]}, "duplicates"),
+    ({"runner": "no_such_module_xyz:run"}, "runner"),
+    ({"runner": f"{TOY_MODULE}:missing"}, "runner"),
+    ({"runner": "sweep_toy.run"}, "runner"),
+    ({"validate": "sweep_toy"}, "validate"),
+    ({"output": ""}, "output"),
+    ({"name": 3}, "name"),
+    ({"planners": [{"name": "pomcp"}, {"name": "pomcpow", "bad": 1}]}, "bad=1"),
+]
+
+
+@pytest.mark.parametrize(("change", "message"), MALFORMED)
+def test_malformed_spec_fails_before_the_runner_is_called(
+    tmp_path, toy, calls_file, capsys, change, message
+):
+    raw = make_raw(tmp_path, **change)
+    assert sweep.main(["run", str(write_spec(tmp_path, raw)), "--no-progress"]) == 2
+    assert "error: " in capsys.readouterr().err
+    with pytest.raises(sweep.SpecError, match=message):
+        sweep.run_sweep(sweep.load_spec(write_spec(tmp_path, raw)), progress=False)
+    assert not calls_file.exists()
+    assert not os.path.exists(raw["output"])
+
+
+@pytest.mark.parametrize(
+    "change",
+    [{"validate": f"{TOY_MODULE}:reject_budget_10"},
+     {"runner": f"{TOY_MODULE}:run_with_validator"}],
+)  # fmt: skip
+def test_validator_from_spec_or_runner_attribute_is_used(
+    tmp_path, toy, calls_file, change
+):
+    spec = sweep.parse_spec(make_raw(tmp_path, **change))
+    with pytest.raises(sweep.SpecError, match="budget 10.*reject_budget_10"):
+        sweep.run_sweep(spec, only=["budget=100"], progress=False)
+    assert not calls_file.exists()
+
+
+@pytest.mark.parametrize("text", ['{"name": "x", "seeds": [NaN]}', "{ not json"])
+def test_unparseable_or_non_finite_json_spec_is_rejected(tmp_path, text):
+    path = tmp_path / "spec.json"
+    path.write_text(text)
+    with pytest.raises(sweep.SpecError):
+        sweep.load_spec(path)
+
+
+def test_non_finite_task_parameter_is_rejected(tmp_path):
+    path = tmp_path / "spec.toml"
+    path.write_text(
+        'name = "s"\nrunner = "m:f"\ntasks = [{name = "grid", noise = nan}]\n'
+        'planners = [{name = "pomcp"}]\nbudgets = [1]\nseeds = [0]\noutput = "o"\n'
+    )
+    with pytest.raises(sweep.SpecError, match=r"tasks\[0\].noise"):
+        sweep.load_spec(path)
+
+
+def test_cli_argument_errors_exit_2(tmp_path, toy, calls_file):
+    spec_path = write_spec(tmp_path, make_raw(tmp_path))
+    assert sweep.main(["run", str(tmp_path / "missing.json")]) == 2
+    assert sweep.main(["run", str(spec_path), "--address", "127.0.0.1:1"]) == 2
+    assert sweep.main(["run", str(spec_path), "--batch-size", "0"]) == 2
+    assert sweep.main(["run", str(spec_path), "--max-points", "0"]) == 2
+    assert sweep.main(["run", str(spec_path), "--only", "budget=7"]) == 2
+    with pytest.raises(SystemExit) as exit_info:
+        sweep.main(["run", str(spec_path), "--backend", "dask"])
+    assert exit_info.value.code == 2
+    assert not calls_file.exists()
+
+
+def test_cli_overrides_and_status(tmp_path, toy, calls_file, capsys):
+    raw = make_raw(tmp_path)
+    spec_path = write_spec(tmp_path, raw)
+    output = tmp_path / "elsewhere.jsonl"
+    args = ["--output", str(output), "--batch-size", "3"]
+    assert sweep.main(["run", str(spec_path), *args, "--max-points", "3",
+                       "--no-progress"]) == 0  # fmt: skip
+    assert not os.path.exists(raw["output"])
+    assert max(len(c["seeds"]) for c in read_calls(calls_file)) == 3
+    capsys.readouterr()
+    assert sweep.main(["status", str(spec_path), "--output", str(output)]) == 0
+    lines = capsys.readouterr().out.strip().splitlines()
+    counts = {}
+    for record in read_records(output):
+        counts[record["point"]] = counts.get(record["point"], 0) + 1
+    points = sweep.grid_points(sweep.load_spec(spec_path))
+    assert len(lines) == len(points) + 2
+    for point, line in zip(points, lines[1:-1], strict=True):
+        assert line.split()[0] == point.point_id
+        assert line.split()[-1] == f"{counts.get(point.point_id, 0)}/5"
+    assert lines[-1] == f"total {len(read_records(output))}/40"
+
+
+def test_failing_runner_exits_1_and_keeps_finished_batches(
+    tmp_path, toy_dir, toy, calls_file
+):
+    raw = make_raw(tmp_path, tasks=[{"name": "grid", "fail_seed": 6}],
+                   planners=[{"name": "pomcp"}], budgets=[10])  # fmt: skip
+    spec_path = write_spec(tmp_path, raw)
+    env = subprocess_env(toy_dir, calls_file)
+    failed = subprocess.run(sweep_command(spec_path), env=env, capture_output=True)
+    assert failed.returncode == 1 and b"toy runner failure" in failed.stderr
+    records = read_records(raw["output"])
+    assert sorted(r["seed"] for r in records) == [3, 4]  # batch (5, 6) failed
+    finished = {k: v for k, v in expected_episodes(raw).items() if k[1] in (3, 4)}
+    check_exactly_once(records, raw, toy, finished)
+
+
+def test_runner_returning_too_few_records_is_an_error(tmp_path, toy, calls_file):
+    raw = make_raw(tmp_path, tasks=[{"name": "grid", "short": True}])
+    with pytest.raises(RunnerError, match="1 records for 2 seeds"):
+        sweep.run_sweep(sweep.parse_spec(raw), progress=False)
+    assert read_records(raw["output"]) == []
+
+
+def test_progress_bar_reports_done_and_total(tmp_path, toy, calls_file, capsys):
+    spec = sweep.parse_spec(make_raw(tmp_path))
+    sweep.run_sweep(spec, max_points=2, progress=False)
+    sweep.run_sweep(spec, progress=True)
+    err = capsys.readouterr().err
+    assert "40/40" in err and "10/40" in err and "ep/s" in err
+
+
+def test_missing_ray_gives_an_install_hint_before_anything_runs(
+    tmp_path, toy, calls_file, monkeypatch
+):
+    monkeypatch.setitem(sys.modules, "ray", None)  # `import ray` now fails
+    spec = sweep.parse_spec(make_raw(tmp_path))
+    with pytest.raises(sweep.SpecError, match=r"pip install -e '\.\[ray\]'"):
+        sweep.run_sweep(spec, backend="ray", progress=False)
+    assert not calls_file.exists() and not os.path.exists(spec.output)
