@@ -1,0 +1,148 @@
+"""Benchmark: GP rank-one update and score-all-actions + SelectActions (subset method).
+
+(a) ``pajax.beliefs.gp.condition`` at N = 625, 2,500, 10,000 cells after n = 10 and 60
+    observations; (b) the sensor task's scoring of all 2N actions (place: reward mu - 1,
+    observe: reward 0; info var - sigma_o; normalised) plus ``select_subset`` with
+    Lambda = 0, 0.1, ..., 1.9, and the naive direct formulation (an [L, A] score matrix and
+    an argmax loop with removal) for comparison. Each for one belief and per belief under
+    vmap over B = 32. Times are medians of jitted calls after warm-up (microseconds).
+
+Usage: ``python -m experiments.bench_scoring [--quick]``. Prints a markdown table and, as
+the last line, one JSON object.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from pajax import scoring
+from pajax.beliefs import gp as gpb
+
+__all__ = ["main", "naive_subset", "score_and_select"]
+
+LAMBDAS = np.arange(20, dtype=np.float32) * 0.1
+NOISE_STD = 0.1
+BATCH = 32
+
+
+def score_and_select(mean, var, lambdas, select=scoring.select_subset):
+    """Sensor-task terms of all 2N actions, normalised, then the subset selection."""
+    num_cells = mean.shape[0]
+    cells = jnp.concatenate([jnp.arange(num_cells), jnp.arange(num_cells)])
+    is_place = jnp.arange(2 * num_cells) < num_cells
+    reward = scoring.expected_reward_gp(
+        mean, cells, jnp.where(is_place, -1.0, 0.0), is_place.astype(mean.dtype)
+    )
+    info = scoring.info_gain_gp(var[cells], NOISE_STD)
+    terms = scoring.normalize_terms(scoring.ScoreTerms(reward, info, jnp.ones_like(is_place)))
+    return select(terms, lambdas)
+
+
+def naive_subset(terms, lambdas):
+    """The direct formulation: [L, A] score matrix, argmax, remove, repeat."""
+    scores = jnp.where(terms.valid[None], terms.reward[None] + lambdas[:, None] * terms.info[None],
+                       -jnp.inf)
+    removed = jnp.zeros(terms.reward.shape, bool)
+    picks = []
+    for j in range(lambdas.shape[0]):
+        pick = jnp.argmax(jnp.where(removed, -jnp.inf, scores[j]))
+        picks.append(pick)
+        removed = removed.at[pick].set(True)
+    return jnp.stack(picks)
+
+
+def _median_us(fn, *args, repeats):
+    jax.block_until_ready(fn(*args))
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        jax.block_until_ready(fn(*args))
+        times.append(time.perf_counter() - start)
+    return float(np.median(times) * 1e6)
+
+
+def _belief(key, side, num_obs):
+    prior = gpb.grid_gp("exponential", height=side, width=side, length_scale=5.0,
+                        noise_std=NOISE_STD)
+    field_key, cell_key, noise_key = jax.random.split(key, 3)
+    field = gpb.sample_field(field_key, prior).reshape(-1)
+    cells = jax.random.choice(cell_key, side * side, (num_obs,), replace=False)
+    values = field[cells] + NOISE_STD * jax.random.normal(noise_key, (num_obs,))
+    belief = gpb.init_belief(prior, capacity=num_obs + 1)
+    return gpb.condition_many(belief, cells, values)
+
+
+def _stack(trees):
+    return jax.tree.map(lambda *x: jnp.stack(x), *trees)
+
+
+def bench_update(side, num_obs, repeats):
+    keys = jax.random.split(jax.random.key(side * 1000 + num_obs), BATCH)
+    beliefs = [_belief(k, side, num_obs) for k in keys[:4]]
+    beliefs = beliefs + beliefs[:1] * (BATCH - 4)  # same shapes; values do not matter
+    cell, value = jnp.int32(side * side // 2 + 1), jnp.float32(0.3)
+    one = _median_us(jax.jit(gpb.condition), beliefs[0], cell, value, repeats=repeats)
+    batched = jax.jit(jax.vmap(gpb.condition, in_axes=(0, None, None)))
+    per = _median_us(batched, _stack(beliefs), cell, value, repeats=max(repeats // 4, 5)) / BATCH
+    return one, per
+
+
+def bench_scoring(side, repeats):
+    keys = jax.random.split(jax.random.key(side), 4)
+    beliefs = [_belief(k, side, 60) for k in keys]
+    means = jnp.stack([b.mean for b in beliefs] * (BATCH // 4))
+    variances = jnp.stack([b.var for b in beliefs] * (BATCH // 4))
+    lambdas = jnp.asarray(LAMBDAS)
+    fast = jax.jit(score_and_select)
+    naive = jax.jit(lambda m, v, lam: score_and_select(m, v, lam, select=naive_subset))
+    exact = np.stack([np.asarray(naive(m, v, lambdas)) for m, v in zip(means[:4], variances[:4])])
+    assert np.array_equal(exact, np.stack([fast(m, v, lambdas) for m, v in zip(means[:4],
+                                                                               variances[:4])]))
+    one = float(np.median([_median_us(fast, means[k], variances[k], lambdas, repeats=repeats)
+                           for k in range(4)]))
+    one_naive = _median_us(naive, means[0], variances[0], lambdas, repeats=max(repeats // 4, 5))
+    batched = jax.jit(jax.vmap(score_and_select, in_axes=(0, 0, None)))
+    per = _median_us(batched, means, variances, lambdas, repeats=max(repeats // 8, 5)) / BATCH
+    return one, per, one_naive
+
+
+def main(argv=None) -> dict:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="N = 625 only, few repeats")
+    args = parser.parse_args(argv)
+    sides = [25] if args.quick else [25, 50, 100]
+    repeats = 20 if args.quick else 200
+    result = {"update_us": {}, "update_vmap32_per_belief_us": {}, "score_select_us": {},
+              "score_select_vmap32_per_belief_us": {}, "naive_score_select_us": {},
+              "naive_over_fast_ratio": {}}
+    rows = []
+    for side in sides:
+        n_cells = side * side
+        for num_obs in (10, 60):
+            one, per = bench_update(side, num_obs, repeats)
+            result["update_us"][f"N{n_cells}_n{num_obs}"] = round(one, 1)
+            result["update_vmap32_per_belief_us"][f"N{n_cells}_n{num_obs}"] = round(per, 1)
+            rows.append(f"| condition | {n_cells} | n={num_obs} | {one:.1f} | {per:.1f} | |")
+        one, per, naive = bench_scoring(side, repeats)
+        result["score_select_us"][f"N{n_cells}"] = round(one, 1)
+        result["score_select_vmap32_per_belief_us"][f"N{n_cells}"] = round(per, 1)
+        result["naive_score_select_us"][f"N{n_cells}"] = round(naive, 1)
+        result["naive_over_fast_ratio"][f"N{n_cells}"] = round(naive / one, 2)
+        rows.append(f"| score+select (A={2 * n_cells}, L=20) | {n_cells} | | {one:.1f} | "
+                    f"{per:.1f} | {naive:.1f} |")
+    result["device"] = jax.devices()[0].device_kind
+    print("| what | N | | one belief (us) | per belief, vmap 32 (us) | naive (us) |")
+    print("|---|---|---|---|---|---|")
+    print("\n".join(rows))
+    print(json.dumps(result))
+    return result
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,340 @@
+"""Action scores and SelectActions against independent NumPy references."""
+
+import dataclasses
+import json
+
+import chex
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from pajax import scoring as sc
+from pajax.scoring import NO_ACTION, ScoreTerms
+
+LAMBDAS = np.arange(20, dtype=np.float32) * 0.1
+_SELECT = jax.jit(sc.select_subset, static_argnames=("pool_size",))
+
+
+# ------------------------------------------------------------------ references
+def ref_subset(reward, info, valid, lambdas):
+    """Algorithm 2 (subset method), float32 NumPy, ties -> lowest index."""
+    reward, info = np.asarray(reward, np.float32), np.asarray(info, np.float32)
+    available, picks = np.asarray(valid, bool).copy(), []
+    for lam in np.asarray(lambdas, np.float32):
+        if not available.any():
+            picks.append(NO_ACTION)
+            continue
+        pick = int(np.argmax(np.where(available, reward + lam * info, -np.inf)))
+        picks.append(pick)
+        available[pick] = False
+    return np.array(picks)
+
+
+def ref_priority(reward, info, valid, lam):
+    scores = np.asarray(reward, np.float32) + np.float32(lam) * np.asarray(info, np.float32)
+    order = [a for a in np.argsort(-scores, kind="stable") if valid[a]]
+    return np.array(order + [NO_ACTION] * (len(scores) - len(order)))
+
+
+def ref_entropy(p):
+    p = p[p > 0]
+    return -np.sum(p * np.log(p))
+
+
+def terms_of(reward, info, valid=None):
+    valid = np.ones(len(reward), bool) if valid is None else valid
+    return ScoreTerms(jnp.asarray(reward, jnp.float32), jnp.asarray(info, jnp.float32),
+                      jnp.asarray(valid))
+
+
+def smooth_field(rng, size, scale):
+    noise = rng.standard_normal((size, size))
+    freq = np.fft.fftfreq(size)
+    filt = np.exp(-(freq[:, None] ** 2 + freq[None, :] ** 2) * scale**2 * 20)
+    field = np.real(np.fft.ifft2(np.fft.fft2(noise) * filt))
+    return ((field - field.mean()) / field.std()).ravel()
+
+
+def gp_like_terms(rng, size=40, saturate=False):
+    """Place/observe terms of a sensor-style task on a smooth random field."""
+    mean = smooth_field(rng, size, rng.uniform(3, 10))
+    var = np.exp(smooth_field(rng, size, rng.uniform(3, 10)))
+    var = np.minimum(3 * var / var.max(), 1.0) if saturate else var / var.max()
+    reward = np.concatenate([mean - 1.0, np.zeros_like(mean)])
+    return sc.normalize_terms(terms_of(reward, np.concatenate([var, var]) - 0.1))
+
+
+# ------------------------------------------------------------------ terms
+def test_expected_rewards_match_numpy():
+    rng = np.random.default_rng(0)
+    probs = rng.dirichlet(np.ones(4))
+    table = rng.standard_normal((4, 6))
+    np.testing.assert_allclose(sc.expected_reward_finite(jnp.asarray(probs, jnp.float32),
+                                                         jnp.asarray(table, jnp.float32)),
+                               probs @ table, rtol=1e-5, atol=1e-6)
+    mean, a_mat, off = rng.standard_normal(3), rng.standard_normal((6, 3)), rng.standard_normal(6)
+    np.testing.assert_allclose(sc.expected_reward_linear(*(jnp.asarray(x, jnp.float32)
+                                                           for x in (mean, a_mat, off))),
+                               a_mat @ mean + off, rtol=1e-5, atol=1e-6)
+    field, cells = rng.standard_normal(5), np.array([0, 4, 4, 2])
+    weight, offset = np.array([1.0, 1.0, 0.0, 2.0]), np.array([-1.0, -1.0, 0.0, 0.5])
+    got = sc.expected_reward_gp(jnp.asarray(field, jnp.float32), jnp.asarray(cells),
+                                jnp.asarray(offset, jnp.float32), jnp.asarray(weight, jnp.float32))
+    np.testing.assert_allclose(got, weight * field[cells] + offset, rtol=1e-6)
+
+
+def test_info_gain_finite_matches_enumeration():
+    rng = np.random.default_rng(1)
+    probs = rng.dirichlet(np.ones(5))
+    obs_model = rng.dirichlet(np.ones(3) * 0.5, size=(4, 5))  # [A, S, O]
+    obs_model[0] = 1.0 / 3  # uninformative action
+    expected = []
+    for a in range(4):
+        gain = ref_entropy(probs)
+        for o in range(3):
+            p_o = np.sum(probs * obs_model[a, :, o])
+            gain -= p_o * ref_entropy(probs * obs_model[a, :, o] / p_o)
+        expected.append(gain)
+    got = sc.info_gain_finite(jnp.asarray(probs, jnp.float32), jnp.asarray(obs_model, jnp.float32))
+    np.testing.assert_allclose(got, expected, atol=2e-5)
+    assert abs(float(got[0])) < 1e-5
+
+
+def test_info_gain_linear_gaussian_matches_numpy_logdets():
+    rng = np.random.default_rng(2)
+    root = rng.standard_normal((3, 3))
+    cov = root @ root.T + 0.2 * np.eye(3)
+    h = rng.standard_normal((5, 2, 3))
+    noise = rng.uniform(0.1, 2.0, (5, 2))
+    r = np.stack([np.diag(n) for n in noise])
+    expected = []
+    for a in range(5):
+        post = cov - cov @ h[a].T @ np.linalg.inv(h[a] @ cov @ h[a].T + r[a]) @ h[a] @ cov
+        expected.append(np.linalg.slogdet(cov)[1] - np.linalg.slogdet(post)[1])
+    got = sc.info_gain_linear_gaussian(*(jnp.asarray(x, jnp.float32) for x in (cov, h, r)))
+    np.testing.assert_allclose(got, expected, rtol=1e-4, atol=1e-4)
+
+
+def test_info_gain_gp_and_normalisation():
+    var = np.array([0.5, 1.0, 0.2, 0.7])
+    np.testing.assert_allclose(sc.info_gain_gp(jnp.asarray(var), 0.1), var - 0.1, rtol=1e-6)
+    valid = np.array([True, True, False, True])
+    out = sc.normalize_terms(terms_of(var, np.full(4, 3.0), valid))
+    kept = var[valid]
+    np.testing.assert_allclose(np.asarray(out.reward)[valid],
+                               2 * (kept - kept.min()) / (kept.max() - kept.min()) - 1, rtol=1e-6)
+    np.testing.assert_array_equal(out.info, 0.0)  # constant term: 0, not NaN
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.lists(st.floats(-1e3, 1e3, width=32), min_size=1, max_size=30), st.integers(0, 2**31))
+def test_normalized_terms_lie_in_unit_interval(values, seed):
+    rng = np.random.default_rng(seed)
+    valid = rng.random(len(values)) < 0.8
+    valid[0] = True
+    out = sc.normalize_terms(terms_of(values, rng.standard_normal(len(values)), valid))
+    for term in (out.reward, out.info):
+        term = np.asarray(term)
+        assert np.all(np.isfinite(term)) and np.all(np.abs(term) <= 1.0)
+
+
+# ------------------------------------------------------------------ selection
+def random_instance(rng, kind, size):
+    if kind == "ties":  # few distinct values -> many exact ties
+        reward, info = rng.integers(0, 3, size) / 2, rng.integers(0, 3, size) / 2
+    elif kind == "equal":
+        reward, info = np.ones(size), np.ones(size)
+    elif kind == "frontier":  # every action on the (I, E[r]) frontier: adversarial
+        info = np.sort(rng.uniform(0, 1, size))
+        reward = np.sqrt(1 - info**2) + rng.normal(0, 1e-3, size)
+    else:
+        reward, info = rng.standard_normal(size), rng.standard_normal(size)
+    valid = rng.random(size) < rng.choice([1.0, 0.5, 0.01])
+    valid[rng.integers(size)] = True
+    return terms_of(reward, info, valid)
+
+
+@pytest.mark.parametrize("kind", ["iid", "ties", "equal", "frontier"])
+@pytest.mark.parametrize("pool_size", [4, 128])
+def test_select_subset_is_exact(kind, pool_size):
+    rng = np.random.default_rng(["iid", "ties", "equal", "frontier"].index(kind) + pool_size)
+    for trial in range(10):
+        size = int(rng.choice([5, 3000]))  # few shapes: few compilations
+        terms = random_instance(rng, kind, size)
+        lambdas = jnp.asarray(np.sort(rng.uniform(0, 2, 3)), jnp.float32)
+        if trial % 2:
+            lambdas = jnp.asarray(LAMBDAS)
+        got = np.asarray(_SELECT(terms, lambdas, pool_size=pool_size))
+        np.testing.assert_array_equal(got, ref_subset(*terms, lambdas), err_msg=f"{kind} {trial}")
+
+
+def test_select_subset_is_exact_on_gp_like_terms():
+    rng = np.random.default_rng(5)
+    select = jax.jit(sc.select_subset)
+    for trial in range(12):
+        terms = gp_like_terms(rng, size=int(rng.choice([30, 60])), saturate=trial % 3 == 0)
+        got = np.asarray(select(terms, jnp.asarray(LAMBDAS)))
+        np.testing.assert_array_equal(got, ref_subset(*terms, LAMBDAS))
+        np.testing.assert_array_equal(got, sc.select_subset_exact(terms, jnp.asarray(LAMBDAS)))
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.sampled_from([7, 400]), st.sampled_from([5, 30]), st.integers(0, 2**31))
+def test_selected_actions_are_distinct_and_valid(size, num_lambdas, seed):
+    rng = np.random.default_rng(seed)
+    terms = random_instance(rng, "ties" if seed % 2 else "iid", size)
+    lambdas = jnp.asarray(rng.uniform(0, 2, num_lambdas), jnp.float32)
+    picks = np.asarray(_SELECT(terms, lambdas, pool_size=16))
+    chosen = picks[picks != NO_ACTION]
+    assert len(set(chosen.tolist())) == len(chosen) == min(num_lambdas, int(terms.valid.sum()))
+    assert np.all(np.asarray(terms.valid)[chosen])
+    assert np.all(picks[len(chosen):] == NO_ACTION)
+
+
+def test_select_subset_batched_matches_looped_and_compiles_once():
+    rng = np.random.default_rng(8)
+    batch = [gp_like_terms(rng, size=30, saturate=b == 1) for b in range(4)]
+    stacked = jax.tree.map(lambda *x: jnp.stack(x), *batch)
+    chex.clear_trace_counter()
+    select = jax.jit(chex.assert_max_traces(sc.select_subset, n=1))
+    looped = np.stack([select(t, jnp.asarray(LAMBDAS)) for t in batch])
+    batched = jax.vmap(sc.select_subset, in_axes=(0, None))(stacked, jnp.asarray(LAMBDAS))
+    np.testing.assert_array_equal(batched, looped)
+    np.testing.assert_array_equal(looped, np.stack([ref_subset(*t, LAMBDAS) for t in batch]))
+
+
+def test_select_priority_lazily_equals_full_order():
+    rng = np.random.default_rng(9)
+    terms = random_instance(rng, "ties", 300)
+    ref = ref_priority(*terms, 0.7)
+    np.testing.assert_array_equal(sc.priority_order(terms, 0.7), ref)
+    taken = np.zeros(300, bool)
+    chunks = []
+    step = jax.jit(sc.select_priority, static_argnames="k")
+    for _ in range(40):  # ask for the next 8 until exhausted
+        chunk = np.asarray(step(terms, 0.7, k=8, exclude=jnp.asarray(taken)))
+        chunks.append(chunk)
+        taken[chunk[chunk != NO_ACTION]] = True
+    lazily = np.concatenate(chunks)[:300]
+    np.testing.assert_array_equal(lazily, ref)
+
+
+# ------------------------------------------------------------------ gradients
+def test_score_gradients_match_finite_differences():
+    with jax.enable_x64(True):
+        rng = np.random.default_rng(10)
+        reward, info = jnp.asarray(rng.standard_normal(7)), jnp.asarray(rng.standard_normal(7))
+        valid = jnp.asarray(rng.random(7) < 0.8).at[0].set(True)
+
+        def best_score(lam, reward, info):
+            return jnp.max(sc.action_scores(ScoreTerms(reward, info, valid), lam))
+
+        grads = jax.grad(best_score, argnums=(0, 1, 2))(0.6, reward, info)
+        eps = 1e-6
+        fd_lam = (best_score(0.6 + eps, reward, info) - best_score(0.6 - eps, reward, info)) / (2 * eps)
+        np.testing.assert_allclose(grads[0], fd_lam, rtol=1e-6)
+        for k in range(7):
+            bump = jnp.zeros(7).at[k].set(eps)
+            fd_r = (best_score(0.6, reward + bump, info) - best_score(0.6, reward - bump, info)) / (2 * eps)
+            np.testing.assert_allclose(grads[1][k], fd_r, atol=1e-6)
+
+
+def test_soft_select_limits_and_gradients():
+    with jax.enable_x64(True):
+        rng = np.random.default_rng(11)
+        terms = ScoreTerms(jnp.asarray(rng.standard_normal(12)), jnp.asarray(rng.standard_normal(12)),
+                           jnp.asarray(rng.random(12) < 0.9).at[0].set(True))
+        lambdas = jnp.asarray([0.1, 0.5, 1.0, 1.5])
+        hard = ref_subset(*terms, lambdas)
+        cold = np.asarray(sc.soft_select(terms, lambdas, 1e-4))
+        np.testing.assert_allclose(cold.sum(1), 1.0, rtol=1e-9)
+        np.testing.assert_array_equal(cold.argmax(1), hard)
+        assert np.all(cold[:, ~np.asarray(terms.valid)] == 0)
+
+        def objective(lambdas, reward):
+            rows = sc.soft_select(ScoreTerms(reward, terms.info, terms.valid), lambdas, 0.3)
+            return jnp.sum(rows @ terms.info)
+
+        g_lam, g_rew = jax.grad(objective, argnums=(0, 1))(lambdas, terms.reward)
+        eps = 1e-6
+        for k in range(4):
+            bump = jnp.zeros(4).at[k].set(eps)
+            fd = (objective(lambdas + bump, terms.reward) - objective(lambdas - bump, terms.reward)) / (2 * eps)
+            np.testing.assert_allclose(g_lam[k], fd, rtol=1e-5, atol=1e-8)
+        bump = jnp.zeros(12).at[3].set(eps)
+        fd = (objective(lambdas, terms.reward + bump) - objective(lambdas, terms.reward - bump)) / (2 * eps)
+        np.testing.assert_allclose(g_rew[3], fd, rtol=1e-5, atol=1e-8)
+
+
+def test_gp_form_gradient_wrt_length_scale():
+    gp_mod = pytest.importorskip("pajax.beliefs.gp")
+    kernels = pytest.importorskip("pajax.kernels")
+    cells = jnp.asarray([3, 17, 30], jnp.int32)
+    values = jnp.asarray([0.8, -0.4, 1.1], jnp.float32)
+    prior = gp_mod.grid_gp("exponential", height=6, width=6, length_scale=2.0, noise_std=0.1)
+    place = jnp.arange(36, dtype=jnp.int32)
+
+    def soft_best_reward(length_scale):
+        table = kernels.offset_table(kernels.get_kernel("exponential"),
+                                     kernels.KernelParams(jnp.float32(1.0), length_scale), 6, 6)
+        gp = dataclasses.replace(prior, table=table)
+        mean, var = gp_mod.posterior_mean_var(gp, cells, values, jnp.ones(3, bool))
+        terms = ScoreTerms(sc.expected_reward_gp(mean, place, jnp.full(36, -1.0)),
+                           sc.info_gain_gp(var[place], 0.1), jnp.ones(36, bool))
+        rows = sc.soft_select(terms, jnp.asarray([0.0, 1.0]), 0.5)
+        return jnp.sum(rows @ terms.reward)
+
+    grad = jax.grad(soft_best_reward)(jnp.float32(2.0))
+    eps = 1e-2
+    fd = (soft_best_reward(jnp.float32(2.0 + eps)) - soft_best_reward(jnp.float32(2.0 - eps))) / (2 * eps)
+    assert np.isfinite(grad) and abs(float(grad)) > 1e-4
+    np.testing.assert_allclose(grad, fd, rtol=2e-2, atol=1e-4)
+
+
+# ------------------------------------------------------------------ bad input
+def test_bad_input_raises_naming_the_argument():
+    terms = terms_of(np.arange(4.0), np.ones(4))
+    with pytest.raises(ValueError, match="same shape"):
+        sc.select_subset(ScoreTerms(terms.reward, jnp.ones(3), terms.valid), LAMBDAS)
+    with pytest.raises(ValueError, match="terms.reward"):
+        sc.select_subset(terms_of([0.0, np.nan, 1.0], np.ones(3)), LAMBDAS)
+    with pytest.raises(ValueError, match="lambdas"):
+        sc.select_subset(terms, jnp.zeros(0))
+    with pytest.raises(ValueError, match="lambdas"):
+        sc.select_subset(terms, jnp.asarray([0.5, -0.1]))
+    with pytest.raises(ValueError, match="masked"):
+        sc.select_subset(terms_of(np.arange(4.0), np.ones(4), np.zeros(4, bool)), LAMBDAS)
+    with pytest.raises(ValueError, match="masked"):
+        sc.select_priority(terms, 0.5, 2, exclude=jnp.ones(4, bool))
+    with pytest.raises(ValueError, match="lam"):
+        sc.action_scores(terms, -1.0)
+    with pytest.raises(ValueError, match="k must"):
+        sc.select_priority(terms, 0.5, 0)
+    with pytest.raises(ValueError, match="temperature"):
+        sc.soft_select(terms, LAMBDAS, 0.0)
+    with pytest.raises(ValueError, match="probs"):
+        sc.info_gain_finite(jnp.asarray([0.5, 0.6]), jnp.ones((2, 2, 2)) / 2)
+    with pytest.raises(ValueError, match="obs_cov"):
+        sc.info_gain_linear_gaussian(jnp.eye(2), jnp.ones((3, 1, 2)), jnp.ones((3, 2, 2)))
+    with pytest.raises(ValueError, match="action_cells"):
+        sc.expected_reward_gp(jnp.zeros(4), jnp.asarray([0, 4]), jnp.zeros(2))
+
+
+def test_masked_everything_inside_jit_returns_sentinel():
+    terms = terms_of(np.arange(300.0), np.ones(300), np.zeros(300, bool))
+    np.testing.assert_array_equal(jax.jit(sc.select_subset)(terms, LAMBDAS), NO_ACTION)
+    np.testing.assert_array_equal(jax.jit(sc.select_priority, static_argnums=2)(terms, 0.5, 3),
+                                  NO_ACTION)
+
+
+def test_benchmark_quick_prints_json_last():
+    import subprocess
+    import sys
+
+    out = subprocess.run([sys.executable, "-m", "experiments.bench_scoring", "--quick"],
+                         capture_output=True, text=True, check=True, timeout=600)
+    figures = json.loads(out.stdout.strip().splitlines()[-1])
+    assert figures["score_select_us"]["N625"] > 0 and figures["update_us"]["N625_n60"] > 0
