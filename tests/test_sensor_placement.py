@@ -191,3 +191,29 @@ def test_greedy_places_at_best_unblocked_mean(problem):
 def test_bad_config_names_the_field(field, value):
     with pytest.raises(ValueError, match=field):
         SensorPlacement(**{field: value})
+
+
+def test_incremental_rollout_matches_the_generic_rollout(problem):
+    """The task's O(CK + K^2) rollout has the distribution of the base class's rollout."""
+    from pajax.problems.base import Problem
+
+    _, belief = problem.reset(jax.random.key(12))
+    state = problem.sample_state(jax.random.key(0), belief)
+    state = problem.step(jax.random.key(1), belief, state, jnp.int32(5)).state
+    keys = jax.random.split(jax.random.key(3), 4000)
+
+    def fast(k):
+        return problem.rollout(k, belief, state, jnp.int32(6), 7)
+
+    def generic(k):
+        return Problem.rollout(problem, k, belief, state, jnp.int32(6), 7)
+
+    a = np.asarray(jax.jit(jax.vmap(fast))(keys))
+    b = np.asarray(jax.jit(jax.vmap(generic))(keys))
+    # Both consume the keys the same way, so the draws agree up to float rounding (a
+    # value on the edge of an observation-rounding step may round differently).
+    assert np.mean(np.isclose(a, b, atol=1e-4)) > 0.99
+    se = np.sqrt(a.var() / len(a) + b.var() / len(b))
+    assert abs(a.mean() - b.mean()) < 4 * se
+    # A rollout of 0 steps returns 0, and terminal states stop the return.
+    assert float(problem.rollout(keys[0], belief, state, jnp.int32(0), 7)) == 0.0

@@ -42,6 +42,7 @@ from pajax.types import Array, PRNGKey
 
 __all__ = [
     "JITTER",
+    "PathFactor",
     "FieldEmbedding",
     "GPBelief",
     "GridGP",
@@ -55,6 +56,7 @@ __all__ = [
     "init_belief",
     "log_marginal_likelihood",
     "path_conditional",
+    "path_factor",
     "posterior_mean_var",
     "predict",
     "sample_at",
@@ -513,6 +515,35 @@ def condition_path(
     mean = belief.mean + residual @ gain
     var = jnp.maximum(belief.var - jnp.sum(gain * gain, axis=0), 0.0)
     return mean, var
+
+
+class PathFactor(NamedTuple):
+    """A path's innovation factor, for extending the path one point at a time.
+
+    Attributes:
+      inv_chol: [K, K] inverse of the Cholesky factor of ``Sigma_b(Z, Z) + noise I``
+        (identity rows/columns at masked entries).
+      whitened: [K] ``inv_chol @ (z - mean_b(Z))`` (0 at masked entries).
+      proj: [C, K] the belief's factors at the path cells, ``F[:, Z]``.
+    """
+
+    inv_chol: Array
+    whitened: Array
+    proj: Array
+
+
+def path_factor(belief: GPBelief, cells: Array, values: Array, mask: Array) -> PathFactor:
+    """The factor of K path points given the belief (see :class:`PathFactor`).
+
+    With it, the conditional at a new cell ``c`` is ``g = inv_chol @ Sigma_b(Z, c)``,
+    mean ``mean_b(c) + g @ whitened``, variance ``var_b(c) - g @ g``, in O(C K + K^2),
+    and appending the point to the path is one new row of ``inv_chol``.
+    """
+    cells, values, mask = _check_path(belief, cells, values, mask)
+    proj = belief.factors[:, cells]
+    chol, whitened = _path_system(belief, cells, values, mask, proj)
+    inv_chol = _solve_lower(chol, jnp.eye(chol.shape[0], dtype=chol.dtype))
+    return PathFactor(inv_chol, whitened, jnp.where(mask[None, :], proj, 0.0))
 
 
 def path_conditional(
