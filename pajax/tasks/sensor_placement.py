@@ -124,6 +124,10 @@ class SensorPlacement(Problem):
       obs_clip: observations are clipped to [-obs_clip, obs_clip].
       path_capacity: K, most steps one simulation takes from the root (the planners'
         max depth must not exceed it; a simulation that fills it is terminal).
+      node_capacity: slots of a PA-POMCPOW node belief (the tree path). Scoring a node
+        costs O(N * C * node_capacity); a node deeper than this is scored with the
+        belief of its ancestor at that depth (an approximation; the search statistics'
+        max depth shows whether any run reached it).
       score_form: "paper" (E[r] = mu - cost or 0, I = var - sigma_o) or "authors"
         (place mu - gamma sigma, observe -max(mu)(1 - gamma), I = sigma).
     """
@@ -143,10 +147,12 @@ class SensorPlacement(Problem):
     obs_resolution: float = 0.1
     obs_clip: float = 3.0
     path_capacity: int = 25
+    node_capacity: int = 12
     score_form: str = "paper"
 
     def __post_init__(self):
-        for name in ("height", "width", "horizon", "max_observations", "path_capacity"):
+        for name in ("height", "width", "horizon", "max_observations", "path_capacity",
+                     "node_capacity"):
             value = getattr(self, name)
             if int(value) != value or value < 1:
                 raise ValueError(f"{name}: expected a positive integer, got {value!r}")
@@ -228,8 +234,9 @@ class SensorPlacement(Problem):
         near = (jnp.abs(pr - r) <= self.delta) & (jnp.abs(pc - c) <= self.delta)
         return jnp.any(near & path.placed & path.mask)
 
-    def empty_path(self) -> SensorPath:
-        k = self.path_capacity
+    def empty_path(self, capacity: int | None = None) -> SensorPath:
+        """An empty path of ``capacity`` slots (default: ``path_capacity``)."""
+        k = self.path_capacity if capacity is None else capacity
         return SensorPath(
             cells=jnp.zeros(k, jnp.int32),
             codes=jnp.zeros(k, jnp.int32),
@@ -239,8 +246,10 @@ class SensorPlacement(Problem):
         )
 
     def _append(self, path: SensorPath, cell: Array, code: Array, place: Array) -> SensorPath:
-        slot = jnp.minimum(path.count, self.path_capacity - 1)
-        room = path.count < self.path_capacity
+        """The path with one more point; a full path is returned unchanged."""
+        capacity = path.cells.shape[0]
+        slot = jnp.minimum(path.count, capacity - 1)
+        room = path.count < capacity
         return path.replace(
             cells=path.cells.at[slot].set(jnp.where(room, cell, path.cells[slot])),
             codes=path.codes.at[slot].set(jnp.where(room, code, path.codes[slot])),
@@ -415,7 +424,8 @@ class SensorPlacement(Problem):
 
     # ------------------------------------------------------------------ PA-POMCPOW
     def root_node_belief(self, ctx: SensorBelief) -> SensorPath:
-        return self.empty_path()
+        """An empty path of ``node_capacity`` slots (scoring costs O(N C K) in it)."""
+        return self.empty_path(self.node_capacity)
 
     def update_node_belief(self, ctx, node_belief: SensorPath, action, obs) -> SensorPath:
         cell, place = self.split_action(action)

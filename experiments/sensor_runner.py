@@ -1,0 +1,89 @@
+"""Sweep runner for the sensor-placement experiments (Table 1, depth, timing).
+
+``run(task, planner, budget, seeds)`` runs the seeds' episodes in lockstep and returns one
+record per seed (the figures :mod:`experiments.report` reads). ``validate`` checks a point
+before a sweep runs anything. Task and planner dicts hold overrides of
+:mod:`experiments.sensor_config` (plus ``name``; the task's ``grid`` is the grid side).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from experiments.sensor_config import make_planner, make_problem
+from pajax.episodes import run_episodes
+from pajax.policies import FunctionPolicy
+from pajax.tasks.sensor_placement import greedy_action
+
+__all__ = ["make_record", "run", "validate"]
+
+
+def _split(task: dict, planner: dict):
+    task = dict(task)
+    if task.pop("name", "sensor_placement") != "sensor_placement":
+        raise ValueError(f"task.name: expected 'sensor_placement', got {task.get('name')!r}")
+    planner = dict(planner)
+    name = planner.pop("name")
+    return task, name, planner
+
+
+def _build(task: dict, planner: dict, budget: int):
+    task, name, overrides = _split(task, planner)
+    problem = make_problem(**task)
+    if name == "greedy":
+        if overrides:
+            raise ValueError(f"planner: greedy takes no settings, got {sorted(overrides)}")
+        return problem, FunctionPolicy(greedy_action)
+    config = make_planner(name, budget, **overrides)
+    depth = config.depth(problem.discount)
+    if depth > problem.path_capacity:
+        raise ValueError(
+            f"planner.max_depth: search depth {depth} exceeds the task's path_capacity "
+            f"{problem.path_capacity}"
+        )
+    return problem, config
+
+
+def validate(task: dict, planner: dict, budget: int) -> None:
+    """Raises ValueError for a point that cannot run (before a sweep starts)."""
+    if int(budget) != budget or budget < 1:
+        raise ValueError(f"budget: expected a positive integer, got {budget!r}")
+    _build(task, planner, budget)
+
+
+def make_record(episode) -> dict[str, Any]:
+    """The JSON figures of one :class:`pajax.episodes.EpisodeRecord`."""
+    stats = [s for s in episode.stats if s is not None]
+    record = {
+        "total_reward": float(episode.total_reward),
+        "discounted_return": float(episode.discounted_return),
+        "steps": int(episode.steps),
+        "actions": [int(a) for a in episode.actions],
+        "planning_time_s": [float(t) for t in episode.plan_time_s],
+        "simulations": [int(s.simulations) for s in stats],
+        "nodes": [int(s.obs_nodes + s.action_nodes) for s in stats],
+        "max_depth": [int(s.max_depth) for s in stats],
+        "mean_depth": [float(s.mean_depth) for s in stats],
+        "scored_nodes": [int(s.scored_nodes) for s in stats],
+    }
+    if stats:
+        first = stats[0]
+        record["first_step"] = {
+            "max_depth": int(first.max_depth),
+            "mean_depth": float(first.mean_depth),
+            "obs_nodes": int(first.obs_nodes),
+            "action_nodes": int(first.action_nodes),
+            "root_actions": np.asarray(first.root_actions).tolist(),
+            "root_n": np.asarray(first.root_n).tolist(),
+        }
+    return record
+
+
+def run(task: dict, planner: dict, budget: int, seeds: list[int]) -> list[dict]:
+    """Runs one sweep point's episodes for ``seeds`` in lockstep; one record per seed."""
+    problem, config = _build(task, planner, budget)
+    max_steps = problem.max_observations - problem.num_initial
+    episodes = run_episodes(problem, config, list(seeds), max_steps)
+    return [make_record(e) for e in episodes]
