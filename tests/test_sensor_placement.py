@@ -217,3 +217,10 @@ def test_incremental_rollout_matches_the_generic_rollout(problem):
     assert abs(a.mean() - b.mean()) < 4 * se
     # A rollout of 0 steps returns 0, and terminal states stop the return.
     assert float(problem.rollout(keys[0], belief, state, jnp.int32(0), 7)) == 0.0
+
+
+def test_reset_traces_on_a_fresh_small_grid():
+    """The field factor is built on the host even when reset is first called under jit."""
+    small = SensorPlacement(height=5, width=7, length_scale=1.3)
+    env, belief = jax.jit(small.reset)(jax.random.key(0))
+    assert env.field.shape == (35,) and bool(jnp.all(jnp.isfinite(belief.gp.mean)))

@@ -34,7 +34,6 @@ from pajax.kernels import (
     KernelParams,
     get_kernel,
     gram,
-    grid_coords,
     kernel_row,
     offset_table,
 )
@@ -687,7 +686,9 @@ def _circulant_embedding(
 
 
 def _dense_factor(kernel, length_scale, variance, height, width) -> FieldEmbedding:
-    coords = np.asarray(grid_coords(height, width), np.float64)
+    # NumPy, not grid_coords: this runs on the host, possibly while a caller traces.
+    rows, cols = np.divmod(np.arange(height * width), width)
+    coords = np.stack([rows, cols], axis=-1).astype(np.float64)
     offsets = (coords[:, None, :] - coords[None, :, :]).reshape(-1, 2)
     n = height * width
     cov = _kernel_float64(kernel, length_scale, variance, offsets).reshape(n, n)
