@@ -1,11 +1,14 @@
 """Benchmark: GP rank-one update and score-all-actions + SelectActions (subset method).
 
 (a) ``pajax.beliefs.gp.condition`` at N = 625, 2,500, 10,000 cells after n = 10 and 60
-    observations; (b) the sensor task's scoring of all 2N actions (place: reward mu - 1,
+    observations, jitted with the belief donated (its buffers are updated in place; each
+    repeat gets a fresh copy, made outside the timed region); (b) the sensor task's scoring of all 2N actions (place: reward mu - 1,
     observe: reward 0; info var - sigma_o; normalised) plus ``select_subset`` with
     Lambda = 0, 0.1, ..., 1.9, and the naive direct formulation (an [L, A] score matrix and
     an argmax loop with removal) for comparison. Each for one belief and per belief under
-    vmap over B = 32. Times are medians of jitted calls after warm-up (microseconds).
+    vmap over B = 32; (c) ``select_priority`` with k = 16 (one lambda). Times are medians
+    of jitted calls after warm-up (microseconds). The synthetic beliefs are GP posteriors
+    after 2-60 random observations (most cells near the prior variance: many exact ties).
 
 Usage: ``python -m experiments.bench_scoring [--quick]``. Prints a markdown table and, as
 the last line, one JSON object.
@@ -58,16 +61,27 @@ def naive_subset(terms, lambdas):
 
 
 def _median_us(fn, *args, repeats):
-    jax.block_until_ready(fn(*args))
+    return _median_fresh_us(fn, lambda: args, repeats=repeats)
+
+
+def _median_fresh_us(fn, make_args, repeats):
+    """Median time of ``fn(*make_args())``; ``make_args`` runs outside the timed region."""
+    jax.block_until_ready(fn(*make_args()))
     times = []
     for _ in range(repeats):
+        args = jax.block_until_ready(make_args())
         start = time.perf_counter()
         jax.block_until_ready(fn(*args))
         times.append(time.perf_counter() - start)
     return float(np.median(times) * 1e6)
 
 
+def _copy(tree):
+    return jax.tree.map(jnp.copy, tree)
+
+
 def _belief(key, side, num_obs):
+    """GP posterior after ``num_obs`` noisy observations of a field drawn from the prior."""
     prior = gpb.grid_gp("exponential", height=side, width=side, length_scale=5.0,
                         noise_std=NOISE_STD)
     field_key, cell_key, noise_key = jax.random.split(key, 3)
@@ -87,9 +101,12 @@ def bench_update(side, num_obs, repeats):
     beliefs = [_belief(k, side, num_obs) for k in keys[:4]]
     beliefs = beliefs + beliefs[:1] * (BATCH - 4)  # same shapes; values do not matter
     cell, value = jnp.int32(side * side // 2 + 1), jnp.float32(0.3)
-    one = _median_us(jax.jit(gpb.condition), beliefs[0], cell, value, repeats=repeats)
-    batched = jax.jit(jax.vmap(gpb.condition, in_axes=(0, None, None)))
-    per = _median_us(batched, _stack(beliefs), cell, value, repeats=max(repeats // 4, 5)) / BATCH
+    one_fn = jax.jit(gpb.condition, donate_argnums=0)
+    one = _median_fresh_us(one_fn, lambda: (_copy(beliefs[0]), cell, value), repeats=repeats)
+    batched = jax.jit(jax.vmap(gpb.condition, in_axes=(0, None, None)), donate_argnums=0)
+    stacked = _stack(beliefs)
+    per = _median_fresh_us(batched, lambda: (_copy(stacked), cell, value),
+                           repeats=max(repeats // 4, 5)) / BATCH
     return one, per
 
 
@@ -109,7 +126,10 @@ def bench_scoring(side, repeats):
     one_naive = _median_us(naive, means[0], variances[0], lambdas, repeats=max(repeats // 4, 5))
     batched = jax.jit(jax.vmap(score_and_select, in_axes=(0, 0, None)))
     per = _median_us(batched, means, variances, lambdas, repeats=max(repeats // 8, 5)) / BATCH
-    return one, per, one_naive
+    priority = jax.jit(lambda m, v: score_and_select(
+        m, v, None, select=lambda t, _: scoring.select_priority(t, 0.5, 16)))
+    one_priority = _median_us(priority, means[0], variances[0], repeats=repeats)
+    return one, per, one_naive, one_priority
 
 
 def main(argv=None) -> dict:
@@ -117,26 +137,29 @@ def main(argv=None) -> dict:
     parser.add_argument("--quick", action="store_true", help="N = 625 only, few repeats")
     args = parser.parse_args(argv)
     sides = [25] if args.quick else [25, 50, 100]
-    repeats = 20 if args.quick else 200
+    repeats = 10 if args.quick else 200
     result = {"update_us": {}, "update_vmap32_per_belief_us": {}, "score_select_us": {},
               "score_select_vmap32_per_belief_us": {}, "naive_score_select_us": {},
-              "naive_over_fast_ratio": {}}
+              "naive_over_fast_ratio": {}, "score_priority16_us": {}}
     rows = []
     for side in sides:
         n_cells = side * side
-        for num_obs in (10, 60):
+        for num_obs in (60,) if args.quick else (10, 60):
             one, per = bench_update(side, num_obs, repeats)
             result["update_us"][f"N{n_cells}_n{num_obs}"] = round(one, 1)
             result["update_vmap32_per_belief_us"][f"N{n_cells}_n{num_obs}"] = round(per, 1)
             rows.append(f"| condition | {n_cells} | n={num_obs} | {one:.1f} | {per:.1f} | |")
-        one, per, naive = bench_scoring(side, repeats)
+        one, per, naive, priority = bench_scoring(side, repeats)
+        result["score_priority16_us"][f"N{n_cells}"] = round(priority, 1)
         result["score_select_us"][f"N{n_cells}"] = round(one, 1)
         result["score_select_vmap32_per_belief_us"][f"N{n_cells}"] = round(per, 1)
         result["naive_score_select_us"][f"N{n_cells}"] = round(naive, 1)
         result["naive_over_fast_ratio"][f"N{n_cells}"] = round(naive / one, 2)
         rows.append(f"| score+select (A={2 * n_cells}, L=20) | {n_cells} | | {one:.1f} | "
                     f"{per:.1f} | {naive:.1f} |")
+        rows.append(f"| score+select_priority (k=16) | {n_cells} | | {priority:.1f} | | |")
     result["device"] = jax.devices()[0].device_kind
+    result["note"] = "CPU shared with other processes; timings are noisy"
     print("| what | N | | one belief (us) | per belief, vmap 32 (us) | naive (us) |")
     print("|---|---|---|---|---|---|")
     print("\n".join(rows))

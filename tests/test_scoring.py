@@ -206,6 +206,77 @@ def test_select_subset_batched_matches_looped_and_compiles_once():
     np.testing.assert_array_equal(looped, np.stack([ref_subset(*t, LAMBDAS) for t in batch]))
 
 
+def test_select_subset_exact_with_thousands_of_identical_pairs():
+    rng = np.random.default_rng(12)
+    for trial in range(4):
+        size = 6000
+        reward, info = rng.standard_normal(size) * 0.1, rng.standard_normal(size) * 0.1
+        tied = rng.random(size) < 0.5  # thousands of copies of the best pair
+        reward[tied], info[tied] = 0.3, 0.3
+        if trial % 2:  # and a constant reward half, like the sensor task's observe actions
+            reward[size // 2:] = 0.3
+        terms = terms_of(reward, info, rng.random(size) < 0.9)
+        got = np.asarray(_SELECT(terms, jnp.asarray(LAMBDAS), pool_size=768))
+        np.testing.assert_array_equal(got, ref_subset(*terms, LAMBDAS), err_msg=str(trial))
+
+
+def test_selection_scores_round_like_numpy():
+    """Near-ties at the last bit: XLA may fuse r + lam * i into an FMA; we must not."""
+    rng = np.random.default_rng(13)
+    info = rng.uniform(-1, 1, 4000).astype(np.float32)
+    lambdas = np.float32([0.7, 0.7, 0.3, 0.7, 1.1])
+    reward = (-np.float32(0.7) * info).astype(np.float32)  # score at 0.7 is 0 up to rounding
+    terms = terms_of(reward, info)
+    expected = ref_subset(*terms, lambdas)
+    np.testing.assert_array_equal(jax.jit(sc.select_subset_exact)(terms, lambdas), expected)
+    np.testing.assert_array_equal(_SELECT(terms, jnp.asarray(lambdas), pool_size=256), expected)
+
+
+@pytest.mark.parametrize("rounds, max_rounds", [(1, 1), pytest.param(1, 4, marks=pytest.mark.slow),
+                                                pytest.param(2, 4, marks=pytest.mark.slow)])
+def test_select_subset_exact_on_every_path(rounds, max_rounds):
+    """One round and no retries forces the full-loop fallback; retries the while_loop."""
+    rng = np.random.default_rng(14 + rounds + max_rounds)
+    select = jax.jit(sc.select_subset, static_argnames=("pool_size", "rounds", "max_rounds"))
+    for trial in range(6):
+        kind = ["iid", "ties", "frontier"][trial % 3]
+        terms = random_instance(rng, kind, 3000) if trial < 3 else gp_like_terms(rng, size=40)
+        got = select(terms, jnp.asarray(LAMBDAS), pool_size=64, rounds=rounds,
+                     max_rounds=max_rounds)
+        np.testing.assert_array_equal(got, ref_subset(*terms, LAMBDAS), err_msg=f"{kind}")
+
+
+def test_select_subset_unsorted_lambdas_are_exact():
+    rng = np.random.default_rng(15)
+    lambdas = jnp.asarray(rng.permutation(LAMBDAS))
+    for trial in range(4):
+        terms = gp_like_terms(rng, size=40, saturate=trial % 2 == 0)
+        np.testing.assert_array_equal(jax.jit(sc.select_subset)(terms, lambdas),
+                                      ref_subset(*terms, lambdas))
+
+
+def test_select_subset_vmapped_matches_looped_on_tie_heavy_terms():
+    rng = np.random.default_rng(16)
+    batch = [gp_like_terms(rng, size=40, saturate=b % 2 == 0) for b in range(6)]
+    stacked = jax.tree.map(lambda *x: jnp.stack(x), *batch)
+    batched = jax.jit(jax.vmap(sc.select_subset, in_axes=(0, None)))(stacked, jnp.asarray(LAMBDAS))
+    looped = np.stack([ref_subset(*t, LAMBDAS) for t in batch])
+    np.testing.assert_array_equal(batched, looped)
+
+
+def test_select_priority_by_blocks_equals_full_order():
+    rng = np.random.default_rng(17)
+    terms = random_instance(rng, "ties", 3000)  # A > 4 k W: the block path
+    ref = ref_priority(*terms, 0.7)
+    step = jax.jit(sc.select_priority, static_argnames="k")
+    taken, chunks = np.zeros(3000, bool), []
+    for _ in range(6):
+        chunk = np.asarray(step(terms, 0.7, k=8, exclude=jnp.asarray(taken)))
+        chunks.append(chunk)
+        taken[chunk[chunk != NO_ACTION]] = True
+    np.testing.assert_array_equal(np.concatenate(chunks), ref[:48])
+
+
 def test_select_priority_lazily_equals_full_order():
     rng = np.random.default_rng(9)
     terms = random_instance(rng, "ties", 300)
