@@ -1,0 +1,134 @@
+"""POMCP with BasicPOMCP.jl's semantics, one tree, driven by the batched search.
+
+* A new observation node gets every valid action as a child (BasicPOMCP's
+  ``insert_obs_node!``), represented implicitly: an untried child has n = 0 and v = 0 and
+  is materialised only when first chosen, so creating a node costs O(1), not O(A).
+* UCB: ``v + c sqrt(log N(h) / n)``; an untried child scores ``v = 0`` while
+  ``N(h) <= 1`` (BasicPOMCP's quirk, issue #21: on the second visit an untried action can
+  lose to a tried one with v > 0 or tie with it), ``+inf`` otherwise.
+  ``POMCPConfig(untried_first=True)`` scores untried children ``+inf`` always (POMCPOW's
+  fix). Exact ties are broken uniformly (each untried action counts once) with the tree's
+  own random stream.
+* Observations are matched exactly through ``problem.obs_key``; an unseen one makes a new
+  leaf valued by a rollout of ``steps - 1`` steps. Depth limit ``max_depth`` (default 20).
+* The final action is the root action with the largest v, the last (highest action index)
+  of tied ones winning, untried root actions counting with v = 0, as BasicPOMCP does.
+"""
+
+from __future__ import annotations
+
+import math
+
+from pajax.search.config import POMCPConfig
+from pajax.search.requests import RolloutRequest, StepRequest
+from pajax.search.tree import HostRandom, Tree, is_valid_action, uniform_valid_action_host
+
+__all__ = ["TriedActions", "pomcp_select", "pomcp_simulate", "pomcp_best_action"]
+
+
+class TriedActions:
+    """The actions with a materialised child at node ``h`` (``in``, ``len``, iteration)."""
+
+    __slots__ = ("tree", "h")
+
+    def __init__(self, tree: Tree, h: int):
+        self.tree, self.h = tree, h
+
+    def __contains__(self, action: int) -> bool:
+        return (self.h, action) in self.tree.action_child
+
+    def __len__(self) -> int:
+        return len(self.tree.children[self.h])
+
+    def __iter__(self):
+        return (self.tree.action[ha] for ha in self.tree.children[self.h])
+
+
+def pomcp_select(tree: Tree, h: int, c: float, untried_first: bool, rng: HostRandom) -> int:
+    """BasicPOMCP's UCB choice at ``h`` over tried and (implicit) untried children.
+
+    Returns:
+        the chosen action-node id (a chosen untried action is materialised first).
+    """
+    kids = tree.children[h]
+    total = tree.total_n[h]
+    ltn = math.log(total) if total > 0 else -math.inf
+    n_untried = tree.n_valid[h] - len(kids)
+    n, v = tree.n, tree.v
+    best, ties = -math.inf, []
+    for ha in kids:
+        nn, vv = n[ha], v[ha]
+        if nn == 0:
+            score = vv if ltn <= 0 else math.inf
+        else:
+            score = vv + c * math.sqrt(ltn / nn) if ltn > 0 else vv
+        if score > best:
+            best, ties = score, [ha]
+        elif score == best:
+            ties.append(ha)
+    n_tied_untried = 0
+    if n_untried > 0:
+        untried_score = math.inf if (untried_first or ltn > 0) else 0.0
+        if untried_score > best:
+            best, ties, n_tied_untried = untried_score, [], n_untried
+        elif untried_score == best:
+            n_tied_untried = n_untried
+    pick = rng.below(len(ties) + n_tied_untried)
+    if pick < len(ties):
+        return ties[pick]
+    action = uniform_valid_action_host(
+        rng, tree.valid_bits[h], tree.num_actions, tree.n_valid[h], TriedActions(tree, h)
+    )
+    return tree.add_action_node(h, action, 0.0)
+
+
+def pomcp_simulate(tree: Tree, rng: HostRandom, search, root_row: int):
+    """One POMCP simulation from the root state in ``root_row`` (a generator of requests).
+
+    Same arguments and return value as :func:`pajax.search.pomcpow.pomcpow_simulate`; the
+    depth limit is ``config.max_depth``.
+    """
+    config: POMCPConfig = search.config
+    store = search.store
+    h, row, steps, path, value = 0, root_row, config.max_depth, [], 0.0
+    if store.terminal[root_row]:
+        return 0
+    while steps > 0 and not store.terminal[row]:
+        ha = pomcp_select(tree, h, config.c, config.untried_first, rng)
+        answer = yield StepRequest(row, tree.action[ha], -1, len(path))
+        out, i = answer
+        next_row = out.row0 + i
+        path.append((h, ha, float(out.reward[i])))
+        key = (ha, search.obs_key(out.obs[i]))
+        child = tree.obs_child.get(key)
+        if child is None:
+            bits = out.valid_bits[i] if out.n_valid[i] < tree.num_actions else None
+            child = tree.add_obs_node(ha, next_row, None if bits is None else bits.copy(), out.n_valid[i])
+            tree.obs_child[key] = child
+            tree.n_obs_children[ha] += 1
+            tree.generated[ha].append(child)
+            if steps - 1 > 0 and not store.terminal[next_row]:
+                value = yield RolloutRequest(next_row, steps - 1)
+            break
+        h, row, steps = child, next_row, steps - 1
+    tree.backup(path, float(value), search.discount, skip_neg_inf=False)
+    return len(path)
+
+
+def pomcp_best_action(tree: Tree) -> int:
+    """Argmax of v over every root action (untried: v = 0), the last tied one winning."""
+    best_v, best_a = -math.inf, -1
+    tried = {}
+    for ha in tree.children[0]:
+        tried[tree.action[ha]] = tree.v[ha]
+    n_untried = tree.n_valid[0] - len(tried)
+    for a, value in tried.items():
+        if value > best_v or (value == best_v and a > best_a):
+            best_v, best_a = value, a
+    if n_untried > 0 and 0.0 >= best_v:
+        for a in range(tree.num_actions - 1, -1, -1):
+            if a not in tried and is_valid_action(tree.valid_bits[0], a):
+                if 0.0 > best_v or a > best_a:
+                    best_v, best_a = 0.0, a
+                break
+    return best_a

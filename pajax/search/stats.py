@@ -1,0 +1,81 @@
+"""Per-episode statistics of one planning step."""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+import numpy as np
+
+__all__ = ["SearchStats", "summarize_tree"]
+
+
+@dataclasses.dataclass(frozen=True)
+class SearchStats:
+    """What one episode's search did in one planning step.
+
+    Attributes:
+        action: the chosen action.
+        simulations: simulations run (tree queries, terminal root samples included).
+        obs_nodes, action_nodes: tree size.
+        max_depth: deepest observation node (root = 0).
+        mean_depth: mean number of tree levels a simulation descended.
+        time_s: wall time of the whole lockstep search (shared by its B episodes).
+        root_actions, root_n, root_q: the root's children (insertion order): action, N, Q.
+        scored_nodes: PA-POMCPOW: scorings of this tree (new E(h) sets and refills).
+        scoring_calls, scoring_time_s: batched scoring calls of the search and their wall
+            time (shared by the B episodes).
+        tree: the host-side :class:`pajax.search.tree.Tree` if ``keep_tree=True``.
+    """
+
+    action: int
+    simulations: int
+    obs_nodes: int
+    action_nodes: int
+    max_depth: int
+    mean_depth: float
+    time_s: float
+    root_actions: np.ndarray
+    root_n: np.ndarray
+    root_q: np.ndarray
+    scored_nodes: int = 0
+    scoring_calls: int = 0
+    scoring_time_s: float = 0.0
+    tree: Any = None
+
+    def deterministic(self) -> dict:
+        """The fields that depend only on the episode's key (no timings, no batch counts)."""
+        return {
+            "action": self.action,
+            "simulations": self.simulations,
+            "obs_nodes": self.obs_nodes,
+            "action_nodes": self.action_nodes,
+            "max_depth": self.max_depth,
+            "mean_depth": self.mean_depth,
+            "root_actions": self.root_actions.tolist(),
+            "root_n": self.root_n.tolist(),
+            "root_q": self.root_q.tolist(),
+            "scored_nodes": self.scored_nodes,
+        }
+
+
+def summarize_tree(tree, action: int, depths: list[int], time_s: float, scored_nodes: int,
+                   scoring_calls: int, scoring_time_s: float, keep_tree: bool) -> SearchStats:
+    """Builds the :class:`SearchStats` of one tree after its search."""
+    root = tree.root_values()
+    return SearchStats(
+        action=int(action),
+        simulations=len(depths),
+        obs_nodes=tree.num_obs_nodes,
+        action_nodes=tree.num_action_nodes,
+        max_depth=max(tree.depth),
+        mean_depth=float(np.mean(depths)) if depths else 0.0,
+        time_s=float(time_s),
+        root_actions=root["action"],
+        root_n=root["n"],
+        root_q=root["q"],
+        scored_nodes=int(scored_nodes),
+        scoring_calls=int(scoring_calls),
+        scoring_time_s=float(scoring_time_s),
+        tree=tree if keep_tree else None,
+    )

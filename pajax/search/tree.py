@@ -1,0 +1,260 @@
+"""Host-side search trees: flat per-node records indexed by integer node id.
+
+One :class:`Tree` per episode, shared by POMCP and POMCPOW (PA-POMCPOW adds its E(h)
+sets). Observation (belief) nodes ``h`` and action nodes ``ha`` have separate id spaces; the
+root is observation node 0. As in POMCPOW.jl, every per-node quantity is an entry of a flat
+container indexed by node id. The containers are Python lists (amortised doubling), not
+NumPy arrays: the search reads and writes single entries from Python, where a list is ~3x
+faster than a NumPy scalar access; :meth:`Tree.arrays` exports NumPy arrays.
+
+States, observations and rewards do not live in the tree. They live in a :class:`RowStore`
+shared by the B trees of one lockstep search: every batched call appends one row per tree,
+and a tree refers to rows by id (a POMCPOW node's particle collection is a list of row ids
+with cumulative weights).
+"""
+
+from __future__ import annotations
+
+import bisect
+import math
+from typing import Any
+
+import jax
+import numpy as np
+
+__all__ = ["Tree", "RowStore", "HostRandom", "is_valid_action", "uniform_valid_action_host"]
+
+
+class HostRandom:
+    """A per-tree host random stream: NumPy ``Generator`` uniforms, drawn in blocks.
+
+    Args:
+        seed: entropy for ``np.random.default_rng`` (e.g. the words of a JAX key).
+    """
+
+    _BLOCK = 2048
+
+    def __init__(self, seed):
+        self._gen = np.random.default_rng(seed)
+        self._buf: list[float] = []
+        self._pos = 0
+
+    def uniform(self) -> float:
+        """One draw from U[0, 1)."""
+        if self._pos == len(self._buf):
+            self._buf = self._gen.random(self._BLOCK).tolist()
+            self._pos = 0
+        u = self._buf[self._pos]
+        self._pos += 1
+        return u
+
+    def below(self, n: int) -> int:
+        """A uniform integer in ``[0, n)``."""
+        return min(int(self.uniform() * n), n - 1)
+
+
+def is_valid_action(bits: np.ndarray | None, action: int) -> bool:
+    """Whether ``action`` is set in a ``np.packbits`` mask (``None``: every action is valid)."""
+    if bits is None:
+        return True
+    return bool((bits[action >> 3] >> (7 - (action & 7))) & 1)
+
+
+def uniform_valid_action_host(
+    rng: HostRandom, bits: np.ndarray | None, num_actions: int, n_valid: int, exclude=None
+) -> int:
+    """A uniform action among the valid ones not in ``exclude`` (a container); -1 if none.
+
+    Rejection sampling while that is cheap, an explicit list otherwise; both exact.
+    """
+    n_excluded = 0 if exclude is None else len(exclude)
+    if n_valid - n_excluded <= 0:
+        return -1
+    if 4 * (n_valid - n_excluded) >= n_valid:
+        for _ in range(64):
+            a = rng.below(num_actions)
+            if is_valid_action(bits, a) and (exclude is None or a not in exclude):
+                return a
+    mask = np.ones(num_actions, bool) if bits is None else np.unpackbits(bits)[:num_actions].astype(bool)
+    if exclude:
+        mask[np.fromiter(exclude, np.int64)] = False
+    choices = np.flatnonzero(mask)
+    if choices.size == 0:
+        return -1
+    return int(choices[rng.below(choices.size)])
+
+
+class RowStore:
+    """Rows of pytrees appended B at a time (NumPy leaves, capacity doubles).
+
+    Args:
+        example: a pytree of arrays with a leading batch axis ``[B, ...]``; fixes the
+            structure, the per-row shapes and dtypes.
+    """
+
+    def __init__(self, example: Any, capacity: int = 1024):
+        leaves, self._treedef = jax.tree_util.tree_flatten(example)
+        self._leaves = [np.zeros((capacity,) + np.shape(x)[1:], np.asarray(x).dtype) for x in leaves]
+        self.size = 0
+
+    def append(self, batch: Any) -> int:
+        """Appends the ``B`` rows of ``batch``; returns the id of the first."""
+        leaves = jax.tree_util.tree_leaves(batch)
+        count = np.shape(leaves[0])[0]
+        start = self.size
+        if start + count > self._leaves[0].shape[0]:
+            self._grow(start + count)
+        for store, leaf in zip(self._leaves, leaves):
+            store[start : start + count] = leaf
+        self.size = start + count
+        return start
+
+    def _grow(self, needed: int) -> None:
+        capacity = self._leaves[0].shape[0]
+        while capacity < needed:
+            capacity *= 2
+        grown = []
+        for store in self._leaves:
+            new = np.zeros((capacity,) + store.shape[1:], store.dtype)
+            new[: self.size] = store[: self.size]
+            grown.append(new)
+        self._leaves = grown
+
+    def gather(self, rows: np.ndarray) -> Any:
+        """The pytree of rows ``rows`` ([K] int) stacked: leaves ``[K, ...]``."""
+        return jax.tree_util.tree_unflatten(self._treedef, [store[rows] for store in self._leaves])
+
+    def row(self, row: int) -> Any:
+        """One row as a pytree of NumPy arrays."""
+        return jax.tree_util.tree_unflatten(self._treedef, [store[row] for store in self._leaves])
+
+
+class Tree:
+    """The tree of one episode's search (see the module docstring).
+
+    Observation-node fields (index ``h``): ``total_n``, ``children`` (action-node ids in
+    insertion order), ``depth``, ``parent`` (action node, -1 at the root), ``obs_row`` (row
+    of the node's observation, -1 at the root), ``valid_bits``/``n_valid`` (the node's action
+    set: packed mask, ``None`` = all), ``particles``/``cum_weights`` (POMCPOW (s', r) rows),
+    ``belief_row``/``pa_actions``/``pa_cursor`` (PA-POMCPOW's node belief and E(h)).
+    Action-node fields (index ``ha``): ``n``, ``v``, ``action``, ``node`` (parent h),
+    ``generated`` (child h per generated observation, repeats kept), ``n_obs_children``.
+    Lookups: ``action_child[(h, a)] -> ha``, ``obs_child[(ha, obs_key)] -> h``.
+    """
+
+    def __init__(self, num_actions: int, root_valid_bits, root_n_valid: int):
+        self.num_actions = num_actions
+        self.total_n: list[int] = []
+        self.children: list[list[int]] = []
+        self.depth: list[int] = []
+        self.parent: list[int] = []
+        self.obs_row: list[int] = []
+        self.valid_bits: list[np.ndarray | None] = []
+        self.n_valid: list[int] = []
+        self.particles: list[list[int]] = []
+        self.cum_weights: list[list[float]] = []
+        self.belief_row: list[int] = []
+        self.pa_actions: list[list[int] | None] = []
+        self.pa_cursor: list[Any] = []
+        self.n: list[int] = []
+        self.v: list[float] = []
+        self.action: list[int] = []
+        self.node: list[int] = []
+        self.generated: list[list[int]] = []
+        self.n_obs_children: list[int] = []
+        self.action_child: dict[tuple[int, int], int] = {}
+        self.obs_child: dict[tuple[int, Any], int] = {}
+        self.add_obs_node(-1, -1, root_valid_bits, root_n_valid)
+
+    @property
+    def num_obs_nodes(self) -> int:
+        return len(self.total_n)
+
+    @property
+    def num_action_nodes(self) -> int:
+        return len(self.n)
+
+    def add_obs_node(self, parent: int, obs_row: int, valid_bits, n_valid: int) -> int:
+        """A new observation node under action node ``parent``; returns its id."""
+        h = len(self.total_n)
+        self.total_n.append(0)
+        self.children.append([])
+        self.depth.append(0 if parent < 0 else self.depth[self.node[parent]] + 1)
+        self.parent.append(parent)
+        self.obs_row.append(obs_row)
+        self.valid_bits.append(valid_bits)
+        self.n_valid.append(int(n_valid))
+        self.particles.append([])
+        self.cum_weights.append([])
+        self.belief_row.append(-1)
+        self.pa_actions.append(None)
+        self.pa_cursor.append(None)
+        return h
+
+    def add_action_node(self, h: int, action: int, init_v: float = 0.0) -> int:
+        """A new child of ``h`` for ``action`` (n = 0, v = ``init_v``); returns its id."""
+        ha = len(self.n)
+        self.n.append(0)
+        self.v.append(float(init_v))
+        self.action.append(int(action))
+        self.node.append(h)
+        self.generated.append([])
+        self.n_obs_children.append(0)
+        self.children[h].append(ha)
+        self.action_child[(h, int(action))] = ha
+        return ha
+
+    # ------------------------------------------------------------------ particles
+    def push_particle(self, h: int, row: int, weight: float) -> None:
+        """Adds the (s', r) of ``row`` to node ``h`` with ``weight`` (cumulative, O(1))."""
+        cum = self.cum_weights[h]
+        cum.append((cum[-1] if cum else 0.0) + float(weight))
+        self.particles[h].append(row)
+
+    def sample_particle(self, h: int, rng: HostRandom) -> int:
+        """A row of ``h``'s collection drawn by weight (binary search on the cumulative
+        weights); if every weight is 0, the last row."""
+        cum = self.cum_weights[h]
+        total = cum[-1]
+        if not total > 0.0:
+            return self.particles[h][-1]
+        i = bisect.bisect_right(cum, rng.uniform() * total)
+        return self.particles[h][min(i, len(cum) - 1)]
+
+    # ------------------------------------------------------------------ backup
+    def backup(self, path: list[tuple[int, int, float]], value: float, discount: float, skip_neg_inf: bool) -> None:
+        """Back ``value`` up a simulated ``path`` of ``(h, ha, r)``, deepest last.
+
+        ``R = r + gamma R`` per level; ``n[ha] += 1``, ``total_n[h] += 1`` and the running
+        mean ``v[ha] += (R - v[ha]) / n[ha]`` (skipped where ``v == -inf`` if ``skip_neg_inf``).
+        """
+        n, v, total_n = self.n, self.v, self.total_n
+        ret = value
+        for h, ha, r in reversed(path):
+            ret = r + discount * ret
+            n[ha] += 1
+            total_n[h] += 1
+            if not (skip_neg_inf and v[ha] == -math.inf):
+                v[ha] += (ret - v[ha]) / n[ha]
+
+    # ------------------------------------------------------------------ export
+    def root_values(self) -> dict[str, np.ndarray]:
+        """Root children: ``action`` [K], ``n`` [K], ``q`` [K] in insertion order."""
+        kids = self.children[0]
+        return {
+            "action": np.asarray([self.action[k] for k in kids], np.int64),
+            "n": np.asarray([self.n[k] for k in kids], np.int64),
+            "q": np.asarray([self.v[k] for k in kids], np.float64),
+        }
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        """The tree as NumPy arrays (for plotting and invariant checks)."""
+        return {
+            "obs_total_n": np.asarray(self.total_n, np.int64),
+            "obs_depth": np.asarray(self.depth, np.int64),
+            "obs_parent": np.asarray(self.parent, np.int64),
+            "act_n": np.asarray(self.n, np.int64),
+            "act_v": np.asarray(self.v, np.float64),
+            "act_action": np.asarray(self.action, np.int64),
+            "act_node": np.asarray(self.node, np.int64),
+        }

@@ -1,0 +1,226 @@
+"""POMCP, POMCPOW and PA-POMCPOW: decisions, invariants, determinism, errors, tracing."""
+
+import dataclasses
+
+import chex
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from pajax.episodes import run_episodes
+from pajax.problems import Tiger
+from pajax.problems.tiger import LISTEN, OPEN_RIGHT
+from pajax.scoring import ScoreTerms
+from pajax.search import PAPOMCPOWConfig, POMCPConfig, POMCPOWConfig, plan
+
+# Tiger with gamma = 0.5 and listening rollouts: with the classic gamma = 0.95 the optimal
+# margin between opening after 3 consistent listens and listening once more is ~2 reward
+# units (float64 value iteration), below what 1,000 UCT simulations resolve; at gamma = 0.5
+# it is ~5.6 and the search resolves it (listen at the uniform belief by ~45).
+DECISION_TIGER = Tiger(gamma=0.5, rollout_listen=True)
+PLANNERS = {
+    "pomcp": POMCPConfig(c=50.0),
+    "pomcpow": POMCPOWConfig(c=50.0),
+    "pa_subset": PAPOMCPOWConfig(c=50.0, lambdas=(0.0, 0.5, 1.0, 2.0)),
+    "pa_priority": PAPOMCPOWConfig(c=50.0, lambdas=(1.0,), method="priority", priority_chunk=2),
+}
+
+
+def _belief_after_listens(n, batch):
+    b = np.array([0.5, 0.5])
+    for _ in range(n):  # each listen heard the tiger on the left
+        b = b * np.array([0.85, 0.15])
+        b = b / b.sum()
+    return jnp.tile(jnp.asarray(b, jnp.float32), (batch, 1))
+
+
+def _keys(batch, seed=0):
+    return jax.random.split(jax.random.key(seed), batch)
+
+
+@pytest.mark.parametrize("name", list(PLANNERS))
+def test_tiger_listens_then_opens_the_correct_door(name):
+    config = PLANNERS[name]
+    batch = 6
+    actions, stats = plan(DECISION_TIGER, config, _keys(batch), _belief_after_listens(0, batch))
+    assert np.all(actions == LISTEN), actions
+    assert all(s.simulations == 1000 for s in stats)
+    actions, _ = plan(DECISION_TIGER, config, _keys(batch, 1), _belief_after_listens(3, batch))
+    assert np.all(actions == OPEN_RIGHT), actions
+
+
+def _check_counts(tree):
+    arr = tree.arrays()
+    sums = np.zeros(tree.num_obs_nodes, np.int64)
+    np.add.at(sums, arr["act_node"], arr["act_n"])
+    np.testing.assert_array_equal(sums, arr["obs_total_n"])
+
+
+def _listen_value(steps, gamma):
+    return -sum(gamma**t for t in range(steps))
+
+
+@pytest.mark.parametrize("config", [POMCPConfig(c=5.0, tree_queries=400, max_depth=6),
+                                    POMCPOWConfig(c=5.0, tree_queries=400, max_depth=6)])
+def test_invariants_counts_and_q_is_mean_of_backed_up_returns(config):
+    """N(h) = sum of its children's n; for a listen node (reward -1, deterministic
+    listening rollouts) n*Q = sum of the returns backed up = -n + gamma * sum over its
+    children h' of (rollout value at h''s creation + the returns through h')."""
+    tiger = Tiger(rollout_listen=True)
+    _, stats = plan(tiger, config, _keys(2), _belief_after_listens(1, 2), keep_tree=True)
+    depth = config.depth(tiger.discount)
+    for s in stats:
+        tree = s.tree
+        _check_counts(tree)
+        assert tree.total_n[0] == config.tree_queries
+        through = [sum(tree.n[a] * tree.v[a] for a in tree.children[h]) for h in range(tree.num_obs_nodes)]
+        checked = 0
+        for ha in range(tree.num_action_nodes):
+            if tree.action[ha] != LISTEN or tree.n[ha] == 0:
+                continue
+            kids = sorted(set(tree.generated[ha]))
+            backed = sum(_listen_value(depth - tree.depth[h], tiger.discount) + through[h] for h in kids)
+            expected = -tree.n[ha] + tiger.discount * backed
+            assert tree.n[ha] * tree.v[ha] == pytest.approx(expected, rel=1e-9, abs=1e-6)
+            checked += 1
+        assert checked > 10
+
+
+@dataclasses.dataclass(frozen=True)
+class _KnownBestTiger(Tiger):
+    """Tiger whose score puts one (useless) action ``best`` first for every lambda."""
+
+    best: int = 7
+
+    def score_terms(self, ctx, node_belief):
+        hot = jnp.arange(self.num_actions) == self.best
+        return ScoreTerms(reward=hot.astype(jnp.float32), info=hot.astype(jnp.float32),
+                          valid=jnp.ones((self.num_actions,), bool))
+
+
+@pytest.mark.parametrize("method,lambdas", [("subset", (0.0, 1.0, 3.0)), ("priority", (1.0,))])
+def test_pa_widens_to_the_best_scored_action_first(method, lambdas):
+    problem = _KnownBestTiger(num_extra_actions=10000, best=5077)
+    config = PAPOMCPOWConfig(tree_queries=200, lambdas=lambdas, method=method, priority_chunk=4, max_depth=5)
+    _, stats = plan(problem, config, _keys(3), _belief_after_listens(0, 3), keep_tree=True)
+    for s in stats:
+        tree = s.tree
+        assert tree.action[tree.children[0][0]] == 5077
+        assert s.scored_nodes >= 1 and s.scoring_calls >= 1
+        _check_counts(tree)
+        if method == "subset":
+            assert max(len(c) for c in tree.children) <= len(lambdas)
+        else:
+            assert len(tree.children[0]) > len(lambdas)
+
+
+def test_pa_subset_never_exceeds_lambda_size_on_light_dark():
+    from pajax.problems import LightDark
+
+    problem = LightDark()
+    config = PAPOMCPOWConfig(tree_queries=150, lambdas=(0.0, 2.0), max_depth=8)
+    _, belief = jax.vmap(problem.reset)(_keys(2))
+    _, stats = plan(problem, config, _keys(2, 5), belief, keep_tree=True)
+    for s in stats:
+        assert max(len(c) for c in s.tree.children) <= 2
+        _check_counts(s.tree)
+
+
+@pytest.mark.parametrize("name", ["pomcp", "pomcpow", "pa_subset"])
+def test_same_key_same_result(name):
+    config = dataclasses.replace(PLANNERS[name], tree_queries=200)
+    problem = Tiger(num_extra_actions=20)
+    first = plan(problem, config, _keys(3, 9), _belief_after_listens(1, 3))
+    second = plan(problem, config, _keys(3, 9), _belief_after_listens(1, 3))
+    np.testing.assert_array_equal(first[0], second[0])
+    assert [s.deterministic() for s in first[1]] == [s.deterministic() for s in second[1]]
+
+
+@pytest.mark.parametrize("name", ["pomcp", "pomcpow", "pa_priority"])
+def test_episode_same_alone_and_in_a_batch(name):
+    config = dataclasses.replace(PLANNERS[name], tree_queries=100)
+    problem = Tiger(num_extra_actions=5)
+    seeds = [11, 12, 13, 14, 15, 16, 17, 18]
+    batch = run_episodes(problem, config, seeds, max_steps=3)
+    alone = run_episodes(problem, config, [seeds[3]], max_steps=3)[0]
+    inside = batch[3]
+    assert alone.actions == inside.actions and alone.rewards == inside.rewards
+    assert [s.deterministic() for s in alone.stats] == [s.deterministic() for s in inside.stats]
+    assert len({tuple(r.actions) for r in batch}) > 1  # the episodes really differ
+
+
+@pytest.mark.parametrize(
+    "make, field",
+    [
+        (lambda: POMCPOWConfig(k_action=-1.0), "k_action"),
+        (lambda: POMCPOWConfig(alpha_observation=-0.5), "alpha_observation"),
+        (lambda: POMCPOWConfig(tree_queries=0), "tree_queries"),
+        (lambda: POMCPConfig(tree_queries=0), "tree_queries"),
+        (lambda: POMCPConfig(max_depth=0), "max_depth"),
+        (lambda: POMCPConfig(c=float("nan")), "c"),
+        (lambda: POMCPOWConfig(eps=1.5), "eps"),
+        (lambda: PAPOMCPOWConfig(lambdas=()), "lambdas"),
+        (lambda: PAPOMCPOWConfig(lambdas=(0.0, -1.0)), "lambdas"),
+        (lambda: PAPOMCPOWConfig(lambdas=(1.0, 2.0), method="priority"), "lambdas"),
+        (lambda: PAPOMCPOWConfig(method="greedy"), "method"),
+        (lambda: PAPOMCPOWConfig(next="random"), "next"),
+    ],
+)
+def test_bad_settings_raise(make, field):
+    with pytest.raises(ValueError, match=field):
+        make()
+
+
+@pytest.mark.parametrize("gamma", [0.0, 1.5])
+def test_discount_outside_unit_interval_raises(gamma):
+    problem = dataclasses.replace(Tiger(), gamma=0.5)
+    object.__setattr__(problem, "gamma", gamma)
+    with pytest.raises(ValueError, match="discount"):
+        plan(problem, POMCPOWConfig(tree_queries=5), _keys(1), _belief_after_listens(0, 1))
+
+
+def test_discount_one_needs_max_depth():
+    problem = Tiger(gamma=1.0)
+    with pytest.raises(ValueError, match="max_depth"):
+        plan(problem, POMCPOWConfig(tree_queries=5), _keys(1), _belief_after_listens(0, 1))
+    actions, stats = plan(problem, POMCPOWConfig(tree_queries=20, max_depth=3), _keys(1), _belief_after_listens(0, 1))
+    assert stats[0].max_depth <= 3
+
+
+@dataclasses.dataclass(frozen=True)
+class _NoActionTiger(Tiger):
+    def root_valid_actions(self, ctx):
+        return jnp.zeros((self.num_actions,), bool)
+
+
+@pytest.mark.parametrize("config", [POMCPConfig(tree_queries=5), POMCPOWConfig(tree_queries=5)])
+def test_no_valid_root_action_raises(config):
+    with pytest.raises(ValueError, match="no valid action"):
+        plan(_NoActionTiger(), config, _keys(2), _belief_after_listens(0, 2))
+
+
+def test_mismatched_beliefs_raise():
+    with pytest.raises(ValueError, match="beliefs"):
+        plan(Tiger(), POMCPConfig(tree_queries=5), _keys(3), _belief_after_listens(0, 2))
+
+
+_traced_step = chex.assert_max_traces(lambda problem, *args: Tiger.step(problem, *args), n=3)
+
+
+@dataclasses.dataclass(frozen=True)
+class _CountingTiger(Tiger):
+    def step(self, key, ctx, state, action):
+        return _traced_step(self, key, ctx, state, action)
+
+
+@pytest.mark.parametrize("config", [POMCPConfig(tree_queries=60), PAPOMCPOWConfig(tree_queries=60, lambdas=(0.0, 1.0))])
+def test_no_retrace_across_lockstep_iterations_and_plans(config):
+    """``step`` is traced once by the step call, once inside the rollout call and once for
+    the observation shape (first plan only), never again however the trees grow or
+    whichever trees are padded."""
+    chex.clear_trace_counter()
+    problem = _CountingTiger(num_extra_actions=3)
+    for listens in (0, 1, 2):
+        plan(problem, config, _keys(4, listens), _belief_after_listens(listens, 4),
+             active=np.array([True, listens != 1, True, listens != 2]))
