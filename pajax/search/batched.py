@@ -104,18 +104,29 @@ def _build_calls(problem, config) -> BatchedCalls:
         sample=vmap_jit(sample, (0, None, 0)),
         step=vmap_jit(step, (0, None, 0, 0, 0, 0)),
         rollout=vmap_jit(rollout, (0, None, 0, 0, 0)) if rollout_steps > 0 else None,
-        score_root=vmap_jit(functools.partial(score_root, problem, config), (0,)) if pa else None,
-        score=jax.jit(_bucketed(jax.vmap(functools.partial(score_node, problem, config)))) if pa else None,
+        score_root=jax.jit(functools.partial(jax.lax.map, functools.partial(score_root, problem, config))) if pa else None,
+        score=jax.jit(_bucketed(functools.partial(score_node, problem, config))) if pa else None,
         rollout_steps=rollout_steps,
     )
 
 
 def _bucketed(fn):
-    """``fn(ctx [K], *args [K])`` called as ``(rows [K], ctx [B], *args [K])``: the K
-    requesting episodes' contexts are gathered on the device (never copied to the host)."""
+    """``fn(ctx, *args)`` of one episode called as ``(rows [K], ctx [B], *args [K])`` for
+    the K requesting episodes, one after another inside one jitted call (``lax.map``).
+
+    Sequential, not vmapped, on purpose: scoring (``scoring.select_subset``) has
+    data-dependent fallback loops, and under vmap a loop that one member needs runs for
+    all of them (measured: ~9 ms per belief vmapped vs ~0.6 ms alone at A = 20,000). Each
+    episode's context is sliced on the device, never gathered into a copy or sent to the
+    host.
+    """
 
     def call(rows, ctx, *args):
-        return fn(jax.tree_util.tree_map(lambda x: x[rows], ctx), *args)
+        def one(inputs):
+            row, *rest = inputs
+            return fn(jax.tree_util.tree_map(lambda x: x[row], ctx), *rest)
+
+        return jax.lax.map(one, (rows, *args))
 
     return call
 
