@@ -224,3 +224,27 @@ def test_reset_traces_on_a_fresh_small_grid():
     small = SensorPlacement(height=5, width=7, length_scale=1.3)
     env, belief = jax.jit(small.reset)(jax.random.key(0))
     assert env.field.shape == (35,) and bool(jnp.all(jnp.isfinite(belief.gp.mean)))
+
+
+def test_pa_tie_break_index_matches_select_subset_and_random_spreads(problem):
+    from pajax import scoring
+    from pajax.search import PAPOMCPOWConfig, plan
+
+    keys = jax.random.split(jax.random.key(21), 3)
+    _, beliefs = jax.vmap(problem.reset)(keys)
+    lambdas = (0.0, 0.5, 1.0, 1.5)
+
+    def root_actions(tie_break):
+        cfg = PAPOMCPOWConfig(tree_queries=12, max_depth=8, lambdas=lambdas, tie_break=tie_break)
+        _, stats = plan(problem, cfg, keys, beliefs)
+        return [list(s.root_actions) for s in stats]
+
+    by_index, by_random = root_actions("index"), root_actions("random")
+    assert by_random == root_actions("random")  # same keys, same relabelling
+    for b, (idx, rnd) in enumerate(zip(by_index, by_random)):
+        belief = jax.tree_util.tree_map(lambda x: x[b], beliefs)
+        terms = scoring.normalize_terms(problem.score_terms(belief, problem.root_node_belief(belief)))
+        expected = np.asarray(scoring.select_subset(terms, jnp.asarray(lambdas)))
+        assert idx == list(expected[: len(idx)])
+        assert len(set(rnd)) == len(rnd) and np.asarray(terms.valid)[rnd].all()
+    assert by_index != by_random

@@ -104,7 +104,7 @@ def _build_calls(problem, config) -> BatchedCalls:
         sample=vmap_jit(sample, (0, None, 0)),
         step=vmap_jit(step, (0, None, 0, 0, 0, 0)),
         rollout=vmap_jit(rollout, (0, None, 0, 0, 0)) if rollout_steps > 0 else None,
-        score_root=jax.jit(functools.partial(jax.lax.map, functools.partial(score_root, problem, config))) if pa else None,
+        score_root=jax.jit(lambda ctx, salts: jax.lax.map(lambda xs: score_root(problem, config, *xs), (ctx, salts))) if pa else None,
         score=jax.jit(_bucketed(functools.partial(score_node, problem, config))) if pa else None,
         rollout_steps=rollout_steps,
     )
@@ -261,7 +261,8 @@ class _LockstepSearch:
 
     def _score_roots(self) -> None:
         start = time.perf_counter()
-        belief, actions, ok, scores = _to_host(self.calls.score_root(self.ctx))
+        salts = np.asarray([self._salt(b) for b in range(self.num_trees)], np.int32)
+        belief, actions, ok, scores = _to_host(self.calls.score_root(self.ctx, salts))
         self.scoring_time += time.perf_counter() - start
         self.scoring_calls += 1
         self.beliefs = RowStore(belief)
@@ -273,6 +274,10 @@ class _LockstepSearch:
             self.scored[b] += 1
             if not self.trees[b].pa_actions[0]:
                 raise ValueError(f"beliefs: the score terms have no valid action at the root of episode {int(b)}")
+
+    def _salt(self, b: int) -> int:
+        """A tie-break salt from tree ``b``'s own host stream (one draw per scoring)."""
+        return self.rngs[b].below(2**31 - 1)
 
     def count_scoring(self, tree: Tree) -> None:
         """Called by the PA widener once per scoring answer it records."""
@@ -363,7 +368,9 @@ class _LockstepSearch:
         belief_rows, obs_rows = np.zeros(n, np.int64), np.zeros(n, np.int64)
         actions, update = np.zeros(n, np.int32), np.zeros(n, bool)
         after_score, after_index, has_after = np.zeros(n, np.float32), np.zeros(n, np.int32), np.zeros(n, bool)
+        salts = np.zeros(n, np.int32)
         for j, b in enumerate(trees):
+            salts[j] = self._salt(b)
             req: ScoreRequest = pending[b]
             rows[j], belief_rows[j], obs_rows[j] = b, req.belief_row, max(req.obs_row, 0)
             actions[j], update[j] = req.action, req.update
@@ -373,7 +380,7 @@ class _LockstepSearch:
         result = _to_host(
             self.calls.score(
                 rows, self.ctx, self.beliefs.gather(belief_rows), actions, self.store.obs.gather(obs_rows),
-                update, after_score, after_index, has_after,
+                update, after_score, after_index, has_after, salts,
             )
         )
         belief, chosen, ok, scores = result

@@ -122,6 +122,13 @@ class PAPOMCPOWConfig(POMCPOWConfig):
             authors' ``rand(acts)``).
         normalize: scale both score terms to [-1, 1] over the valid actions first.
         priority_chunk: how many prioritised actions one scoring call produces.
+        tie_break: how SelectActions breaks exact score ties (subset method):
+            ``"random"`` (default) by a per-node random relabelling of the action ids,
+            ``"index"`` by the lowest action id (Julia's ``argmax``, the authors' code).
+            Chosen because with GP score terms thousands of actions tie exactly (cells at
+            prior variance, observe actions of equal reward), and the lowest id then picks
+            cells in raster order from the grid's corner. The priority method always uses
+            the lowest id (its refill cursor is defined in id order).
     """
 
     lambdas: tuple[float, ...] = tuple(0.1 * i for i in range(21))
@@ -129,6 +136,7 @@ class PAPOMCPOWConfig(POMCPOWConfig):
     next: str = "best"
     normalize: bool = True
     priority_chunk: int = 16
+    tie_break: str = "random"
 
     def __post_init__(self):
         super().__post_init__()
@@ -142,6 +150,7 @@ class PAPOMCPOWConfig(POMCPOWConfig):
         else:
             _check(len(lambdas) == 1, "lambdas", "needs exactly one value for method='priority'")
         _check(self.next in ("best", "uniform"), "next", f"must be 'best' or 'uniform', got {self.next!r}")
+        _check(self.tie_break in ("random", "index"), "tie_break", f"must be 'random' or 'index', got {self.tie_break!r}")
         _check(int(self.priority_chunk) >= 1, "priority_chunk", f"must be >= 1, got {self.priority_chunk}")
 
 

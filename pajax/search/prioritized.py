@@ -40,7 +40,36 @@ def selection_size(config: PAPOMCPOWConfig) -> int:
     return len(config.lambdas) if config.method == "subset" else int(config.priority_chunk)
 
 
-def _select(problem, config: PAPOMCPOWConfig, ctx, node_belief, after_score, after_index, has_after):
+_TIE_PRIMES = (7919, 7927, 7933)  # multipliers of the random relabelling (see _relabel)
+
+
+def _relabel(num_actions: int, salt):
+    """A random permutation of the action ids, ``a -> (a p + salt) mod A``: [A] int32.
+
+    ``p`` is a prime that does not divide A, so the map is a bijection; ``salt`` ([] int)
+    is drawn per node by the host. Cheap (no sort), and spreads tied actions of a grid
+    over the whole grid.
+    """
+    prime = next(p for p in _TIE_PRIMES if num_actions % p)
+    if num_actions * prime >= 2**31:
+        raise ValueError(f"num_actions={num_actions} too large for the int32 relabelling")
+    ids = jnp.arange(num_actions, dtype=jnp.int32)
+    return (ids * prime + jnp.asarray(salt, jnp.int32) % num_actions) % num_actions
+
+
+def _select_subset(terms, config: PAPOMCPOWConfig, salt):
+    """Algorithm 2's subset method, ties broken as ``config.tie_break`` says: [L] int32."""
+    from pajax import scoring
+
+    lambdas = jnp.asarray(config.lambdas, jnp.float32)
+    if config.tie_break == "index":
+        return scoring.select_subset(terms, lambdas).astype(jnp.int32)
+    order = _relabel(terms.reward.shape[0], salt)
+    chosen = scoring.select_subset(jax.tree_util.tree_map(lambda x: x[order], terms), lambdas)
+    return jnp.where(chosen >= 0, order[jnp.maximum(chosen, 0)], chosen).astype(jnp.int32)
+
+
+def _select(problem, config: PAPOMCPOWConfig, ctx, node_belief, after_score, after_index, has_after, salt):
     """E-candidates of one node belief: ``(actions [K] int32, ok [K] bool, scores [K])``."""
     from pajax import scoring
 
@@ -48,8 +77,7 @@ def _select(problem, config: PAPOMCPOWConfig, ctx, node_belief, after_score, aft
     if config.normalize:
         terms = scoring.normalize_terms(terms)
     if config.method == "subset":
-        chosen = scoring.select_subset(terms, jnp.asarray(config.lambdas, jnp.float32))
-        chosen = chosen.astype(jnp.int32)
+        chosen = _select_subset(terms, config, salt)
         safe = jnp.clip(chosen, 0, problem.num_actions - 1)
         ok = (chosen >= 0) & terms.valid[safe]
         return safe, ok, jnp.zeros(chosen.shape, jnp.float32)
@@ -64,14 +92,14 @@ def _select(problem, config: PAPOMCPOWConfig, ctx, node_belief, after_score, aft
     return safe, ok, scores[safe]
 
 
-def score_root(problem, config: PAPOMCPOWConfig, ctx):
+def score_root(problem, config: PAPOMCPOWConfig, ctx, salt):
     """Root node belief and its E-candidates (see :func:`_select`)."""
     belief = problem.root_node_belief(ctx)
     zero = jnp.zeros((), jnp.float32)
-    return (belief,) + _select(problem, config, ctx, belief, zero, jnp.zeros((), jnp.int32), jnp.zeros((), bool))
+    return (belief,) + _select(problem, config, ctx, belief, zero, jnp.zeros((), jnp.int32), jnp.zeros((), bool), salt)
 
 
-def score_node(problem, config: PAPOMCPOWConfig, ctx, belief, action, obs, update, after_score, after_index, has_after):
+def score_node(problem, config: PAPOMCPOWConfig, ctx, belief, action, obs, update, after_score, after_index, has_after, salt):
     """Node belief (updated by ``(action, obs)`` where ``update``) and its E-candidates.
 
     Args:
@@ -79,13 +107,14 @@ def score_node(problem, config: PAPOMCPOWConfig, ctx, belief, action, obs, updat
         action, obs: the edge into the node.
         update: [] bool.
         after_score, after_index, has_after: the priority cursor (refills only).
+        salt: [] int, the node's random tie-break relabelling (``tie_break="random"``).
 
     Returns:
         ``(node_belief, actions [K], ok [K], scores [K])``.
     """
     updated = problem.update_node_belief(ctx, belief, action, obs)
     belief = jax.tree_util.tree_map(lambda new, old: jnp.where(update, new, old), updated, belief)
-    return (belief,) + _select(problem, config, ctx, belief, after_score, after_index, has_after)
+    return (belief,) + _select(problem, config, ctx, belief, after_score, after_index, has_after, salt)
 
 
 class PrioritizedWidener:
