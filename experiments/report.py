@@ -99,38 +99,39 @@ def score_table(records: list[dict]) -> str:
     return "\n".join(lines)
 
 
-def depth_table(records: list[dict], budget: int = 500) -> str:
-    """Mean ± SE of the first planning step's max tree depth at ``budget`` simulations."""
+def _grid_by_planner_table(records: list[dict], cell) -> str:
+    """Rows grid, columns searching planners; ``cell(records of one grid and planner)``."""
     planners = [p for p in _planners_present(records) if p != "greedy"]
     grids = sorted({_grid(r) for r in records})
     lines = ["| Grid | " + " | ".join(PLANNER_LABEL.get(p, p) for p in planners) + " |",
              "|" + "---|" * (len(planners) + 1)]
     for grid in grids:
-        cells = []
-        for p in planners:
-            depths = [r["first_step"]["max_depth"] for r in records
-                      if _grid(r) == grid and _planner(r) == p and int(r["budget"]) == budget]
-            mean, se, n = mean_se(depths)
-            cells.append(f"{_fmt(mean, se)} (n={n})" if n else "–")
+        cells = [cell([r for r in records if _grid(r) == grid and _planner(r) == p])
+                 for p in planners]
         lines.append(f"| {grid}×{grid} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
+
+
+def depth_table(records: list[dict], budget: int = 500) -> str:
+    """Mean ± SE of the first planning step's max tree depth at ``budget`` simulations."""
+
+    def cell(pool):
+        depths = [r["first_step"]["max_depth"] for r in pool if int(r["budget"]) == budget]
+        mean, se, n = mean_se(depths)
+        return f"{_fmt(mean, se)} (n={n})" if n else "–"
+
+    return _grid_by_planner_table(records, cell)
 
 
 def timing_table(records: list[dict]) -> str:
     """Planning time per simulation (ms), per episode, with episodes run in lockstep."""
-    planners = [p for p in _planners_present(records) if p != "greedy"]
-    grids = sorted({_grid(r) for r in records})
-    lines = ["| Grid | " + " | ".join(PLANNER_LABEL.get(p, p) for p in planners) + " |",
-             "|" + "---|" * (len(planners) + 1)]
-    for grid in grids:
-        cells = []
-        for p in planners:
-            pool = [r for r in records if _grid(r) == grid and _planner(r) == p]
-            time_s = sum(sum(r["planning_time_s"]) for r in pool)
-            sims = sum(sum(r["simulations"]) for r in pool)
-            cells.append(f"{1e3 * time_s / sims:.3f}" if sims else "–")
-        lines.append(f"| {grid}×{grid} | " + " | ".join(cells) + " |")
-    return "\n".join(lines)
+
+    def cell(pool):
+        time_s = sum(sum(r["planning_time_s"]) for r in pool)
+        sims = sum(sum(r["simulations"]) for r in pool)
+        return f"{1e3 * time_s / sims:.3f}" if sims else "–"
+
+    return _grid_by_planner_table(records, cell)
 
 
 def full_report(records: list[dict]) -> str:

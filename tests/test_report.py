@@ -1,0 +1,38 @@
+"""experiments.report against NumPy means and standard errors of synthetic records."""
+
+import numpy as np
+
+from experiments import report
+
+
+def _records(rng):
+    records = []
+    for planner, budget, shift in (("pa_pomcpow", 100, 2.0), ("pomcp", 100, 0.0),
+                                   ("greedy", 1, 1.0)):
+        for seed in range(7):
+            records.append({
+                "task": {"name": "sensor_placement", "grid": 25},
+                "planner": {"name": planner}, "budget": budget, "seed": seed,
+                "total_reward": float(shift + rng.normal()),
+                "planning_time_s": [0.5, 0.25], "simulations": [budget, budget],
+                "first_step": {"max_depth": int(rng.integers(1, 9))},
+            })
+    return records
+
+
+def test_score_table_matches_numpy():
+    records = _records(np.random.default_rng(0))
+    table = report.score_table(records)
+    for planner in ("pa_pomcpow", "pomcp", "greedy"):
+        values = np.array([r["total_reward"] for r in records if r["planner"]["name"] == planner])
+        expected = f"{values.mean():.2f} ± {values.std(ddof=1) / np.sqrt(len(values)):.2f} (n=7)"
+        assert expected in table
+
+
+def test_timing_and_mean_se():
+    records = _records(np.random.default_rng(1))
+    timing = report.timing_table(records)
+    assert f"{1e3 * 0.75 / 200:.3f}" in timing  # PA row: 0.75 s over 200 simulations
+    mean, se, n = report.mean_se([1.0, 2.0, 4.0])
+    assert n == 3 and np.isclose(mean, 7 / 3)
+    assert np.isclose(se, np.std([1.0, 2.0, 4.0], ddof=1) / np.sqrt(3))
