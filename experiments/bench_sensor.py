@@ -56,7 +56,7 @@ def main(argv=None) -> int:
     if args.quick:
         grids, queries, repeats, batch = [12], 20, 1, 4
     figures = {}
-    print(f"| grid | B | " + " | ".join(PLANNERS) + " | PA / POMCPOW |")
+    print("| grid | B | " + " | ".join(PLANNERS) + " | PA / POMCPOW |")
     print("|---|---|" + "---|" * (len(PLANNERS) + 1))
     for grid in grids:
         row = {p: ms_per_simulation(grid, p, batch, queries, repeats) for p in PLANNERS}

@@ -64,7 +64,6 @@ class BatchedCalls:
 
 
 def _build_calls(problem, config) -> BatchedCalls:
-    num_actions = problem.num_actions
     pomcpow = isinstance(config, POMCPOWConfig)
     depth = search_depth(config, problem.discount)
     rollout_steps = depth - 1
