@@ -85,7 +85,7 @@ def score_table(records: list[dict]) -> str:
     header = "| Grid | Calls | " + " | ".join(PLANNER_LABEL.get(p, p) for p in planners) + " |"
     lines = [header, "|" + "---|" * (len(planners) + 2)]
     for grid in grids:
-        for budget in budgets or [0]:
+        for budget in budgets or [None]:  # None: only Greedy, which has no budget
             cells = []
             for p in planners:
                 if p == "greedy":
@@ -95,7 +95,8 @@ def score_table(records: list[dict]) -> str:
                     pool = by_point.get((grid, p, budget), [])
                 mean, se, n = mean_se([r["total_reward"] for r in pool])
                 cells.append(f"{_fmt(mean, se)} (n={n})" if n else "–")
-            lines.append(f"| {grid}×{grid} | {budget} | " + " | ".join(cells) + " |")
+            calls = "–" if budget is None else budget
+            lines.append(f"| {grid}×{grid} | {calls} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
 
@@ -139,8 +140,9 @@ def full_report(records: list[dict]) -> str:
     if any("first_step" in r for r in records) and any(int(r["budget"]) == 500 for r in records):
         parts += ["", "## Max tree depth of the first planning step (500 simulations)",
                   depth_table(records)]
-    parts += ["", "## Planning time per simulation (ms, per episode, lockstep batches)",
-              timing_table(records)]
+    if any(_planner(r) != "greedy" for r in records):
+        parts += ["", "## Planning time per simulation (ms, per episode, lockstep batches)",
+                  timing_table(records)]
     return "\n".join(parts)
 
 
