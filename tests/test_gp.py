@@ -137,6 +137,25 @@ def test_path_conditional_matches_posterior_at_one_cell(gp):
         )
 
 
+def test_path_factor_gives_the_path_conditional(gp):
+    """Conditioning through the path factor equals the float64 posterior at any cell."""
+    cells, values = random_data(6, gp.num_cells, 14)
+    root = gpm.condition_many(gpm.init_belief(gp, 8), cells[:8], values[:8])
+    path_mask = np.array([1, 1, 1, 1, 0, 0], bool)  # a prefix, as simulations fill it
+    inv_chol, whitened, proj = gpm.path_factor(root, cells[8:], values[8:], path_mask)
+    keep = np.concatenate([np.ones(8, bool), path_mask])
+    want_mean, want_cov = numpy_posterior(gp, cells[keep], values[keep])
+    rows, cols = np.divmod(np.asarray(cells[8:]), gp.width)
+    for cell in (0, 37, gp.num_cells - 1):
+        r, c = divmod(cell, gp.width)
+        prior = np.asarray(gp.table)[rows - r + gp.height - 1, cols - c + gp.width - 1]
+        cross = np.where(path_mask, prior - np.asarray(root.factors[:, cell]) @ np.asarray(proj), 0)
+        gain = np.asarray(inv_chol) @ cross
+        mean = float(root.mean[cell]) + gain @ np.asarray(whitened)
+        var = float(root.var[cell]) - gain @ gain
+        np.testing.assert_allclose([mean, var], [want_mean[cell], want_cov[cell, cell]], atol=3e-5)
+
+
 def test_lazy_draws_match_the_joint_gaussian():
     """Drawing cells one by one, each given the earlier draws, = one joint draw."""
     gp = gpm.grid_gp(
