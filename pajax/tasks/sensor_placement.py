@@ -212,27 +212,25 @@ class SensorPlacement(Problem):
     def _value(self, code: Array) -> Array:
         return code.astype(jnp.float32) * jnp.float32(self.obs_resolution)
 
+    def _within_delta(self, cells_a: Array, cells_b: Array) -> Array:
+        """Broadcast Chebyshev test ``|di| <= delta and |dj| <= delta`` of two cell arrays."""
+        ra, ca = jnp.divmod(cells_a, self.width)
+        rb, cb = jnp.divmod(cells_b, self.width)
+        return (jnp.abs(ra - rb) <= self.delta) & (jnp.abs(ca - cb) <= self.delta)
+
     def _near(self, cell: Array) -> Array:
         """[N] bool cells within delta (Chebyshev) of ``cell``."""
-        rows, cols = jnp.divmod(jnp.arange(self.num_cells, dtype=jnp.int32), self.width)
-        r, c = jnp.divmod(cell, self.width)
-        return (jnp.abs(rows - r) <= self.delta) & (jnp.abs(cols - c) <= self.delta)
+        return self._within_delta(jnp.arange(self.num_cells, dtype=jnp.int32), cell)
 
     def _near_path_sensors(self, path: SensorPath) -> Array:
         """[N] bool cells within delta of a sensor placed along ``path``."""
-        rows, cols = jnp.divmod(jnp.arange(self.num_cells, dtype=jnp.int32), self.width)
-        r, c = jnp.divmod(path.cells, self.width)
-        near = (jnp.abs(rows[:, None] - r[None, :]) <= self.delta) & (
-            jnp.abs(cols[:, None] - c[None, :]) <= self.delta
-        )
+        all_cells = jnp.arange(self.num_cells, dtype=jnp.int32)
+        near = self._within_delta(all_cells[:, None], path.cells[None, :])
         return jnp.any(near & (path.placed & path.mask)[None, :], axis=1)
 
     def _cell_blocked_on_path(self, path: SensorPath, cell: Array) -> Array:
         """[] bool: is ``cell`` within delta of a sensor placed along ``path``?"""
-        r, c = jnp.divmod(cell, self.width)
-        pr, pc = jnp.divmod(path.cells, self.width)
-        near = (jnp.abs(pr - r) <= self.delta) & (jnp.abs(pc - c) <= self.delta)
-        return jnp.any(near & path.placed & path.mask)
+        return jnp.any(self._within_delta(path.cells, cell) & path.placed & path.mask)
 
     def empty_path(self, capacity: int | None = None) -> SensorPath:
         """An empty path of ``capacity`` slots (default: ``path_capacity``)."""
