@@ -17,7 +17,8 @@ import math
 import sys
 from collections.abc import Iterable, Sequence
 
-__all__ = ["depth_table", "load_records", "mean_se", "score_table", "timing_table"]
+__all__ = ["depth_table", "full_report", "load_records", "mean_se", "score_table", "split_scope",
+           "timing_table"]
 
 PLANNER_ORDER = ("pa_pomcpow", "pomcpow", "pomcp", "greedy")
 PLANNER_LABEL = {"pa_pomcpow": "PA-POMCPOW", "pomcpow": "POMCPOW", "pomcp": "POMCP",
@@ -135,15 +136,27 @@ def timing_table(records: list[dict]) -> str:
     return _grid_by_planner_table(records, cell)
 
 
+def split_scope(records: list[dict]) -> tuple[list[dict], list[dict]]:
+    """(whole-episode records, first-step-only records of ``run_first_step``)."""
+    first = [r for r in records if r.get("scope") == "first_step"]
+    return [r for r in records if r.get("scope") != "first_step"], first
+
+
 def full_report(records: list[dict]) -> str:
-    parts = ["## Scores (total reward, mean ± SE)", score_table(records)]
-    if any("first_step" in r for r in records) and any(int(r["budget"]) == 500 for r in records):
+    """Scores and timing from whole episodes; the depth table from first-step-only records
+    where there are any, else from the whole episodes' first steps."""
+    episodes, first_steps = split_scope(records)
+    parts = []
+    if episodes:
+        parts += ["## Scores (total reward, mean ± SE)", score_table(episodes)]
+    depth_pool = first_steps or episodes
+    if any("first_step" in r and int(r["budget"]) == 500 for r in depth_pool):
         parts += ["", "## Max tree depth of the first planning step (500 simulations)",
-                  depth_table(records)]
-    if any(_planner(r) != "greedy" for r in records):
+                  depth_table(depth_pool)]
+    if any(_planner(r) != "greedy" for r in episodes):
         parts += ["", "## Planning time per simulation (ms, per episode, lockstep batches)",
-                  timing_table(records)]
-    return "\n".join(parts)
+                  timing_table(episodes)]
+    return "\n".join(parts).strip("\n")
 
 
 def main(argv: Sequence[str] | None = None) -> int:

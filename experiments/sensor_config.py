@@ -76,6 +76,10 @@ PLANNER_DEFAULTS: dict[str, dict[str, Any]] = {
         "method": "subset",  # paper: the subset method for the sensor task
         "next": "best",  # paper Algorithm 1 ("next" = highest remaining); authors: uniform
         "normalize": True,  # paper: normalising both terms to [-1, 1] improves search
+        # Chosen because GP score terms tie exactly by thousands (cells at prior variance,
+        # observe actions of equal reward); the authors' Julia argmax ("index") then picks
+        # cells in raster order from the grid's corner. See PAPOMCPOWConfig.tie_break.
+        "tie_break": "random",
     },
     "pomcpow": {
         "max_depth": MAX_DEPTH,

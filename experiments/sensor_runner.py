@@ -1,7 +1,10 @@
 """Sweep runner for the sensor-placement experiments (Table 1, depth, timing).
 
 ``run(task, planner, budget, seeds)`` runs the seeds' episodes in lockstep and returns one
-record per seed (the figures :mod:`experiments.report` reads). ``validate`` checks a point
+record per seed (the figures :mod:`experiments.report` reads). ``run_first_step`` plans
+only the first step of each episode (the paper's tree-depth measurement: the initial tree
+over many realizations); its records carry ``"scope": "first_step"`` and equal the first
+step of ``run``'s episodes for the same seeds. ``validate`` checks a point
 before a sweep runs anything. Task and planner dicts hold overrides of
 :mod:`experiments.sensor_config` (plus ``name``; the task's ``grid`` is the grid side).
 """
@@ -17,7 +20,7 @@ from pajax.episodes import run_episodes
 from pajax.policies import FunctionPolicy
 from pajax.tasks.sensor_placement import greedy_action
 
-__all__ = ["make_record", "run", "validate"]
+__all__ = ["make_record", "run", "run_first_step", "validate"]
 
 
 def _split(task: dict, planner: dict):
@@ -87,3 +90,13 @@ def run(task: dict, planner: dict, budget: int, seeds: list[int]) -> list[dict]:
     max_steps = problem.max_observations - problem.num_initial
     episodes = run_episodes(problem, config, list(seeds), max_steps)
     return [make_record(e) for e in episodes]
+
+
+def run_first_step(task: dict, planner: dict, budget: int, seeds: list[int]) -> list[dict]:
+    """The first planning step only of each seed's episode; one record per seed.
+
+    The keys are those of :func:`run` (``run_episodes`` derives them per seed and step), so
+    each record's ``first_step`` is that of the full episode with the same seed."""
+    problem, config = _build(task, planner, budget)
+    episodes = run_episodes(problem, config, list(seeds), max_steps=1)
+    return [{"scope": "first_step", **make_record(e)} for e in episodes]

@@ -1,21 +1,20 @@
-"""Policies that act without a search (the Greedy and Expert baselines).
+"""Policies that act without a search (the sensor task's Greedy baseline).
 
 A policy is what :func:`pajax.episodes.run_episodes` accepts in place of a planner config:
 an object with ``act(problem, keys [B], beliefs) -> actions [B]``.
 :class:`FunctionPolicy` wraps a per-episode function ``fn(problem, belief) -> action``
-(for example :func:`pajax.tasks.sensor_placement.greedy_action`) and jits and vmaps it
-once per problem.
+(for example :func:`pajax.tasks.sensor_placement.greedy_action`); it is jitted and vmapped
+once per problem by :func:`pajax.search.batched.policy_call`.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import functools
 from collections.abc import Callable
 
-import jax
 import numpy as np
 
+from pajax.search.batched import policy_call
 from pajax.types import Array, PyTree
 
 __all__ = ["FunctionPolicy", "Policy"]
@@ -28,11 +27,6 @@ class Policy:
         raise NotImplementedError
 
 
-@functools.lru_cache(maxsize=None)
-def _batched(fn, problem):
-    return jax.jit(jax.vmap(lambda belief: fn(problem, belief)))
-
-
 @dataclasses.dataclass(frozen=True)
 class FunctionPolicy(Policy):
     """A deterministic policy ``fn(problem, belief) -> action`` of one episode."""
@@ -41,4 +35,4 @@ class FunctionPolicy(Policy):
 
     def act(self, problem, keys: Array, beliefs: PyTree) -> np.ndarray:
         del keys
-        return np.asarray(_batched(self.fn, problem)(beliefs), np.int32)
+        return np.asarray(policy_call(self.fn, problem)(beliefs), np.int32)

@@ -3,9 +3,9 @@
 A sweep spec (JSON or TOML) names a *runner* by import path and the grid to run::
 
     name = "sensor_small"
-    runner = "experiments.sensor_runner:run_episodes"
-    tasks = [{name = "sensor_placement", height = 20, width = 20}]
-    planners = [{name = "pomcpow"}, {name = "pa_pomcpow", lambdas = 20}]
+    runner = "experiments.sensor_runner:run"
+    tasks = [{name = "sensor_placement", grid = 20}]
+    planners = [{name = "pomcpow"}, {name = "pa_pomcpow", lambdas = [0.0, 0.5, 1.0]}]
     budgets = [100, 1000]               # simulator calls per planning step
     seeds = {start = 0, count = 100}    # or an explicit list: [0, 1, 2]
     batch_size = 8                      # episodes per runner call, run in lockstep

@@ -36,3 +36,14 @@ def test_timing_and_mean_se():
     mean, se, n = report.mean_se([1.0, 2.0, 4.0])
     assert n == 3 and np.isclose(mean, 7 / 3)
     assert np.isclose(se, np.std([1.0, 2.0, 4.0], ddof=1) / np.sqrt(3))
+
+
+def test_first_step_records_feed_only_the_depth_table():
+    episodes = _records(np.random.default_rng(2))
+    first = [{**r, "scope": "first_step", "total_reward": 1e6, "budget": 500,
+              "first_step": {"max_depth": 40}} for r in episodes if r["planner"]["name"] != "greedy"]
+    text = report.full_report(episodes + first)
+    assert "1000000" not in text  # first-step records stay out of the score table
+    depth = text.split("Max tree depth")[1].split("Planning time")[0]
+    assert "40.00 ± 0.00 (n=7)" in depth
+    assert f"{1e3 * 0.75 / 200:.3f}" in text.split("Planning time")[1]

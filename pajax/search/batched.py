@@ -35,7 +35,8 @@ from pajax.search.requests import BatchSlice, RolloutRequest, ScoreRequest, Step
 from pajax.search.stats import SearchStats, summarize_tree
 from pajax.search.tree import HostRandom, RowStore, Tree
 
-__all__ = ["BatchedCalls", "Planner", "batched_calls", "env_calls", "fold_keys", "plan"]
+__all__ = ["BatchedCalls", "Planner", "batched_calls", "env_calls", "fold_keys", "plan",
+           "policy_call"]
 
 _SAMPLE_TAG, _ROLLOUT_TAG, _STEP_TAG = 0, 1, 2
 
@@ -170,6 +171,12 @@ def env_calls(problem):
         jax.jit(jax.vmap(problem.env_step)),
         jax.jit(jax.vmap(problem.update_belief)),
     )
+
+
+@functools.lru_cache(maxsize=None)
+def policy_call(fn, problem):
+    """``fn(problem, belief) -> action`` jitted and vmapped over B beliefs (policies)."""
+    return jax.jit(jax.vmap(lambda belief: fn(problem, belief)))
 
 
 class _Rows:

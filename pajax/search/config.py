@@ -112,7 +112,9 @@ class PAPOMCPOWConfig(POMCPOWConfig):
     """PA-POMCPOW: POMCPOW whose action widening takes actions from the scored set E(h).
 
     Attributes:
-        lambdas: the information weights Lambda (each >= 0). ``method="subset"`` needs
+        lambdas: the information weights Lambda (each >= 0); default 0, 0.1, ..., 2.0
+            (21 values, the authors' README ``0:0.1:2.0``; the sensor experiments use the
+            paper's 20, see ``experiments/sensor_config.py``). ``method="subset"`` needs
             ``len >= 2`` (paper Algorithm 2 uses the subset branch for |Lambda| > 1);
             ``method="priority"`` needs exactly one.
         method: ``"subset"`` (at most |Lambda| actions per node) or ``"priority"`` (all

@@ -14,7 +14,7 @@ Action ``a`` in ``[0, 2N)``: ``a < N`` places at cell ``a``, ``a >= N`` observes
 the same). The true field is clipped and rounded the same way, so an observation equals
 the true value.
 
-Lazy states (DESIGN.md part 1). A simulation never draws the 10,000-cell field: its
+Lazy states (see docs/architecture.md, "Tasks and experiments"). A simulation never draws the 10,000-cell field: its
 state holds only the cells it has drawn (a fixed-capacity path buffer); each new value
 is drawn from the GP conditioned on the root belief and on the earlier draws of the same
 simulation (:func:`pajax.beliefs.gp.sample_path_at`), which has the distribution of
