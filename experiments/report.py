@@ -59,7 +59,12 @@ def _grid(record: dict) -> int:
 
 
 def _planner(record: dict) -> str:
-    return record["planner"]["name"]
+    """The planner's name, with its overrides of the experiment config if any."""
+    planner = dict(record["planner"])
+    name = planner.pop("name")
+    if not planner:
+        return name
+    return f"{name} (" + ", ".join(f"{k}={v}" for k, v in sorted(planner.items())) + ")"
 
 
 def _group(records, key) -> dict:

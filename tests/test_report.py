@@ -47,3 +47,13 @@ def test_first_step_records_feed_only_the_depth_table():
     depth = text.split("Max tree depth")[1].split("Planning time")[0]
     assert "40.00 ± 0.00 (n=7)" in depth
     assert f"{1e3 * 0.75 / 200:.3f}" in text.split("Planning time")[1]
+
+
+def test_planner_overrides_are_separate_columns():
+    records = _records(np.random.default_rng(3))
+    tuned = [{**r, "planner": {"name": "pomcp", "c": 2.0}, "total_reward": 100.0 + i}
+             for i, r in enumerate(records) if r["planner"]["name"] == "pomcp"]
+    table = report.score_table(records + tuned)
+    assert "pomcp (c=2.0)" in table.splitlines()[0]
+    values = np.array([r["total_reward"] for r in tuned])
+    assert f"{values.mean():.2f} ± {values.std(ddof=1) / np.sqrt(len(values)):.2f}" in table
