@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import time
 
 import jax
@@ -163,7 +164,7 @@ def main(argv=None) -> dict:
                     f"{per:.1f} | {naive:.1f} |")
         rows.append(f"| score+select_priority (k=16) | {n_cells} | | {priority:.1f} | | |")
     result["device"] = jax.devices()[0].device_kind
-    result["note"] = "CPU shared with other processes; timings are noisy"
+    result["load_avg_1min"] = round(os.getloadavg()[0], 2)  # includes this run
     print("| what | N | | one belief (us) | per belief, vmap 32 (us) | naive (us) |")
     print("|---|---|---|---|---|---|")
     print("\n".join(rows))
