@@ -8,8 +8,9 @@
     an argmax loop with removal) for comparison. Each for one belief and per belief under
     vmap over B = 32; (c) ``select_priority`` with k = 16 (one lambda). Times are medians
     of jitted calls after warm-up (microseconds). The synthetic beliefs are GP posteriors
-    after 10-60 random observations, with the sensor experiments' kernel, length scale
-(0.1 x grid side), noise and Lambda (most cells near the prior variance: many exact ties).
+    after 10-60 random observations under the sensor task's prior
+    (``make_problem(side).prior``), with its noise and Lambda (most cells near the prior
+    variance: many exact ties).
 
 Usage: ``python -m experiments.bench_scoring [--quick]``. Prints a markdown table and, as
 the last line, one JSON object.
@@ -26,7 +27,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from experiments.sensor_config import PLANNER_DEFAULTS, TASK_DEFAULTS, length_scale_for
+from experiments.sensor_config import PLANNER_DEFAULTS, TASK_DEFAULTS, make_problem
 from pajax import scoring
 from pajax.beliefs import gp as gpb
 
@@ -86,9 +87,7 @@ def _copy(tree):
 
 def _belief(key, side, num_obs):
     """GP posterior after ``num_obs`` noisy observations of a field drawn from the prior."""
-    length_scale = length_scale_for(side, TASK_DEFAULTS["length_scale_fraction"])
-    prior = gpb.grid_gp(TASK_DEFAULTS["kernel"], height=side, width=side,
-                        length_scale=length_scale, noise_std=NOISE_STD)
+    prior = make_problem(side).prior
     field_key, cell_key, noise_key = jax.random.split(key, 3)
     field = gpb.sample_field(field_key, prior).reshape(-1)
     cells = jax.random.choice(cell_key, side * side, (num_obs,), replace=False)

@@ -41,7 +41,8 @@ def test_timing_and_mean_se():
 def test_first_step_records_feed_only_the_depth_table():
     episodes = _records(np.random.default_rng(2))
     first = [{**r, "scope": "first_step", "total_reward": 1e6, "budget": 500,
-              "first_step": {"max_depth": 40}} for r in episodes if r["planner"]["name"] != "greedy"]
+              "first_step": {"max_depth": 40}}
+             for r in episodes if r["planner"]["name"] != "greedy"]
     text = report.full_report(episodes + first)
     assert "1000000" not in text  # first-step records stay out of the score table
     depth = text.split("Max tree depth")[1].split("Planning time")[0]

@@ -14,9 +14,9 @@ Action ``a`` in ``[0, 2N)``: ``a < N`` places at cell ``a``, ``a >= N`` observes
 the same). The true field is clipped and rounded the same way, so an observation equals
 the true value.
 
-Lazy states (see docs/architecture.md, "Tasks and experiments"). A simulation never draws the 10,000-cell field: its
-state holds only the cells it has drawn (a fixed-capacity path buffer); each new value
-is drawn from the GP conditioned on the root belief and on the earlier draws of the same
+Lazy states (see docs/architecture.md, "Tasks and experiments"). A simulation never
+draws the 10,000-cell field: its state holds only the cells it has drawn (a
+fixed-capacity path buffer); each new value is drawn from the GP conditioned on the root belief and on the earlier draws of the same
 simulation (:func:`pajax.beliefs.gp.sample_path_at`), which has the distribution of
 drawing the field once and reading cells. The planning context is the root belief; a
 PA-POMCPOW node belief is the same path buffer, scored by one block update of the root
