@@ -6,7 +6,8 @@
     observe: reward 0; info var - sigma_o; normalised) plus ``select_subset`` with
     Lambda = 0, 0.1, ..., 1.9, and the naive direct formulation (an [L, A] score matrix and
     an argmax loop with removal) for comparison. Each for one belief and per belief under
-    vmap over B = 32; (c) ``select_priority`` with k = 16 (one lambda). Times are medians
+    vmap over B = 32; the same with ``select_subset_ranked`` (the plain loop, ties by a
+    random rank: what PA-POMCPOW runs with ``tie_break="random"``), one belief; (c) ``select_priority`` with k = 16 (one lambda). Times are medians
     of jitted calls after warm-up (microseconds). The synthetic beliefs are GP posteriors
     after 10-60 random observations under the sensor task's prior
     (``make_problem(side).prior``), with its noise and Lambda (most cells near the prior
@@ -133,7 +134,11 @@ def bench_scoring(side, repeats):
     priority = jax.jit(lambda m, v: score_and_select(
         m, v, None, select=lambda t, _: scoring.select_priority(t, 0.5, 16)))
     one_priority = _median_us(priority, means[0], variances[0], repeats=repeats)
-    return one, per, one_naive, one_priority
+    ranks = jnp.asarray(np.random.default_rng(side).permutation(2 * side * side), jnp.int32)
+    ranked = jax.jit(lambda m, v, lam: score_and_select(
+        m, v, lam, select=lambda t, lam: scoring.select_subset_ranked(t, lam, ranks)))
+    one_ranked = _median_us(ranked, means[0], variances[0], lambdas, repeats=repeats)
+    return one, per, one_naive, one_priority, one_ranked
 
 
 def main(argv=None) -> dict:
@@ -144,7 +149,8 @@ def main(argv=None) -> dict:
     repeats = 10 if args.quick else 200
     result = {"update_us": {}, "update_vmap32_per_belief_us": {}, "score_select_us": {},
               "score_select_vmap32_per_belief_us": {}, "naive_score_select_us": {},
-              "naive_over_fast_ratio": {}, "score_priority16_us": {}}
+              "naive_over_fast_ratio": {}, "score_priority16_us": {},
+              "score_select_ranked_us": {}}
     rows = []
     for side in sides:
         n_cells = side * side
@@ -153,14 +159,16 @@ def main(argv=None) -> dict:
             result["update_us"][f"N{n_cells}_n{num_obs}"] = round(one, 1)
             result["update_vmap32_per_belief_us"][f"N{n_cells}_n{num_obs}"] = round(per, 1)
             rows.append(f"| condition | {n_cells} | n={num_obs} | {one:.1f} | {per:.1f} | |")
-        one, per, naive, priority = bench_scoring(side, repeats)
+        one, per, naive, priority, ranked = bench_scoring(side, repeats)
         result["score_priority16_us"][f"N{n_cells}"] = round(priority, 1)
+        result["score_select_ranked_us"][f"N{n_cells}"] = round(ranked, 1)
         result["score_select_us"][f"N{n_cells}"] = round(one, 1)
         result["score_select_vmap32_per_belief_us"][f"N{n_cells}"] = round(per, 1)
         result["naive_score_select_us"][f"N{n_cells}"] = round(naive, 1)
         result["naive_over_fast_ratio"][f"N{n_cells}"] = round(naive / one, 2)
         rows.append(f"| score+select (A={2 * n_cells}, L=20) | {n_cells} | | {one:.1f} | "
                     f"{per:.1f} | {naive:.1f} |")
+        rows.append(f"| score+select_subset_ranked (L=20) | {n_cells} | | {ranked:.1f} | | |")
         rows.append(f"| score+select_priority (k=16) | {n_cells} | | {priority:.1f} | | |")
     result["device"] = jax.devices()[0].device_kind
     result["load_avg_1min"] = round(os.getloadavg()[0], 2)  # includes this run

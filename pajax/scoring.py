@@ -54,6 +54,7 @@ __all__ = [
     "select_priority",
     "select_subset",
     "select_subset_exact",
+    "select_subset_ranked",
     "soft_select",
 ]
 
@@ -431,6 +432,32 @@ def select_subset_exact(terms: ScoreTerms, lambdas: Array) -> Array:
     reward, info, valid = terms
     index = jnp.arange(reward.shape[0], dtype=jnp.int32)
     return _greedy_subset(reward, info, valid, index, jnp.asarray(lambdas, reward.dtype))[0]
+
+
+def select_subset_ranked(terms: ScoreTerms, lambdas: Array, ranks: Array) -> Array:
+    """Algorithm 2 by the plain loop, exact ties going to the lowest rank: [L] int32 ranks.
+
+    The same loop as :func:`select_subset_exact`, with ``ranks`` in place of the action
+    ids: a random permutation of the ids breaks ties at random without reordering the
+    terms (no gather over the ``A`` actions). The picks come back as ranks; map them to
+    actions with the inverse permutation.
+
+    Args:
+      terms: [A] terms.
+      lambdas: [L] non-negative weights, in order.
+      ranks: [A] distinct non-negative int32 ranks of the actions.
+
+    Returns:
+      [L] int32 ranks of the picks (``NO_ACTION`` once the valid actions run out).
+    """
+    _check_terms(terms)
+    _check_lambda(lambdas, "lambdas", vector=True)
+    _check_some_valid(terms)
+    if jnp.shape(ranks) != jnp.shape(terms.reward):
+        raise ValueError(f"ranks: expected shape {jnp.shape(terms.reward)}, got {jnp.shape(ranks)}")
+    reward, info, valid = terms
+    lambdas = jnp.asarray(lambdas, reward.dtype)
+    return _greedy_subset(reward, info, valid, jnp.asarray(ranks, jnp.int32), lambdas)[0]
 
 
 def _run_if(flag: Array, fn, default):

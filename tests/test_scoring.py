@@ -246,6 +246,33 @@ def test_select_subset_exact_on_every_path(rounds, max_rounds):
         np.testing.assert_array_equal(got, ref_subset(*terms, LAMBDAS), err_msg=f"{kind}")
 
 
+def ref_subset_ranked(reward, info, valid, lambdas, ranks):
+    """Algorithm 2, float32 NumPy, ties -> lowest rank; returns the picks' ranks."""
+    order = np.argsort(ranks)  # position i holds the action of rank i
+    picks = ref_subset(*(np.asarray(x)[order] for x in (reward, info, valid)), lambdas)
+    return np.where(picks >= 0, np.asarray(ranks)[order][np.maximum(picks, 0)], picks)
+
+
+@pytest.mark.parametrize("kind", ["ties", "equal", "iid"])
+def test_select_subset_ranked_breaks_ties_by_rank(kind):
+    rng = np.random.default_rng(["ties", "equal", "iid"].index(kind) + 40)
+    select = jax.jit(sc.select_subset_ranked)
+    for trial in range(6):
+        terms = random_instance(rng, kind, int(rng.choice([7, 3000])))
+        ranks = rng.permutation(terms.reward.shape[0]).astype(np.int32)
+        got = np.asarray(select(terms, jnp.asarray(LAMBDAS), jnp.asarray(ranks)))
+        np.testing.assert_array_equal(got, ref_subset_ranked(*terms, LAMBDAS, ranks))
+    identity = np.arange(terms.reward.shape[0], dtype=np.int32)  # ranks = ids: the plain loop
+    np.testing.assert_array_equal(select(terms, jnp.asarray(LAMBDAS), jnp.asarray(identity)),
+                                  ref_subset(*terms, LAMBDAS))
+
+
+def test_select_subset_ranked_rejects_mismatched_ranks():
+    terms = terms_of([0.0, 1.0, 2.0], [0.0, 0.0, 0.0])
+    with pytest.raises(ValueError, match="ranks"):
+        sc.select_subset_ranked(terms, jnp.asarray(LAMBDAS), jnp.arange(2))
+
+
 def test_select_subset_unsorted_lambdas_are_exact():
     rng = np.random.default_rng(15)
     lambdas = jnp.asarray(rng.permutation(LAMBDAS))

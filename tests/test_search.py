@@ -224,3 +224,39 @@ def test_no_retrace_across_lockstep_iterations_and_plans(config):
     for listens in (0, 1, 2):
         plan(problem, config, _keys(4, listens), _belief_after_listens(listens, 4),
              active=np.array([True, listens != 1, True, listens != 2]))
+
+
+@pytest.mark.parametrize("num_actions", [1250, 50_000])  # elementwise keys / scatter keys
+def test_random_tie_break_is_selection_over_relabelled_ids(num_actions):
+    """SelectActions with ``tie_break="random"`` (ties by rank, no gather) equals the
+    definition: select over the terms reordered by the relabelling, ties to the lowest
+    position, mapped back through it."""
+    from pajax import scoring
+    from pajax.search.prioritized import _relabel, _relabel_keys, _select_subset
+
+    rng = np.random.default_rng(num_actions)
+    config = PAPOMCPOWConfig(tree_queries=1, lambdas=tuple(0.1 * i for i in range(20)))
+    lambdas = jnp.asarray(config.lambdas, jnp.float32)
+    for salt in rng.integers(0, 2**31 - 1, 3).tolist():
+        reward = rng.integers(0, 4, num_actions) / 3  # thousands of exact ties
+        info = rng.integers(0, 3, num_actions) / 2
+        valid = rng.random(num_actions) < 0.9
+        terms = ScoreTerms(jnp.asarray(reward, jnp.float32), jnp.asarray(info, jnp.float32), jnp.asarray(valid))
+        order = np.asarray(_relabel(num_actions, salt))
+        assert sorted(order.tolist()) == list(range(num_actions))
+        np.testing.assert_array_equal(np.asarray(_relabel_keys(num_actions, salt))[order], np.arange(num_actions))
+        reordered = jax.tree_util.tree_map(lambda x: x[order], terms)
+        expected = order[np.asarray(scoring.select_subset_exact(reordered, lambdas))]
+        np.testing.assert_array_equal(np.asarray(_select_subset(terms, config, salt)), expected)
+
+
+def test_scoring_bucket_sizes_bound_padding_and_compiled_shapes():
+    from pajax.search.batched import bucket_size
+
+    for batch in (1, 5, 32, 64):
+        sizes = {bucket_size(count, batch) for count in range(1, batch + 1)}
+        assert len(sizes) <= 2 * max(batch - 1, 1).bit_length() + 1
+        for count in range(1, batch + 1):
+            size = bucket_size(count, batch)
+            assert count <= size <= batch
+            assert size - count < size / 3  # a padded entry costs a whole scoring

@@ -7,7 +7,7 @@ call (PA-POMCPOW, trees visiting an unscored node) and one generative-step call,
 rollout call for the new leaves. Every call has fixed shapes ``[B, ...]``: trees with
 nothing to ask are padded with row 0 and their answers ignored, so nothing retraces. The
 scoring call (all actions of a node belief, the expensive one) is instead made for the
-requesting trees only, padded to a power of two: at most ``log2(B) + 1`` compiled shapes.
+requesting trees only, padded to the next of 1, 2, 3, 4, 6, 8, 12, ... (:func:`bucket_size`).
 
 Randomness is per episode: the device key of tree b at (simulation i, purpose t) is
 ``fold_in(fold_in(keys[b], i), t)`` and its host choices come from a NumPy ``Generator``
@@ -66,6 +66,7 @@ class BatchedCalls:
 
 def _build_calls(problem, config) -> BatchedCalls:
     pomcpow = isinstance(config, POMCPOWConfig)
+    pa = isinstance(config, PAPOMCPOWConfig)
     depth = search_depth(config, problem.discount)
     rollout_steps = depth - 1
 
@@ -82,7 +83,10 @@ def _build_calls(problem, config) -> BatchedCalls:
     def step(key, sim, action_level, ctx, state, child_obs):
         action, level = action_level[0], action_level[1]
         out = problem.step(_key(key, sim, _STEP_TAG + level), ctx, state, action)
-        bits, n_valid = packed_valid(problem.valid_actions(ctx, out.state))
+        if pa:  # PA-POMCPOW widens from E(h), so a node's valid set is never read
+            bits, n_valid = jnp.zeros((1,), jnp.uint8), jnp.int32(problem.num_actions)
+        else:
+            bits, n_valid = packed_valid(problem.valid_actions(ctx, out.state))
         terminal = problem.is_terminal(ctx, out.state)
         if pomcpow:
             w_gen = problem.obs_weight(ctx, state, action, out.state, out.obs)
@@ -97,7 +101,6 @@ def _build_calls(problem, config) -> BatchedCalls:
         return problem.rollout(_key(key, sim, _ROLLOUT_TAG), ctx, state, steps, rollout_steps)
 
     vmap_jit = lambda fn, axes: jax.jit(jax.vmap(fn, in_axes=axes))  # noqa: E731
-    pa = isinstance(config, PAPOMCPOWConfig)
     return BatchedCalls(
         context=vmap_jit(problem.context, (0,)),
         root_valid=vmap_jit(root_valid, (0,)),
@@ -114,11 +117,17 @@ def _bucketed(fn):
     """``fn(ctx, *args)`` of one episode called as ``(rows [K], ctx [B], *args [K])`` for
     the K requesting episodes, one after another inside one jitted call (``lax.map``).
 
-    Sequential, not vmapped, on purpose: scoring (``scoring.select_subset``) has
-    data-dependent fallback loops, and under vmap a loop that one member needs runs for
-    all of them (measured: ~9 ms per belief vmapped vs ~0.6 ms alone at A = 20,000). Each
-    episode's context is sliced on the device, never gathered into a copy or sent to the
-    host.
+    Sequential, not vmapped, on purpose: with ``tie_break="index"`` scoring
+    (``scoring.select_subset``) has data-dependent fallback loops, and under vmap a loop
+    that one member needs runs for all of them (measured: ~9 ms per belief vmapped vs
+    ~0.6 ms alone at A = 20,000); with the random tie-break (the plain loop) vmap was no
+    faster (1.2 vs 1.1 ms per node at A = 20,000). Each episode's context is sliced on
+    the device, never gathered into a copy or sent to the host.
+
+    Padding entries are scored like real ones. Skipping them with a ``lax.cond`` would
+    save their cost but compiles the scoring differently, which changes the last float
+    bits of node posteriors and hence the trees (measured); :func:`bucket_size` bounds
+    the padding instead.
     """
 
     def call(rows, ctx, *args):
@@ -132,11 +141,14 @@ def _bucketed(fn):
 
 
 def bucket_size(count: int, batch: int) -> int:
-    """The padded size of a call for ``count`` of ``batch`` episodes: the next power of two
-    (so at most ``log2(B) + 1`` shapes are ever compiled), capped at ``batch``."""
-    size = 1
-    while size < count:
-        size *= 2
+    """The padded size of a call for ``count`` of ``batch`` episodes: the next of
+    1, 2, 3, 4, 6, 8, 12, 16, ... (powers of two and 1.5x powers of two), capped at
+    ``batch``. At most ``2 log2(B) + 1`` shapes are ever compiled, and padding wastes at
+    most a third of a call (a padded entry costs a full scoring)."""
+    if count <= 2:
+        return min(max(count, 1), batch)
+    power = 1 << ((count - 1).bit_length() - 1)  # power < count <= 2 * power
+    size = power * 3 // 2 if count <= power * 3 // 2 else 2 * power
     return min(size, batch)
 
 
@@ -366,7 +378,7 @@ class _LockstepSearch:
         return np.asarray(self.calls.rollout(self.keys, sim_arr, self.ctx, states, steps))
 
     def _score(self, trees, pending) -> _ScoreOut:
-        """One scoring call for the requesting trees only, padded to a power of two (scoring
+        """One scoring call for the requesting trees only, padded by :func:`bucket_size` (scoring
         all actions is the expensive call); answer ``j`` belongs to ``trees[j]``."""
         start = time.perf_counter()
         n = bucket_size(len(trees), self.num_trees)

@@ -57,6 +57,22 @@ def _relabel(num_actions: int, salt):
     return (ids * prime + jnp.asarray(salt, jnp.int32) % num_actions) % num_actions
 
 
+def _relabel_keys(num_actions: int, salt):
+    """The inverse of :func:`_relabel`: the relabelled id of every action, [A] int32.
+
+    Action ``a`` sits at position ``((a - salt) p^-1) mod A`` of ``_relabel``'s order, so
+    breaking ties by these keys is breaking them by the relabelled ids, with no gather.
+    Computed elementwise when ``A^2`` fits int32, else by one scatter.
+    """
+    order = _relabel(num_actions, salt)
+    if num_actions * num_actions >= 2**31:
+        return jnp.zeros(num_actions, jnp.int32).at[order].set(jnp.arange(num_actions, dtype=jnp.int32))
+    prime = next(p for p in _TIE_PRIMES if num_actions % p)
+    shift = jnp.asarray(salt, jnp.int32) % num_actions
+    ids = jnp.arange(num_actions, dtype=jnp.int32)
+    return ((ids - shift) % num_actions) * pow(prime, -1, num_actions) % num_actions
+
+
 def _select_subset(terms, config: PAPOMCPOWConfig, salt):
     """Algorithm 2's subset method, ties broken as ``config.tie_break`` says: [L] int32."""
     from pajax import scoring
@@ -64,9 +80,10 @@ def _select_subset(terms, config: PAPOMCPOWConfig, salt):
     lambdas = jnp.asarray(config.lambdas, jnp.float32)
     if config.tie_break == "index":
         return scoring.select_subset(terms, lambdas).astype(jnp.int32)
-    order = _relabel(terms.reward.shape[0], salt)
-    chosen = scoring.select_subset(jax.tree_util.tree_map(lambda x: x[order], terms), lambdas)
-    return jnp.where(chosen >= 0, order[jnp.maximum(chosen, 0)], chosen).astype(jnp.int32)
+    num_actions = terms.reward.shape[0]
+    ranks = scoring.select_subset_ranked(terms, lambdas, _relabel_keys(num_actions, salt))
+    order = _relabel(num_actions, salt)
+    return jnp.where(ranks >= 0, order[jnp.maximum(ranks, 0)], ranks).astype(jnp.int32)
 
 
 def _select(problem, config: PAPOMCPOWConfig, ctx, node_belief, after_score, after_index, has_after, salt):
