@@ -4,7 +4,10 @@ import json
 import subprocess
 import sys
 
+import pytest
 
+
+@pytest.mark.slow  # end-to-end script run; CI runs it with -m slow
 def test_bench_sensor_quick_prints_json_last():
     out = subprocess.run([sys.executable, "-m", "experiments.bench_sensor", "--quick"],
                          capture_output=True, text=True, check=True, timeout=600)

@@ -51,6 +51,7 @@ def test_notebook_is_stripped(path):
             assert not cell.outputs and cell.execution_count is None, f"{path.name}: outputs left"
 
 
+@pytest.mark.slow  # end-to-end script run; CI runs it with -m slow
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=lambda p: p.stem)
 def test_notebook_runs(path):
     nb = nbformat.read(path, as_version=4)

@@ -428,6 +428,7 @@ def test_masked_everything_inside_jit_returns_sentinel():
                                   NO_ACTION)
 
 
+@pytest.mark.slow  # end-to-end script run; CI runs it with -m slow
 def test_benchmark_quick_prints_json_last():
     import subprocess
     import sys

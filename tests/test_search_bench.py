@@ -5,9 +5,12 @@ import pathlib
 import subprocess
 import sys
 
+import pytest
+
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 
 
+@pytest.mark.slow  # end-to-end script run; CI runs it with -m slow
 def test_bench_search_quick_prints_json_last():
     out = subprocess.run(
         [sys.executable, str(ROOT / "experiments" / "bench_search.py"), "--quick"],
