@@ -14,11 +14,13 @@ Term builders (one per belief family, paper section "Action Score Function"):
   :func:`info_gain_linear_gaussian` (``Tr log Sigma_b - Tr log E[Sigma_b']``, the paper's
   form, no factor 1/2), :func:`info_gain_gp` (``Sigma_b[o_x] - sigma_o``).
 
-Selection (ties always go to the lowest action index; masked actions never win):
+Selection (ties go to the lowest action index, or rank; masked actions never win):
 
 * :func:`select_subset`: the subset method, one distinct action per ``lam`` in order, with
   the chosen action removed before the next ``lam``. Exact (identical to the plain loop)
-  but pruned, see the function's docstring.
+  but pruned, see the function's docstring. :func:`select_subset_exact` is the plain
+  loop; :func:`select_subset_ranked` the plain loop with ties going to the lowest of
+  given ranks (a random tie-break without reordering the terms).
 * :func:`select_priority` / :func:`priority_order`: the prioritisation method (one
   ``lam``), the next ``k`` actions lazily or the whole order at once.
 * :func:`soft_select`: a differentiable relaxation of :func:`select_subset`.
