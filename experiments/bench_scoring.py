@@ -7,7 +7,8 @@
     Lambda = 0, 0.1, ..., 1.9, and the naive direct formulation (an [L, A] score matrix and
     an argmax loop with removal) for comparison. Each for one belief and per belief under
     vmap over B = 32; the same with ``select_subset_ranked`` (the plain loop, ties by a
-    random rank: what PA-POMCPOW runs with ``tie_break="random"``), one belief; (c) ``select_priority`` with k = 16 (one lambda). Times are medians
+    random rank: what PA-POMCPOW runs with ``tie_break="random"``), one belief;
+    (c) ``select_priority`` with k = 16 (one lambda). Times are medians
     of jitted calls after warm-up (microseconds). The synthetic beliefs are GP posteriors
     after 10-60 random observations under the sensor task's prior
     (``make_problem(side).prior``), with its noise and Lambda (most cells near the prior

@@ -428,12 +428,8 @@ def select_subset_exact(terms: ScoreTerms, lambdas: Array) -> Array:
     Returns:
       [L] int32 distinct actions (``NO_ACTION`` once the valid actions run out).
     """
-    _check_terms(terms)
-    _check_lambda(lambdas, "lambdas", vector=True)
-    _check_some_valid(terms)
-    reward, info, valid = terms
-    index = jnp.arange(reward.shape[0], dtype=jnp.int32)
-    return _greedy_subset(reward, info, valid, index, jnp.asarray(lambdas, reward.dtype))[0]
+    ids = jnp.arange(jnp.shape(terms.reward)[0], dtype=jnp.int32)
+    return select_subset_ranked(terms, lambdas, ids)  # ranks = ids: ties to the lowest id
 
 
 def select_subset_ranked(terms: ScoreTerms, lambdas: Array, ranks: Array) -> Array:

@@ -43,6 +43,11 @@ def selection_size(config: PAPOMCPOWConfig) -> int:
 _TIE_PRIMES = (7919, 7927, 7933)  # multipliers of the random relabelling (see _relabel)
 
 
+def _tie_prime(num_actions: int) -> int:
+    """The relabelling's multiplier: the first of ``_TIE_PRIMES`` that does not divide A."""
+    return next(p for p in _TIE_PRIMES if num_actions % p)
+
+
 def _relabel(num_actions: int, salt):
     """A random permutation of the action ids, ``a -> (a p + salt) mod A``: [A] int32.
 
@@ -50,7 +55,7 @@ def _relabel(num_actions: int, salt):
     is drawn per node by the host. Cheap (no sort), and spreads tied actions of a grid
     over the whole grid.
     """
-    prime = next(p for p in _TIE_PRIMES if num_actions % p)
+    prime = _tie_prime(num_actions)
     if num_actions * prime >= 2**31:
         raise ValueError(f"num_actions={num_actions} too large for the int32 relabelling")
     ids = jnp.arange(num_actions, dtype=jnp.int32)
@@ -64,13 +69,11 @@ def _relabel_keys(num_actions: int, salt):
     breaking ties by these keys is breaking them by the relabelled ids, with no gather.
     Computed elementwise when ``A^2`` fits int32, else by one scatter.
     """
-    order = _relabel(num_actions, salt)
-    if num_actions * num_actions >= 2**31:
-        return jnp.zeros(num_actions, jnp.int32).at[order].set(jnp.arange(num_actions, dtype=jnp.int32))
-    prime = next(p for p in _TIE_PRIMES if num_actions % p)
-    shift = jnp.asarray(salt, jnp.int32) % num_actions
     ids = jnp.arange(num_actions, dtype=jnp.int32)
-    return ((ids - shift) % num_actions) * pow(prime, -1, num_actions) % num_actions
+    if num_actions * num_actions >= 2**31:
+        return jnp.zeros(num_actions, jnp.int32).at[_relabel(num_actions, salt)].set(ids)
+    shift = jnp.asarray(salt, jnp.int32) % num_actions
+    return ((ids - shift) % num_actions) * pow(_tie_prime(num_actions), -1, num_actions) % num_actions
 
 
 def _select_subset(terms, config: PAPOMCPOWConfig, salt):

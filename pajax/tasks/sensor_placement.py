@@ -16,9 +16,10 @@ the true value.
 
 Lazy states (see docs/architecture.md, "Tasks and experiments"). A simulation never
 draws the 10,000-cell field: its state holds only the cells it has drawn (a
-fixed-capacity path buffer); each new value is drawn from the GP conditioned on the root belief and on the earlier draws of the same
-simulation (:func:`pajax.beliefs.gp.sample_path_at`), which has the distribution of
-drawing the field once and reading cells. The planning context is the root belief; a
+fixed-capacity path buffer); each new value is drawn from the GP conditioned on the root
+belief and on the earlier draws of the same simulation
+(:func:`pajax.beliefs.gp.sample_path_at`), which has the distribution of drawing the field
+once and reading cells. The planning context is the root belief; a
 PA-POMCPOW node belief is the same path buffer, scored by one block update of the root
 posterior (:func:`pajax.beliefs.gp.condition_path`).
 """
