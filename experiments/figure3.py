@@ -30,6 +30,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from experiments.registry import to_json
 from experiments.sensor_config import make_planner, make_problem
 from pajax.beliefs import gp as gpb
 from pajax.search import plan
@@ -318,8 +319,8 @@ def _sidecar(cfg: Config, problem, planner, trace: EpisodeTrace, argv) -> dict[s
     return {
         "command": " ".join(["python -m experiments.figure3", *argv]),
         "config": dataclasses.asdict(cfg),
-        "task": dataclasses.asdict(problem),
-        "planner": {"name": type(planner).__name__, **dataclasses.asdict(planner)},
+        "task": to_json(problem),
+        "planner": to_json(planner),
         "num_cells": problem.num_cells,
         "episode": {
             "actions": ints(trace.actions),

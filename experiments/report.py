@@ -2,10 +2,13 @@
 
     python -m experiments.report results/table1/table1.jsonl [--out results/table1/table1.md]
 
-Tables: scores (Table 1: mean +- standard error of the total reward per grid x budget x
-planner), the tree depth of the first planning step (paper: "initial tree from 500
-simulations over 100 realizations"), and the planning time per simulation. Every figure
-is computed from the records; nothing is typed in.
+Tables: scores (Table 1: mean +- standard error of the total reward per task point x
+budget x planner), the tree depth of the first planning step (paper: "initial tree from
+500 simulations over 100 realizations"), and the planning time per simulation. Rows are
+the records' task points (labelled by the task's registry entry, e.g. "25×25"), columns
+their planners with any overrides; a task's policies (Greedy, Expert) do not search, so
+their figure is the same for every budget. Every figure is computed from the records;
+nothing is typed in.
 """
 
 from __future__ import annotations
@@ -17,12 +20,14 @@ import math
 import sys
 from collections.abc import Iterable, Sequence
 
+from experiments import registry
+
 __all__ = ["depth_table", "full_report", "load_records", "mean_se", "score_table", "split_scope",
            "timing_table"]
 
-PLANNER_ORDER = ("pa_pomcpow", "pomcpow", "pomcp", "greedy")
+PLANNER_ORDER = ("pa_pomcpow", "pomcpow", "pomcp", "greedy", "expert")
 PLANNER_LABEL = {"pa_pomcpow": "PA-POMCPOW", "pomcpow": "POMCPOW", "pomcp": "POMCP",
-                 "greedy": "Greedy"}
+                 "greedy": "Greedy", "expert": "Expert"}
 
 
 def load_records(paths: Iterable[str]) -> list[dict]:
@@ -54,8 +59,35 @@ def _fmt(mean: float, se: float, digits: int = 2) -> str:
     return f"{mean:.{digits}f} ± {se:.{digits}f}"
 
 
-def _grid(record: dict) -> int:
-    return int(record["task"].get("grid", 25))
+def _task_key(record: dict) -> str:
+    """The task point of a record (its task dict, canonical JSON)."""
+    return json.dumps(record["task"], sort_keys=True)
+
+
+def _task_label(key: str) -> str:
+    task = json.loads(key)
+    try:
+        return registry.task_entry(task.get("name")).label(task)
+    except ValueError:
+        return ", ".join(f"{k}={v}" for k, v in sorted(task.items()))
+
+
+def _task_order(keys) -> list[str]:
+    """Task points by name, then by their settings (numbers numerically)."""
+    def sort_key(key):
+        task = json.loads(key)
+        return (task.get("name", ""), [(k, (0, v, "") if isinstance(v, (int, float)) else (1, 0, str(v)))
+                                       for k, v in sorted(task.items()) if k != "name"])
+    return sorted(set(keys), key=sort_key)
+
+
+def _is_policy(record: dict) -> bool:
+    """Whether the record's planner is one of its task's policies (no search, no budget)."""
+    try:
+        entry = registry.task_entry(record["task"].get("name"))
+    except ValueError:
+        return False
+    return record["planner"]["name"] in entry.policies
 
 
 def _planner(record: dict) -> str:
@@ -80,42 +112,43 @@ def _planners_present(records) -> list[str]:
 
 
 def score_table(records: list[dict]) -> str:
-    """Table 1: total reward, mean ± SE (n), rows grid x budget, columns planners.
+    """Table 1: total reward, mean ± SE (n), rows task point x budget, columns planners.
 
-    Greedy does not search, so its figure is the same for every budget of a grid.
+    A policy does not search, so its figure is the same for every budget of a task point.
     """
     planners = _planners_present(records)
-    by_point = _group(records, lambda r: (_grid(r), _planner(r), int(r["budget"])))
-    grids = sorted({_grid(r) for r in records})
-    budgets = sorted({int(r["budget"]) for r in records if _planner(r) != "greedy"})
-    header = "| Grid | Calls | " + " | ".join(PLANNER_LABEL.get(p, p) for p in planners) + " |"
+    policies = {_planner(r) for r in records if _is_policy(r)}
+    by_point = _group(records, lambda r: (_task_key(r), _planner(r), int(r["budget"])))
+    tasks = _task_order(_task_key(r) for r in records)
+    budgets = sorted({int(r["budget"]) for r in records if not _is_policy(r)})
+    header = "| Task | Calls | " + " | ".join(PLANNER_LABEL.get(p, p) for p in planners) + " |"
     lines = [header, "|" + "---|" * (len(planners) + 2)]
-    for grid in grids:
-        for budget in budgets or [None]:  # None: only Greedy, which has no budget
+    for task in tasks:
+        for budget in budgets or [None]:  # None: only policies, which have no budget
             cells = []
             for p in planners:
-                if p == "greedy":
-                    pool = [r for (g, q, _), rs in by_point.items() if g == grid and q == p
-                            for r in rs]
+                if p in policies:
+                    pool = [r for (t, q, _), rs in by_point.items() if t == task and q == p for r in rs]
                 else:
-                    pool = by_point.get((grid, p, budget), [])
+                    pool = by_point.get((task, p, budget), [])
                 mean, se, n = mean_se([r["total_reward"] for r in pool])
                 cells.append(f"{_fmt(mean, se)} (n={n})" if n else "–")
             calls = "–" if budget is None else budget
-            lines.append(f"| {grid}×{grid} | {calls} | " + " | ".join(cells) + " |")
+            lines.append(f"| {_task_label(task)} | {calls} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
 
-def _grid_by_planner_table(records: list[dict], cell) -> str:
-    """Rows grid, columns searching planners; ``cell(records of one grid and planner)``."""
-    planners = [p for p in _planners_present(records) if p != "greedy"]
-    grids = sorted({_grid(r) for r in records})
-    lines = ["| Grid | " + " | ".join(PLANNER_LABEL.get(p, p) for p in planners) + " |",
+def _task_by_planner_table(records: list[dict], cell) -> str:
+    """Rows task points, columns searching planners; ``cell(records of one point and planner)``."""
+    searching = [r for r in records if not _is_policy(r)]
+    planners = _planners_present(searching)
+    tasks = _task_order(_task_key(r) for r in searching)
+    lines = ["| Task | " + " | ".join(PLANNER_LABEL.get(p, p) for p in planners) + " |",
              "|" + "---|" * (len(planners) + 1)]
-    for grid in grids:
-        cells = [cell([r for r in records if _grid(r) == grid and _planner(r) == p])
+    for task in tasks:
+        cells = [cell([r for r in searching if _task_key(r) == task and _planner(r) == p])
                  for p in planners]
-        lines.append(f"| {grid}×{grid} | " + " | ".join(cells) + " |")
+        lines.append(f"| {_task_label(task)} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
 
@@ -127,7 +160,7 @@ def depth_table(records: list[dict], budget: int = 500) -> str:
         mean, se, n = mean_se(depths)
         return f"{_fmt(mean, se)} (n={n})" if n else "–"
 
-    return _grid_by_planner_table(records, cell)
+    return _task_by_planner_table(records, cell)
 
 
 def timing_table(records: list[dict]) -> str:
@@ -138,7 +171,7 @@ def timing_table(records: list[dict]) -> str:
         sims = sum(sum(r["simulations"]) for r in pool)
         return f"{1e3 * time_s / sims:.3f}" if sims else "–"
 
-    return _grid_by_planner_table(records, cell)
+    return _task_by_planner_table(records, cell)
 
 
 def split_scope(records: list[dict]) -> tuple[list[dict], list[dict]]:
@@ -158,7 +191,7 @@ def full_report(records: list[dict]) -> str:
     if any("first_step" in r and int(r["budget"]) == 500 for r in depth_pool):
         parts += ["", "## Max tree depth of the first planning step (500 simulations)",
                   depth_table(depth_pool)]
-    if any(_planner(r) != "greedy" for r in episodes):
+    if any(not _is_policy(r) for r in episodes):
         parts += ["", "## Planning time per simulation (ms, per episode, lockstep batches)",
                   timing_table(episodes)]
     return "\n".join(parts).strip("\n")

@@ -19,11 +19,14 @@ from pajax.scoring import (
     soft_select,
 )
 from pajax.search import (
+    PAParams,
     PAPOMCPOWConfig,
-    Planner,
     POMCPConfig,
     POMCPOWConfig,
+    PrioritySelection,
     SearchStats,
+    SubsetSelection,
+    TieBreak,
     plan,
 )
 
@@ -35,7 +38,10 @@ __all__ = (
     "PAPOMCPOWConfig",
     "POMCPConfig",
     "POMCPOWConfig",
-    "Planner",
+    "PAParams",
+    "PrioritySelection",
+    "SubsetSelection",
+    "TieBreak",
     "Policy",
     "Problem",
     "ScoreTerms",

@@ -15,11 +15,50 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from pajax.policies import Policy
-from pajax.search.batched import env_calls, fold_keys, plan
+from pajax.search import device, plan
 from pajax.search.stats import SearchStats
 
-__all__ = ["EpisodeRecord", "run_episodes", "episode_keys"]
+__all__ = ["EpisodeRecord", "env_calls", "episode_keys", "fold_keys", "policy_call", "run_episodes"]
+
+
+def _fold_in(problem, key, data):
+    del problem
+    return jax.random.fold_in(key, data)
+
+
+def fold_keys(keys, data: int):
+    """``fold_in(keys[b], data)`` for every episode b. [B] -> [B]."""
+    return device.vmapped(None, _fold_in, (0, None))(keys, np.asarray(data, np.uint32))
+
+
+def _reset(problem, key):
+    return problem.reset(key)
+
+
+def _env_step(problem, key, env_state, action):
+    return problem.env_step(key, env_state, action)
+
+
+def _update_belief(problem, belief, action, obs):
+    return problem.update_belief(belief, action, obs)
+
+
+def env_calls(problem):
+    """Batched ``reset``, ``env_step``, ``update_belief`` for running B episodes."""
+    return (
+        device.vmapped(problem, _reset, (0,)),
+        device.vmapped(problem, _env_step, (0, 0, 0)),
+        device.vmapped(problem, _update_belief, (0, 0, 0)),
+    )
+
+
+def _apply_policy(problem, fn, belief):
+    return fn(problem, belief)
+
+
+def policy_call(fn, problem):
+    """``fn(problem, belief) -> action`` batched over B beliefs (policies)."""
+    return device.vmapped(problem, _apply_policy, (0,), static=(fn,))
 
 
 @dataclasses.dataclass
@@ -29,7 +68,7 @@ class EpisodeRecord:
 
     ``plan_time_s`` is this episode's share of the lockstep planning call: its wall time
     divided by the number of episodes it served. ``stats`` entries are ``None`` for a
-    :class:`pajax.policies.Policy`, which does not search."""
+    policy, which does not search."""
 
     total_reward: float
     discounted_return: float
@@ -52,16 +91,20 @@ def episode_keys(keys_or_seeds) -> jax.Array:
     raise ValueError(f"keys_or_seeds must be [B] keys or [B] integer seeds, got shape {seeds.shape}")
 
 
-def run_episodes(problem, config, keys_or_seeds, max_steps: int, *, keep_tree: bool = False) -> list[EpisodeRecord]:
+def run_episodes(problem, config, keys_or_seeds, max_steps: int, *, keep_tree: bool = False,
+                 params=None) -> list[EpisodeRecord]:
     """Runs B episodes of ``problem`` with the planner ``config`` in lockstep.
 
     Args:
         problem: a :class:`pajax.problems.base.Problem`.
-        config: a planner config (see :func:`pajax.search.batched.plan`) or a
-            :class:`pajax.policies.Policy`.
+        config: a planner config (see :func:`pajax.search.plan`) or a policy (anything
+            with ``act(problem, keys, beliefs) -> actions``, e.g.
+            :class:`pajax.policies.FunctionPolicy`).
         keys_or_seeds: ``[B]`` keys or integer seeds, one per episode.
         max_steps: the step limit (>= 1).
         keep_tree: keep every search tree in the stats (memory!).
+        params: the planner's run-time parameters (see :func:`pajax.search.plan`), the
+            same for every step; changing them between calls never recompiles.
 
     Returns:
         B :class:`EpisodeRecord` in the order of the keys.
@@ -78,10 +121,11 @@ def run_episodes(problem, config, keys_or_seeds, max_steps: int, *, keep_tree: b
     for t in range(int(max_steps)):
         start = time.perf_counter()
         plan_keys = fold_keys(fold_keys(keys, 1), t)
-        if isinstance(config, Policy):
+        if hasattr(config, "act"):
             actions, stats = config.act(problem, plan_keys, belief), [None] * batch
         else:
-            actions, stats = plan(problem, config, plan_keys, belief, keep_tree=keep_tree, active=~done)
+            actions, stats = plan(problem, config, plan_keys, belief, params=params, keep_tree=keep_tree,
+                                  active=~done)
         share = (time.perf_counter() - start) / max(int((~done).sum()), 1)
         step = env_step(fold_keys(fold_keys(keys, 2), t), env_state, jnp.asarray(actions))
         new_belief = update_belief(belief, jnp.asarray(actions), step.obs)

@@ -4,7 +4,7 @@ A policy is what :func:`pajax.episodes.run_episodes` accepts in place of a plann
 an object with ``act(problem, keys [B], beliefs) -> actions [B]``.
 :class:`FunctionPolicy` wraps a per-episode function ``fn(problem, belief) -> action``
 (for example :func:`pajax.tasks.sensor_placement.greedy_action`); it is jitted and vmapped
-once per problem by :func:`pajax.search.batched.policy_call`.
+once per problem by :func:`pajax.episodes.policy_call`.
 """
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from pajax.search.batched import policy_call
+from pajax.episodes import policy_call
 from pajax.types import Array, PyTree
 
 __all__ = ["FunctionPolicy", "Policy"]

@@ -12,7 +12,7 @@ from pajax.episodes import run_episodes
 from pajax.problems import Tiger
 from pajax.problems.tiger import LISTEN, OPEN_RIGHT
 from pajax.scoring import ScoreTerms
-from pajax.search import PAPOMCPOWConfig, POMCPConfig, POMCPOWConfig, plan
+from pajax.search import PAPOMCPOWConfig, POMCPConfig, POMCPOWConfig, PrioritySelection, SubsetSelection, plan
 
 # Tiger with gamma = 0.5 and listening rollouts: with the classic gamma = 0.95 the optimal
 # margin between opening after 3 consistent listens and listening once more is ~2 reward
@@ -23,7 +23,7 @@ PLANNERS = {
     "pomcp": POMCPConfig(c=50.0),
     "pomcpow": POMCPOWConfig(c=50.0),
     "pa_subset": PAPOMCPOWConfig(c=50.0, lambdas=(0.0, 0.5, 1.0, 2.0)),
-    "pa_priority": PAPOMCPOWConfig(c=50.0, lambdas=(1.0,), method="priority", priority_chunk=2),
+    "pa_priority": PAPOMCPOWConfig(c=50.0, lambdas=(1.0,), selection=PrioritySelection(chunk=2)),
 }
 
 
@@ -102,7 +102,8 @@ class _KnownBestTiger(Tiger):
 @pytest.mark.parametrize("method,lambdas", [("subset", (0.0, 1.0, 3.0)), ("priority", (1.0,))])
 def test_pa_widens_to_the_best_scored_action_first(method, lambdas):
     problem = _KnownBestTiger(num_extra_actions=10000, best=5077)
-    config = PAPOMCPOWConfig(tree_queries=200, lambdas=lambdas, method=method, priority_chunk=4, max_depth=5)
+    selection = SubsetSelection() if method == "subset" else PrioritySelection(chunk=4)
+    config = PAPOMCPOWConfig(tree_queries=200, lambdas=lambdas, selection=selection, max_depth=5)
     _, stats = plan(problem, config, _keys(3), _belief_after_listens(0, 3), keep_tree=True)
     for s in stats:
         tree = s.tree
@@ -162,9 +163,12 @@ def test_episode_same_alone_and_in_a_batch(name):
         (lambda: POMCPOWConfig(eps=1.5), "eps"),
         (lambda: PAPOMCPOWConfig(lambdas=()), "lambdas"),
         (lambda: PAPOMCPOWConfig(lambdas=(0.0, -1.0)), "lambdas"),
-        (lambda: PAPOMCPOWConfig(lambdas=(1.0, 2.0), method="priority"), "lambdas"),
-        (lambda: PAPOMCPOWConfig(method="greedy"), "method"),
+        (lambda: PAPOMCPOWConfig(lambdas=(1.0, 2.0), selection=PrioritySelection()), "lambdas"),
+        (lambda: PAPOMCPOWConfig(lambdas=(1.0,)), "lambdas"),
+        (lambda: PAPOMCPOWConfig(selection="greedy"), "selection"),
         (lambda: PAPOMCPOWConfig(next="random"), "next"),
+        (lambda: PrioritySelection(chunk=0), "chunk"),
+        (lambda: SubsetSelection(tie_break="index"), "tie_break"),
     ],
 )
 def test_bad_settings_raise(make, field):
@@ -232,7 +236,7 @@ def test_random_tie_break_is_selection_over_relabelled_ids(num_actions):
     definition: select over the terms reordered by the relabelling, ties to the lowest
     position, mapped back through it."""
     from pajax import scoring
-    from pajax.search.prioritized import _relabel, _relabel_keys, _select_subset
+    from pajax.search.selection import relabel, relabel_keys
 
     rng = np.random.default_rng(num_actions)
     config = PAPOMCPOWConfig(tree_queries=1, lambdas=tuple(0.1 * i for i in range(20)))
@@ -242,16 +246,17 @@ def test_random_tie_break_is_selection_over_relabelled_ids(num_actions):
         info = rng.integers(0, 3, num_actions) / 2
         valid = rng.random(num_actions) < 0.9
         terms = ScoreTerms(jnp.asarray(reward, jnp.float32), jnp.asarray(info, jnp.float32), jnp.asarray(valid))
-        order = np.asarray(_relabel(num_actions, salt))
+        order = np.asarray(relabel(num_actions, salt))
         assert sorted(order.tolist()) == list(range(num_actions))
-        np.testing.assert_array_equal(np.asarray(_relabel_keys(num_actions, salt))[order], np.arange(num_actions))
+        np.testing.assert_array_equal(np.asarray(relabel_keys(num_actions, salt))[order], np.arange(num_actions))
         reordered = jax.tree_util.tree_map(lambda x: x[order], terms)
         expected = order[np.asarray(scoring.select_subset_exact(reordered, lambdas))]
-        np.testing.assert_array_equal(np.asarray(_select_subset(terms, config, salt)), expected)
+        picked, ok, _ = SubsetSelection().select(terms, lambdas, (), salt)
+        np.testing.assert_array_equal(np.where(np.asarray(ok), np.asarray(picked), -1), expected)
 
 
 def test_scoring_bucket_sizes_bound_padding_and_compiled_shapes():
-    from pajax.search.batched import bucket_size
+    from pajax.search.prioritized import bucket_size
 
     for batch in (1, 5, 32, 64):
         sizes = {bucket_size(count, batch) for count in range(1, batch + 1)}

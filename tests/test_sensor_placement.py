@@ -228,14 +228,15 @@ def test_reset_traces_on_a_fresh_small_grid():
 
 def test_pa_tie_break_index_matches_select_subset_and_random_spreads(problem):
     from pajax import scoring
-    from pajax.search import PAPOMCPOWConfig, plan
+    from pajax.search import PAPOMCPOWConfig, SubsetSelection, TieBreak, plan
 
     keys = jax.random.split(jax.random.key(21), 3)
     _, beliefs = jax.vmap(problem.reset)(keys)
     lambdas = (0.0, 0.5, 1.0, 1.5)
 
     def root_actions(tie_break):
-        cfg = PAPOMCPOWConfig(tree_queries=12, max_depth=8, lambdas=lambdas, tie_break=tie_break)
+        cfg = PAPOMCPOWConfig(tree_queries=12, max_depth=8, lambdas=lambdas,
+                              selection=SubsetSelection(tie_break=TieBreak(tie_break)))
         _, stats = plan(problem, cfg, keys, beliefs)
         return [list(s.root_actions) for s in stats]
 

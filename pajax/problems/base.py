@@ -82,6 +82,11 @@ class Problem:
         """gamma in (0, 1]."""
         raise NotImplementedError
 
+    @property
+    def max_search_depth(self) -> int | None:
+        """The deepest search the simulation states support (``None``: any depth)."""
+        return None
+
     # ------------------------------------------------------------------ real environment
     def reset(self, key: PRNGKey) -> tuple[PyTree, PyTree]:
         """A new episode: ``(env_state, initial belief)``."""

@@ -1,13 +1,39 @@
 """pajax.search: POMCP, POMCPOW and PA-POMCPOW, Python trees driven in lockstep over B episodes.
 
-``plan(problem, config, keys [B], beliefs) -> (actions [B], stats)`` is the entry point;
-``config`` picks the planner (:class:`POMCPConfig`, :class:`POMCPOWConfig`,
-:class:`PAPOMCPOWConfig`).
+``plan(problem, config, keys [B], beliefs, params=None) -> (actions [B], stats)`` is the
+entry point; ``config`` picks the planner (:class:`POMCPConfig`, :class:`POMCPOWConfig`,
+:class:`PAPOMCPOWConfig`, or a new planner's config: see :mod:`pajax.search.parts`).
 """
 
-from pajax.search.batched import Planner, plan
-from pajax.search.config import PAPOMCPOWConfig, POMCPConfig, POMCPOWConfig
+from pajax.search.driver import plan
+from pajax.search.parts import PlannerParts, SearchView, StepNeeds
+from pajax.search.pomcp import POMCPConfig
+from pajax.search.pomcpow import POMCPOWConfig
+from pajax.search.prioritized import PAParams, PAPOMCPOWConfig
+from pajax.search.selection import (
+    PrioritySelection,
+    SubsetSelection,
+    TieBreak,
+    next_best,
+    next_uniform,
+)
 from pajax.search.stats import SearchStats
 from pajax.search.tree import Tree
 
-__all__ = ["PAPOMCPOWConfig", "POMCPConfig", "POMCPOWConfig", "Planner", "SearchStats", "Tree", "plan"]
+__all__ = [
+    "PAParams",
+    "PAPOMCPOWConfig",
+    "POMCPConfig",
+    "POMCPOWConfig",
+    "PlannerParts",
+    "PrioritySelection",
+    "SearchStats",
+    "SearchView",
+    "StepNeeds",
+    "SubsetSelection",
+    "TieBreak",
+    "Tree",
+    "next_best",
+    "next_uniform",
+    "plan",
+]

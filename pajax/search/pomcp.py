@@ -17,13 +17,48 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
-from pajax.search.config import POMCPConfig
+from pajax.search.config import check, check_finite_nonneg, check_tree_queries
+from pajax.search.parts import PlannerParts, SearchView, StepNeeds
 from pajax.search.requests import RolloutRequest, StepRequest
 from pajax.search.tree import HostRandom, Tree, is_valid_action, uniform_valid_action_host
 
-__all__ = ["TriedActions", "pomcp_select", "pomcp_simulate", "pomcp_best_action"]
+__all__ = ["POMCPConfig", "TriedActions", "pomcp_best_action", "pomcp_select", "pomcp_simulate"]
+
+
+@dataclasses.dataclass(frozen=True)
+class POMCPConfig:
+    """BasicPOMCP settings.
+
+    Attributes:
+        tree_queries: simulations per planning step (>= 1).
+        max_depth: tree depth limit; rollouts run ``max_depth - depth - 1`` steps.
+        c: UCB exploration constant (>= 0).
+        untried_first: ``False`` (default) keeps BasicPOMCP's rule that an untried action
+            scores its initial value 0 while ``N(h) <= 1`` (so a tried action can be chosen
+            again on the second visit, BasicPOMCP issue #21); ``True`` scores untried
+            actions ``+inf`` always (the POMCPOW PR #31 fix).
+    """
+
+    tree_queries: int = 1000
+    max_depth: int = 20
+    c: float = 1.0
+    untried_first: bool = False
+
+    def __post_init__(self):
+        check_tree_queries(self.tree_queries)
+        check(int(self.max_depth) >= 1, "max_depth", f"must be >= 1, got {self.max_depth}")
+        check_finite_nonneg(self.c, "c")
+
+    def depth(self, discount: float) -> int:
+        """Depth limit of the search (BasicPOMCP: ``max_depth``)."""
+        del discount
+        return int(self.max_depth)
+
+    def parts(self) -> PlannerParts:
+        return PARTS
 
 
 class TriedActions:
@@ -82,14 +117,15 @@ def pomcp_select(tree: Tree, h: int, c: float, untried_first: bool, rng: HostRan
     return tree.add_action_node(h, action, 0.0)
 
 
-def pomcp_simulate(tree: Tree, rng: HostRandom, search, root_row: int):
+def pomcp_simulate(tree: Tree, rng: HostRandom, view: SearchView, state, root_row: int):
     """One POMCP simulation from the root state in ``root_row`` (a generator of requests).
 
-    Same arguments and return value as :func:`pajax.search.pomcpow.pomcpow_simulate`; the
-    depth limit is ``config.max_depth``.
+    Same arguments and return value as :func:`pajax.search.pomcpow.pomcpow_simulate`
+    (``state`` is unused); the depth limit is ``config.max_depth``.
     """
-    config: POMCPConfig = search.config
-    store = search.store
+    del state
+    config: POMCPConfig = view.config
+    store = view.rows
     h, row, steps, path, value = 0, root_row, config.max_depth, [], 0.0
     if store.terminal[root_row]:
         return 0
@@ -99,7 +135,7 @@ def pomcp_simulate(tree: Tree, rng: HostRandom, search, root_row: int):
         out, i = answer
         next_row = out.row0 + i
         path.append((h, ha, float(out.reward[i])))
-        key = (ha, search.obs_key(out.obs[i]))
+        key = (ha, view.obs_key(out.obs[i]))
         child = tree.obs_child.get(key)
         if child is None:
             bits = out.valid_bits[i] if out.n_valid[i] < tree.num_actions else None
@@ -111,7 +147,7 @@ def pomcp_simulate(tree: Tree, rng: HostRandom, search, root_row: int):
                 value = yield RolloutRequest(next_row, steps - 1)
             break
         h, row, steps = child, next_row, steps - 1
-    tree.backup(path, float(value), search.discount, skip_neg_inf=False)
+    tree.backup(path, float(value), view.discount, skip_neg_inf=False)
     return len(path)
 
 
@@ -132,3 +168,7 @@ def pomcp_best_action(tree: Tree) -> int:
                     best_v, best_a = 0.0, a
                 break
     return best_a
+
+
+PARTS = PlannerParts(simulate=pomcp_simulate, best_action=pomcp_best_action,
+                     step_needs=StepNeeds(obs_weights=False, valid_sets=True))

@@ -1,12 +1,12 @@
 """POMCPOW with POMCPOW.jl's semantics, one tree, driven by the batched search.
 
-Follows ``src/solver2.jl`` (``/work/shared/reference/algorithms.md`` section 1.5); where
+Follows POMCPOW.jl's ``src/solver2.jl``; where
 the code and the paper differ we follow the code:
 
 * depth ``min(max_depth, ceil(log eps / log gamma))`` (gamma = 1: ``max_depth``); at
   ``d <= 0`` or a terminal state the value is 0 (no estimate at the cutoff);
 * action widening while ``|C(h)| <= k_a N(h)^alpha_a`` through an action generator
-  (default :class:`RandomWidener`: one uniform valid action; a repeat adds nothing when
+  (default :func:`random_widen`: one uniform valid action; a repeat adds nothing when
   ``check_repeat_act``);
 * MaxUCB: ``v`` if ``v`` is infinite, ``+inf`` if ``n == 0``, else
   ``v + c sqrt(log N(h) / n)``; exact ties broken uniformly with the tree's stream;
@@ -31,15 +31,75 @@ observation.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
 
-from pajax.search.config import POMCPOWConfig
+from pajax.search.config import check, check_finite_nonneg, check_tree_queries
+from pajax.search.parts import PlannerParts, SearchView, StepNeeds
 from pajax.search.requests import RolloutRequest, StepRequest
 from pajax.search.tree import HostRandom, Tree, uniform_valid_action_host
 
-__all__ = ["RandomWidener", "max_ucb", "pomcpow_simulate", "pomcpow_best_action", "widening_allowed"]
+__all__ = ["POMCPOWConfig", "max_ucb", "pomcpow_best_action", "pomcpow_simulate", "random_widen",
+           "widening_allowed"]
+
+
+@dataclasses.dataclass(frozen=True)
+class POMCPOWConfig:
+    """POMCPOW.jl settings (its code defaults).
+
+    Attributes:
+        tree_queries: simulations per planning step (>= 1).
+        max_depth: depth cap (``None``: unbounded, the code's ``typemax(Int)``).
+        eps: the search depth is ``min(max_depth, ceil(log eps / log gamma))``.
+        c: MaxUCB constant.
+        k_action, alpha_action: action widening while ``|C(h)| <= k_a N(h)^alpha_a``.
+        k_observation, alpha_observation: observation widening, same form per action node.
+        check_repeat_obs: reuse an existing child when a generated observation repeats.
+        check_repeat_act: never add the same action twice to a node.
+        enable_action_pw: ``False`` adds every valid action on the first visit.
+        init_v: initial Q of a new action node.
+    """
+
+    tree_queries: int = 1000
+    max_depth: int | None = None
+    eps: float = 0.01
+    c: float = 1.0
+    k_action: float = 10.0
+    alpha_action: float = 0.5
+    k_observation: float = 10.0
+    alpha_observation: float = 0.5
+    check_repeat_obs: bool = True
+    check_repeat_act: bool = True
+    enable_action_pw: bool = True
+    init_v: float = 0.0
+
+    def __post_init__(self):
+        check_tree_queries(self.tree_queries)
+        if self.max_depth is not None:
+            check(int(self.max_depth) >= 1, "max_depth", f"must be >= 1 or None, got {self.max_depth}")
+        check(0.0 < self.eps < 1.0, "eps", f"must lie in (0, 1), got {self.eps}")
+        check_finite_nonneg(self.c, "c")
+        for name in ("k_action", "alpha_action", "k_observation", "alpha_observation"):
+            check_finite_nonneg(getattr(self, name), name)
+        check(not math.isnan(self.init_v), "init_v", "must not be NaN")
+
+    def depth(self, discount: float) -> int:
+        """``min(max_depth, ceil(log eps / log gamma))``; gamma = 1 gives ``max_depth``.
+
+        Raises:
+            ValueError: gamma = 1 with ``max_depth=None`` (the depth would be infinite).
+        """
+        if discount >= 1.0:
+            if self.max_depth is None:
+                raise ValueError("max_depth must be set when the discount is 1")
+            return int(self.max_depth)
+        horizon = math.ceil(math.log(self.eps) / math.log(discount))
+        return int(horizon if self.max_depth is None else min(self.max_depth, horizon))
+
+    def parts(self) -> PlannerParts:
+        return PARTS
 
 
 def widening_allowed(n_children: int, visits: int, k: float, alpha: float) -> bool:
@@ -71,27 +131,28 @@ def max_ucb(tree: Tree, h: int, c: float, rng: HostRandom) -> int:
     return ties[rng.below(len(ties))] if len(ties) > 1 else ties[0]
 
 
-class RandomWidener:
-    """POMCPOW.jl's default ``next_action``: one uniformly random valid action."""
+def random_widen(tree: Tree, rng: HostRandom, view: SearchView, state, h: int):
+    """POMCPOW.jl's default ``next_action``: adds at most one uniformly random valid action
+    to ``h`` (every valid action on the first visit without action widening).
 
-    def widen(self, tree: Tree, rng: HostRandom, search, h: int, level: int):
-        """Adds at most one child to ``h`` (a generator that yields nothing)."""
-        config: POMCPOWConfig = search.config
-        kids = tree.children[h]
-        if not config.enable_action_pw:
-            if not kids:
-                bits = tree.valid_bits[h]
-                mask = np.ones(tree.num_actions, bool) if bits is None else np.unpackbits(bits)[: tree.num_actions]
-                for a in np.flatnonzero(mask).tolist():
-                    tree.add_action_node(h, a, config.init_v)
-            return
-            yield  # pragma: no cover
-        if widening_allowed(len(kids), tree.total_n[h], config.k_action, config.alpha_action):
-            a = uniform_valid_action_host(rng, tree.valid_bits[h], tree.num_actions, tree.n_valid[h])
-            if a >= 0 and not (config.check_repeat_act and (h, a) in tree.action_child):
+    A widening rule returns ``None`` when it is done, or a generator of requests that the
+    simulation runs to completion first (see :mod:`pajax.search.prioritized`).
+    """
+    del state
+    config: POMCPOWConfig = view.config
+    kids = tree.children[h]
+    if not config.enable_action_pw:
+        if not kids:
+            bits = tree.valid_bits[h]
+            mask = np.ones(tree.num_actions, bool) if bits is None else np.unpackbits(bits)[: tree.num_actions]
+            for a in np.flatnonzero(mask).tolist():
                 tree.add_action_node(h, a, config.init_v)
-        return
-        yield  # pragma: no cover
+        return None
+    if widening_allowed(len(kids), tree.total_n[h], config.k_action, config.alpha_action):
+        a = uniform_valid_action_host(rng, tree.valid_bits[h], tree.num_actions, tree.n_valid[h])
+        if a >= 0 and not (config.check_repeat_act and (h, a) in tree.action_child):
+            tree.add_action_node(h, a, config.init_v)
+    return None
 
 
 def _new_obs_node(tree: Tree, ha: int, out, i: int) -> int:
@@ -99,25 +160,31 @@ def _new_obs_node(tree: Tree, ha: int, out, i: int) -> int:
     return tree.add_obs_node(ha, out.row0 + i, bits, out.n_valid[i])
 
 
-def pomcpow_simulate(tree: Tree, rng: HostRandom, search, root_row: int):
+def pomcpow_simulate(tree: Tree, rng: HostRandom, view: SearchView, state, root_row: int,
+                     widen_actions=random_widen):
     """One POMCPOW simulation from the root state in ``root_row`` (a generator of requests).
 
     Args:
         tree: this episode's tree.
         rng: this tree's host random stream.
-        search: the driver's shared context (``config``, ``widener``, ``store``,
-            ``obs_key``, ``discount``, ``depth``).
+        view: what the planner may read of the search (config, rows, obs_key, discount,
+            depth).
+        state: the planner's search state (passed to ``widen``).
         root_row: the row of s ~ b.
+        widen_actions: the action-widening rule, ``widen_actions(tree, rng, view, state, h)`` (see
+            :func:`random_widen`).
 
     Returns (via ``StopIteration``): the number of tree levels simulated.
     """
-    config: POMCPOWConfig = search.config
-    store = search.store
+    config: POMCPOWConfig = view.config
+    store = view.rows
     if store.terminal[root_row]:
         return 0
-    h, row, d, path, value = 0, root_row, search.depth, [], 0.0
+    h, row, d, path, value = 0, root_row, view.depth, [], 0.0
     while d > 0 and not store.terminal[row]:
-        yield from search.widener.widen(tree, rng, search, h, len(path))
+        requests = widen_actions(tree, rng, view, state, h)
+        if requests is not None:
+            yield from requests
         ha = max_ucb(tree, h, config.c, rng)
         if ha < 0:
             break
@@ -130,7 +197,7 @@ def pomcpow_simulate(tree: Tree, rng: HostRandom, search, root_row: int):
         fresh = out.row0 + i
         weight = float(out.w_child[i])
         if widen:
-            key = (ha, search.obs_key(out.obs[i]))
+            key = (ha, view.obs_key(out.obs[i]))
             matched = tree.obs_child.get(key) if config.check_repeat_obs else None
             if matched is None:
                 new = _new_obs_node(tree, ha, out, i)
@@ -150,7 +217,7 @@ def pomcpow_simulate(tree: Tree, rng: HostRandom, search, root_row: int):
         row = tree.sample_particle(child, rng)
         path.append((h, ha, store.reward[row]))
         h, d = child, d - 1
-    tree.backup(path, float(value), search.discount, skip_neg_inf=True)
+    tree.backup(path, float(value), view.discount, skip_neg_inf=True)
     return len(path)
 
 
@@ -164,3 +231,7 @@ def pomcpow_best_action(tree: Tree) -> int:
         if value >= best_v:
             best_v, best_a = value, tree.action[ha]
     return best_a
+
+
+PARTS = PlannerParts(simulate=pomcpow_simulate, best_action=pomcpow_best_action,
+                     step_needs=StepNeeds(obs_weights=True, valid_sets=True))

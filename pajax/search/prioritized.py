@@ -1,179 +1,349 @@
-"""PA-POMCPOW's prioritised action widening (paper Algorithms 1 and 2).
+"""PA-POMCPOW: POMCPOW with prioritised action widening (paper Algorithms 1 and 2).
 
 POMCPOW whose action widening takes the next action from an ordered set E(h), computed by
-SelectActions from the node belief the first time h is visited (``simulate`` at h; a new
-leaf is valued by a rollout and scored only if it is visited again):
+a selection rule (:mod:`pajax.search.selection`) from the node belief the first time h is
+visited (``simulate`` at h; a new leaf is valued by a rollout and scored only if it is
+visited again):
 
 * node belief: ``root_node_belief(ctx)`` at the root, ``update_node_belief(ctx, b_parent,
   a, o_h)`` below (the authors carried the belief down the path; we compute it once per
   node, when it is first needed, and keep it at the node);
-* ``method="subset"``: E(h) = ``scoring.select_subset(terms, Lambda)``, |Lambda| actions,
-  so no node ever holds more than |Lambda| children;
-* ``method="priority"``: E(h) = all valid actions by descending ``k(a, b; lambda)``,
-  produced ``priority_chunk`` at a time by ``scoring.select_priority`` (a refill excludes
-  what was produced before: every action ranked at or above the last one produced, by
-  (score desc, index asc), the order ``select_priority`` uses);
-* ``next="best"`` takes E(h) in order, ``next="uniform"`` draws uniformly from what is
-  left (the authors' ``rand(acts)``);
-* ``normalize``: ``scoring.normalize_terms`` before selecting (the paper found it helps).
+* the score terms ``problem.score_terms(ctx, node_belief)``, normalised to [-1, 1] if
+  ``normalize`` (the paper found it helps), then weighted by the run-time
+  ``params.reward_weight`` and ``params.info_weight``;
+* ``selection``: :class:`~pajax.search.selection.SubsetSelection` (|Lambda| actions per
+  node, so no node holds more than |Lambda| children) or
+  :class:`~pajax.search.selection.PrioritySelection` (all actions, a chunk per refill),
+  or any rule with the same interface;
+* ``next``: :func:`~pajax.search.selection.next_best` (E(h) in order) or
+  :func:`~pajax.search.selection.next_uniform`, or any ``next(remaining, rng)``.
 
-:func:`score_node` is the unbatched device function; ``pajax/search/batched.py`` jits and
-vmaps it. :class:`PrioritizedWidener` is the host-side widening used by
-``pomcpow_simulate``.
+Run-time parameters (:class:`PAParams`: Lambda's values, the term weights, task-field
+overrides for the scoring hooks) are traced arrays: changing them never recompiles.
+:func:`score_root` and :func:`score_node` are the device functions of one node;
+:mod:`pajax.search.device` batches them.
 """
 
 from __future__ import annotations
 
+import dataclasses
+import math
+import time
+from typing import Any, Callable, NamedTuple
+
 import jax
 import jax.numpy as jnp
+import numpy as np
 
-from pajax.search.config import PAPOMCPOWConfig
-from pajax.search.pomcpow import widening_allowed
-from pajax.search.requests import ScoreRequest
-from pajax.search.tree import HostRandom, Tree
+from pajax import scoring
+from pajax.search import device
+from pajax.search.config import check
+from pajax.search.parts import PlannerParts, SearchView, StepNeeds
+from pajax.search.pomcpow import POMCPOWConfig, pomcpow_best_action, pomcpow_simulate, widening_allowed
+from pajax.search.requests import Answer
+from pajax.search.selection import DONE, SubsetSelection, next_best
+from pajax.search.tree import HostRandom, RowStore, Tree
 
-__all__ = ["PrioritizedWidener", "score_node", "score_root", "selection_size"]
-
-
-def selection_size(config: PAPOMCPOWConfig) -> int:
-    """How many actions one scoring call returns (|Lambda| or ``priority_chunk``)."""
-    return len(config.lambdas) if config.method == "subset" else int(config.priority_chunk)
-
-
-_TIE_PRIMES = (7919, 7927, 7933)  # multipliers of the random relabelling (see _relabel)
+__all__ = ["PAPOMCPOWConfig", "PAParams", "ScoreBatch", "ScoreRequest", "bucket_size", "prioritized_widen",
+           "score_node", "score_root"]
 
 
-def _tie_prime(num_actions: int) -> int:
-    """The relabelling's multiplier: the first of ``_TIE_PRIMES`` that does not divide A."""
-    return next(p for p in _TIE_PRIMES if num_actions % p)
+class PAParams(NamedTuple):
+    """Run-time parameters of PA-POMCPOW (a pytree of arrays, traced in the scoring call).
 
+    A ``None`` field is not a run-time parameter: the config's value is compiled in.
+    ``PAParams()`` (all ``None``, the default) is how the committed results were made.
+    A traced Lambda scores ``E[r] + lambda I`` with NumPy's rounding; compiled-in
+    constants let XLA contract it into a fused multiply-add, which can move a score by an
+    ulp and so break an exact tie the other way: ``PAParams(lambdas=config.lambdas)``
+    plans like the default except for such ties.
 
-def _relabel(num_actions: int, salt):
-    """A random permutation of the action ids, ``a -> (a p + salt) mod A``: [A] int32.
-
-    ``p`` is a prime that does not divide A, so the map is a bijection; ``salt`` ([] int)
-    is drawn per node by the host. Cheap (no sort), and spreads tied actions of a grid
-    over the whole grid.
+    Attributes:
+        lambdas: ``None`` or [L] float32 values of Lambda (L fixed by the config).
+        reward_weight, info_weight: ``None`` or [] float32 weights of the (normalised)
+            E[r] and I terms (``None`` = 1).
+        task: ``None`` or ``{field: array}``: overrides of the problem's fields seen by
+            its scoring hooks (``score_terms``, ``update_node_belief``), e.g. a shaped
+            reward's weights.
     """
-    prime = _tie_prime(num_actions)
-    if num_actions * prime >= 2**31:
-        raise ValueError(f"num_actions={num_actions} too large for the int32 relabelling")
-    ids = jnp.arange(num_actions, dtype=jnp.int32)
-    return (ids * prime + jnp.asarray(salt, jnp.int32) % num_actions) % num_actions
+
+    lambdas: Any = None
+    reward_weight: Any = None
+    info_weight: Any = None
+    task: Any = None
 
 
-def _relabel_keys(num_actions: int, salt):
-    """The inverse of :func:`_relabel`: the relabelled id of every action, [A] int32.
+class ScoreRequest(NamedTuple):
+    """A scoring of one node. ``update``: the node belief is ``update_node_belief(belief in
+    belief_row, action, obs in obs_row)`` (else the belief in ``belief_row`` itself, a
+    refill); ``cursor``: the selection rule's refill cursor (``None``: first scoring)."""
 
-    Action ``a`` sits at position ``((a - salt) p^-1) mod A`` of ``_relabel``'s order, so
-    breaking ties by these keys is breaking them by the relabelled ids, with no gather.
-    Computed elementwise when ``A^2`` fits int32, else by one scatter.
+    belief_row: int
+    action: int
+    obs_row: int
+    update: bool
+    cursor: Any
+
+
+class ScoreBatch(NamedTuple):
+    """The host result of one batched scoring: node beliefs from row ``row0``, and per
+    request the selected ``actions`` [K], which are usable (``ok`` [K]) and ``scores`` [K]."""
+
+    row0: int
+    actions: np.ndarray
+    ok: np.ndarray
+    scores: np.ndarray
+
+
+@dataclasses.dataclass(frozen=True)
+class PAPOMCPOWConfig(POMCPOWConfig):
+    """PA-POMCPOW: POMCPOW whose action widening takes actions from the scored set E(h).
+
+    Attributes:
+        lambdas: the information weights Lambda (each >= 0): their number is static (the
+            size of E(h) for the subset method), their values the default of the
+            run-time ``PAParams.lambdas``. Default 0, 0.1, ..., 2.0 (21 values, the
+            authors' README ``0:0.1:2.0``).
+        selection: the SelectActions rule (default the subset method, random tie-break).
+        next: the Next(E(h)) rule, ``next(remaining, rng) -> index`` (default
+            :func:`~pajax.search.selection.next_best`).
+        normalize: scale both score terms to [-1, 1] over the valid actions first.
     """
-    ids = jnp.arange(num_actions, dtype=jnp.int32)
-    if num_actions * num_actions >= 2**31:
-        return jnp.zeros(num_actions, jnp.int32).at[_relabel(num_actions, salt)].set(ids)
-    shift = jnp.asarray(salt, jnp.int32) % num_actions
-    return ((ids - shift) % num_actions) * pow(_tie_prime(num_actions), -1, num_actions) % num_actions
+
+    lambdas: tuple[float, ...] = tuple(0.1 * i for i in range(21))
+    selection: Any = SubsetSelection()
+    next: Callable = next_best
+    normalize: bool = True
+
+    def __post_init__(self):
+        super().__post_init__()
+        lambdas = tuple(float(x) for x in self.lambdas)
+        object.__setattr__(self, "lambdas", lambdas)
+        check(len(lambdas) >= 1, "lambdas", "must not be empty")
+        check(all(math.isfinite(x) and x >= 0.0 for x in lambdas), "lambdas", f"must be finite and >= 0, got {lambdas}")
+        for name in ("check", "size", "select", "cursor_values", "cursor_after"):
+            check(callable(getattr(self.selection, name, None)), "selection",
+                  f"must be a selection rule (see pajax.search.selection), got {self.selection!r}")
+        self.selection.check(lambdas)
+        check(callable(self.next), "next", f"must be a function next(remaining, rng), got {self.next!r}")
+
+    def parts(self) -> PlannerParts:
+        return PARTS
+
+    def default_params(self) -> PAParams:
+        """No run-time parameters: the config's Lambda compiled in, weights 1."""
+        return PAParams()
+
+    def check_params(self, params: PAParams) -> PAParams:
+        """``params`` with its arrays as float32, checked (ValueError names the field)."""
+        if not isinstance(params, PAParams):
+            raise ValueError(f"params must be a PAParams, got {type(params).__name__}")
+        shapes = {"lambdas": (len(self.lambdas),), "reward_weight": (), "info_weight": ()}
+        out = {}
+        for name, shape in shapes.items():
+            value = getattr(params, name)
+            if value is None:
+                out[name] = None
+                continue
+            check(np.shape(value) == shape, f"params.{name}", f"must have shape {shape}, got {np.shape(value)}")
+            if not isinstance(value, jax.core.Tracer):
+                values = np.asarray(value, np.float64)
+                check(bool(np.all(np.isfinite(values))), f"params.{name}", f"must be finite, got {values}")
+                if name == "lambdas":
+                    check(bool(np.all(values >= 0)), "params.lambdas", f"must be >= 0, got {values}")
+            out[name] = jnp.asarray(value, jnp.float32)
+        if params.task is not None:
+            check(isinstance(params.task, dict), "params.task", f"must be a dict of field overrides, got {params.task!r}")
+        return PAParams(task=params.task, **out)
 
 
-def _select_subset(terms, config: PAPOMCPOWConfig, salt):
-    """Algorithm 2's subset method, ties broken as ``config.tie_break`` says: [L] int32."""
-    from pajax import scoring
-
-    lambdas = jnp.asarray(config.lambdas, jnp.float32)
-    if config.tie_break == "index":
-        return scoring.select_subset(terms, lambdas).astype(jnp.int32)
-    num_actions = terms.reward.shape[0]
-    ranks = scoring.select_subset_ranked(terms, lambdas, _relabel_keys(num_actions, salt))
-    order = _relabel(num_actions, salt)
-    return jnp.where(ranks >= 0, order[jnp.maximum(ranks, 0)], ranks).astype(jnp.int32)
+# ---------------------------------------------------------------------- device (one node)
+def _with_task(problem, task):
+    return problem if task is None else device.with_fields(problem, task)
 
 
-def _select(problem, config: PAPOMCPOWConfig, ctx, node_belief, after_score, after_index, has_after, salt):
+def _select(problem, config: PAPOMCPOWConfig, params: PAParams, ctx, node_belief, cursor, salt):
     """E-candidates of one node belief: ``(actions [K] int32, ok [K] bool, scores [K])``."""
-    from pajax import scoring
-
     terms = problem.score_terms(ctx, node_belief)
     if config.normalize:
         terms = scoring.normalize_terms(terms)
-    if config.method == "subset":
-        chosen = _select_subset(terms, config, salt)
-        safe = jnp.clip(chosen, 0, problem.num_actions - 1)
-        ok = (chosen >= 0) & terms.valid[safe]
-        return safe, ok, jnp.zeros(chosen.shape, jnp.float32)
-    lam = jnp.asarray(config.lambdas[0], jnp.float32)
-    scores = scoring.action_scores(terms, lam)
-    index = jnp.arange(problem.num_actions)
-    produced = (scores > after_score) | ((scores == after_score) & (index <= after_index))
-    exclude = has_after & produced
-    chosen = scoring.select_priority(terms, lam, int(config.priority_chunk), exclude=exclude)
-    safe = jnp.clip(chosen, 0, problem.num_actions - 1)
-    ok = (chosen >= 0) & terms.valid[safe] & ~exclude[safe]
-    return safe, ok, scores[safe]
+    if params.reward_weight is not None:
+        terms = terms._replace(reward=terms.reward * params.reward_weight)
+    if params.info_weight is not None:
+        terms = terms._replace(info=terms.info * params.info_weight)
+    lambdas = jnp.asarray(config.lambdas, jnp.float32) if params.lambdas is None else params.lambdas
+    return config.selection.select(terms, lambdas, cursor, salt)
 
 
-def score_root(problem, config: PAPOMCPOWConfig, ctx, salt):
+def score_root(problem, config: PAPOMCPOWConfig, params: PAParams, ctx, salt):
     """Root node belief and its E-candidates (see :func:`_select`)."""
+    problem = _with_task(problem, params.task)
     belief = problem.root_node_belief(ctx)
-    zero = jnp.zeros((), jnp.float32)
-    return (belief,) + _select(problem, config, ctx, belief, zero, jnp.zeros((), jnp.int32), jnp.zeros((), bool), salt)
+    cursor = tuple(jnp.zeros((), dtype) for dtype in config.selection.cursor_dtypes)
+    return (belief,) + _select(problem, config, params, ctx, belief, cursor, salt)
 
 
-def score_node(problem, config: PAPOMCPOWConfig, ctx, belief, action, obs, update, after_score, after_index, has_after, salt):
+def score_node(problem, config: PAPOMCPOWConfig, params: PAParams, ctx, belief, action, obs, update, cursor, salt):
     """Node belief (updated by ``(action, obs)`` where ``update``) and its E-candidates.
 
     Args:
         belief: the parent's node belief (``update``) or the node's own (a refill).
         action, obs: the edge into the node.
         update: [] bool.
-        after_score, after_index, has_after: the priority cursor (refills only).
-        salt: [] int, the node's random tie-break relabelling (``tie_break="random"``).
+        cursor: the selection rule's refill cursor (a tuple of [] arrays).
+        salt: [] int, the node's random tie-break relabelling.
 
     Returns:
         ``(node_belief, actions [K], ok [K], scores [K])``.
     """
+    problem = _with_task(problem, params.task)
     updated = problem.update_node_belief(ctx, belief, action, obs)
     belief = jax.tree_util.tree_map(lambda new, old: jnp.where(update, new, old), updated, belief)
-    return (belief,) + _select(problem, config, ctx, belief, after_score, after_index, has_after, salt)
+    return (belief,) + _select(problem, config, params, ctx, belief, cursor, salt)
 
 
-class PrioritizedWidener:
-    """Host side of Algorithm 1: keeps E(h) per node, asks for scorings lazily."""
+# ---------------------------------------------------------------------- host: the search state
+def bucket_size(count: int, batch: int) -> int:
+    """The padded size of a scoring call for ``count`` of ``batch`` episodes: the next of
+    1, 2, 3, 4, 6, 8, 12, 16, ... (powers of two and 1.5x powers of two), capped at
+    ``batch``. At most ``2 log2(B) + 1`` shapes are ever compiled, and padding wastes at
+    most a third of a call (a padded entry costs a full scoring)."""
+    if count <= 2:
+        return min(max(count, 1), batch)
+    power = 1 << ((count - 1).bit_length() - 1)  # power < count <= 2 * power
+    size = power * 3 // 2 if count <= power * 3 // 2 else 2 * power
+    return min(size, batch)
 
-    def store(self, tree: Tree, h: int, out, i: int, config: PAPOMCPOWConfig) -> None:
-        """Records a scoring answer as (part of) E(h)."""
-        if tree.belief_row[h] < 0:
-            tree.belief_row[h] = out.row0 + i
-        actions = [a for a, ok in zip(out.actions[i].tolist(), out.ok[i].tolist()) if ok]
-        if tree.pa_actions[h] is None:
-            tree.pa_actions[h] = []
-        tree.pa_actions[h].extend(actions)
-        if config.method == "priority":
-            exhausted = len(actions) < len(out.actions[i])
-            last = (float(out.scores[i][len(actions) - 1]), actions[-1]) if actions else None
-            tree.pa_cursor[h] = "done" if exhausted or last is None else last
-        else:
-            tree.pa_cursor[h] = "done"
 
-    def widen(self, tree: Tree, rng: HostRandom, search, h: int, level: int):
-        """Algorithm 1 at ``h``: score on the first visit, then take Next(E(h))."""
-        config: PAPOMCPOWConfig = search.config
-        if tree.pa_actions[h] is None:
-            ha = tree.parent[h]
-            parent = tree.node[ha]
-            answer = yield ScoreRequest(tree.belief_row[parent], tree.action[ha], tree.obs_row[h], True, None)
-            self.store(tree, h, answer.out, answer.i, config)
-            search.count_scoring(tree)
-        kids = tree.children[h]
-        if not widening_allowed(len(kids), tree.total_n[h], config.k_action, config.alpha_action):
-            return
-        remaining = tree.pa_actions[h]
-        if not remaining and tree.pa_cursor[h] != "done":
-            answer = yield ScoreRequest(tree.belief_row[h], 0, -1, False, tree.pa_cursor[h])
-            self.store(tree, h, answer.out, answer.i, config)
-            search.count_scoring(tree)
-        if not remaining:
-            return
-        a = remaining.pop(0 if config.next == "best" else rng.below(len(remaining)))
-        if not (config.check_repeat_act and (h, a) in tree.action_child):
-            tree.add_action_node(h, a, config.init_v)
+def _salt(rng: HostRandom) -> int:
+    """A tie-break salt from a tree's own host stream (one draw per scoring)."""
+    return rng.below(2**31 - 1)
+
+
+class _PAState:
+    """PA-POMCPOW's part of one lockstep search: the node-belief store, the scoring call,
+    and its call count and wall time (shared by the B episodes)."""
+
+    def __init__(self, view: SearchView):
+        self.score = device.gathered(view.problem, score_node, static=(view.config,))
+        self.beliefs: RowStore | None = None
+        self.calls, self.time = 0, 0.0
+
+
+def _record(tree: Tree, h: int, answer: Answer, config: PAPOMCPOWConfig) -> None:
+    """Records a scoring answer as (part of) E(h)."""
+    out, i = answer
+    if tree.belief_row[h] < 0:
+        tree.belief_row[h] = out.row0 + i
+    actions = [a for a, ok in zip(out.actions[i].tolist(), out.ok[i].tolist()) if ok]
+    if tree.pa_actions[h] is None:
+        tree.pa_actions[h] = []
+    tree.pa_actions[h].extend(actions)
+    tree.pa_cursor[h] = config.selection.cursor_after(actions, len(out.actions[i]), out.scores[i])
+    tree.scorings += 1
+
+
+def _start(view: SearchView, trees: list[Tree]) -> _PAState:
+    """Scores the B roots in one call (Algorithm 1's E(root))."""
+    state = _PAState(view)
+    begin = time.perf_counter()
+    salts = np.asarray([_salt(rng) for rng in view.rngs], np.int32)
+    score_roots = device.mapped(view.problem, score_root, static=(view.config,))
+    belief, actions, ok, scores = device.to_host(score_roots(view.params, view.ctx, salts))
+    state.time += time.perf_counter() - begin
+    state.calls += 1
+    state.beliefs = RowStore(belief)
+    out = ScoreBatch(state.beliefs.append(belief), actions, ok, scores)
+    for b in np.flatnonzero(view.active).tolist():
+        _record(trees[b], 0, Answer(out, b), view.config)
+        if not trees[b].pa_actions[0]:
+            raise ValueError(f"beliefs: the score terms have no valid action at the root of episode {b}")
+    return state
+
+
+def _serve_scores(view: SearchView, state: _PAState, asked: list) -> list[Answer]:
+    """One scoring call for the requesting trees only, padded by :func:`bucket_size`
+    (scoring all actions is the expensive call); answer ``j`` belongs to ``asked[j]``."""
+    begin = time.perf_counter()
+    n = bucket_size(len(asked), view.num_trees)
+    rows = np.full(n, asked[0][0], np.int64)
+    belief_rows, obs_rows = np.zeros(n, np.int64), np.zeros(n, np.int64)
+    actions, update = np.zeros(n, np.int32), np.zeros(n, bool)
+    selection = view.config.selection
+    cursor = [np.zeros(n, dtype) for dtype in selection.cursor_dtypes]
+    salts = np.zeros(n, np.int32)
+    for j, (b, req) in enumerate(asked):
+        salts[j] = _salt(view.rngs[b])
+        rows[j], belief_rows[j], obs_rows[j] = b, req.belief_row, max(req.obs_row, 0)
+        actions[j], update[j] = req.action, req.update
+        for field, value in zip(cursor, selection.cursor_values(req.cursor)):
+            field[j] = value
+    belief, chosen, ok, scores = device.to_host(state.score(
+        view.params, rows, view.ctx, state.beliefs.gather(belief_rows), actions,
+        view.rows.obs.gather(obs_rows), update, tuple(cursor), salts,
+    ))
+    out = ScoreBatch(state.beliefs.append(belief), chosen, ok, scores)
+    state.calls += 1
+    state.time += time.perf_counter() - begin
+    return [Answer(out, j) for j in range(len(asked))]
+
+
+# ---------------------------------------------------------------------- host: Algorithm 1
+def _take_next(tree: Tree, rng: HostRandom, config: PAPOMCPOWConfig, h: int) -> None:
+    remaining = tree.pa_actions[h]
+    if not remaining:
+        return
+    a = remaining.pop(config.next(remaining, rng))
+    if not (config.check_repeat_act and (h, a) in tree.action_child):
+        tree.add_action_node(h, a, config.init_v)
+
+
+def _score_then_widen(tree: Tree, rng: HostRandom, view: SearchView, state, h: int):
+    ha = tree.parent[h]
+    answer = yield ScoreRequest(tree.belief_row[tree.node[ha]], tree.action[ha], tree.obs_row[h], True, None)
+    _record(tree, h, answer, view.config)
+    more = prioritized_widen(tree, rng, view, state, h)
+    if more is not None:
+        yield from more
+
+
+def _refill_then_take(tree: Tree, rng: HostRandom, view: SearchView, h: int):
+    answer = yield ScoreRequest(tree.belief_row[h], 0, -1, False, tree.pa_cursor[h])
+    _record(tree, h, answer, view.config)
+    _take_next(tree, rng, view.config, h)
+
+
+def prioritized_widen(tree: Tree, rng: HostRandom, view: SearchView, state, h: int):
+    """Algorithm 1's widening at ``h``: score on the first visit, then add Next(E(h)) while
+    POMCPOW's widening test allows, refilling E(h) when it runs out and the rule can.
+
+    Returns ``None`` or a generator of :class:`ScoreRequest` (see
+    :func:`pajax.search.pomcpow.random_widen`)."""
+    config: PAPOMCPOWConfig = view.config
+    if tree.pa_actions[h] is None:
+        return _score_then_widen(tree, rng, view, state, h)
+    if not widening_allowed(len(tree.children[h]), tree.total_n[h], config.k_action, config.alpha_action):
+        return None
+    if not tree.pa_actions[h] and tree.pa_cursor[h] is not DONE:
+        return _refill_then_take(tree, rng, view, h)
+    _take_next(tree, rng, config, h)
+    return None
+
+
+def _simulate(tree: Tree, rng: HostRandom, view: SearchView, state, root_row: int):
+    return pomcpow_simulate(tree, rng, view, state, root_row, widen_actions=prioritized_widen)
+
+
+def _tree_stats(state: _PAState, b: int, tree: Tree) -> dict:
+    return {"scored_nodes": tree.scorings, "scoring_calls": state.calls, "scoring_time_s": state.time}
+
+
+# PA steps never read a node's valid-action set (E(h) comes from the score terms).
+PARTS = PlannerParts(
+    simulate=_simulate,
+    best_action=pomcpow_best_action,
+    step_needs=StepNeeds(obs_weights=True, valid_sets=False),
+    start=_start,
+    handlers={ScoreRequest: _serve_scores},
+    tree_stats=_tree_stats,
+)

@@ -1,15 +1,20 @@
-"""What a tree's simulation asks the batched driver for, and what it gets back.
+"""What a tree's simulation asks the driver for, and the typed answers it gets back.
 
 A simulation is a Python generator (one per tree per lockstep iteration). It yields a
 request; the driver gathers the requests of all B trees into one padded call per kind and
-sends each tree its slice of the answer (the batch and the tree's index in it).
+sends each tree an :class:`Answer`: the batch's typed result and the tree's index in it.
+The driver serves :class:`StepRequest` and :class:`RolloutRequest` (the generative model)
+itself; any other request type is served by the planner that yields it
+(:attr:`pajax.search.parts.PlannerParts.handlers`).
 """
 
 from __future__ import annotations
 
-from typing import Any, NamedTuple
+from typing import Any, Generic, NamedTuple, TypeVar
 
-__all__ = ["StepRequest", "RolloutRequest", "ScoreRequest", "BatchSlice"]
+import numpy as np
+
+__all__ = ["Answer", "RolloutRequest", "StepBatch", "StepRequest"]
 
 
 class StepRequest(NamedTuple):
@@ -29,21 +34,30 @@ class RolloutRequest(NamedTuple):
     steps: int
 
 
-class ScoreRequest(NamedTuple):
-    """PA-POMCPOW scoring. ``update``: the node belief is ``update_node_belief(belief in
-    belief_row, action, obs in obs_row)`` (else the belief in ``belief_row`` itself);
-    ``after``: (score, index) of the last action already produced (priority refills), or
-    ``None``."""
+class StepBatch(NamedTuple):
+    """The host result of one batched generative step, ``[B]`` per field.
 
-    belief_row: int
-    action: int
-    obs_row: int
-    update: bool
-    after: Any
+    ``row0 + i`` is the row of tree i's new (s', o, r); ``w_gen``/``w_child`` are
+    Z(o | s, a, s') of the generated and of the requested child's observation (zeros
+    unless the planner asked for observation weights); ``n_valid``/``valid_bits`` are the
+    valid-action sets of s' (unless the planner never reads them: all actions).
+    """
+
+    row0: int
+    obs: np.ndarray
+    reward: np.ndarray
+    w_gen: np.ndarray
+    w_child: np.ndarray
+    n_valid: np.ndarray
+    valid_bits: np.ndarray
 
 
-class BatchSlice(NamedTuple):
-    """One tree's view of a batched answer: the host arrays ``out`` and index ``i``."""
+T = TypeVar("T")
 
-    out: Any
+
+class Answer(NamedTuple, Generic[T]):
+    """One tree's view of a batched result: the batch ``out`` and the tree's index ``i``."""
+
+    out: T
     i: int
+

@@ -59,9 +59,9 @@ class SearchStats:
         }
 
 
-def summarize_tree(tree, action: int, depths: list[int], time_s: float, scored_nodes: int,
-                   scoring_calls: int, scoring_time_s: float, keep_tree: bool) -> SearchStats:
-    """Builds the :class:`SearchStats` of one tree after its search."""
+def summarize_tree(tree, action: int, depths: list[int], time_s: float, keep_tree: bool, **extra) -> SearchStats:
+    """Builds the :class:`SearchStats` of one tree after its search; ``extra``: the
+    planner's own fields (e.g. ``scored_nodes``)."""
     root = tree.root_values()
     return SearchStats(
         action=int(action),
@@ -74,8 +74,6 @@ def summarize_tree(tree, action: int, depths: list[int], time_s: float, scored_n
         root_actions=root["action"],
         root_n=root["n"],
         root_q=root["q"],
-        scored_nodes=int(scored_nodes),
-        scoring_calls=int(scoring_calls),
-        scoring_time_s=float(scoring_time_s),
         tree=tree if keep_tree else None,
+        **extra,
     )

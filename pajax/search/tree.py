@@ -164,6 +164,7 @@ class Tree:
         self.n_obs_children: list[int] = []
         self.action_child: dict[tuple[int, int], int] = {}
         self.obs_child: dict[tuple[int, Any], int] = {}
+        self.scorings = 0  # PA-POMCPOW: scorings of this tree (E(h) sets and refills)
         self.add_obs_node(-1, -1, root_valid_bits, root_n_valid)
 
     @property

@@ -107,7 +107,7 @@ class SensorPath:
 
 @dataclasses.dataclass(frozen=True)
 class SensorPlacement(Problem):
-    """The sensor-placement POMDP. Defaults: see ``experiments/sensor_config.py``.
+    """The sensor-placement POMDP (defaults: the experiments' settings, sources below).
 
     Attributes:
       height, width: grid size (H, W).
@@ -133,23 +133,33 @@ class SensorPlacement(Problem):
         (place mu - gamma sigma, observe -max(mu)(1 - gamma), I = sigma).
     """
 
+    # The defaults are the sensor experiments' settings. Sources: the paper; the authors'
+    # code (sisl/PA-POMCPOW.jl at commit 67c56f1); or "chosen because ...".
+    # Paper text: 25x25 (1,250 actions; Table 1 says 20x20).
     height: int = 25
     width: int = 25
+    # Paper: a "linear-exponential" kernel, read as exp(-r/l); the authors' code computed
+    # exp(-r^2/l) (kernel="authors").
     kernel: str = "exponential"
+    # Chosen because the paper gives none and the authors' configs are lost: 0.1 x grid
+    # side (see experiments/sensor_config.py, which scales it with the grid).
     length_scale: float = 2.5
-    variance: float = 1.0
-    noise_std: float = math.exp(-3.0)
-    num_initial: int = 2
-    horizon: int = 10
-    max_observations: int = 50
-    delta: int = 2
-    gamma: float = 0.9
-    place_cost: float = 1.0
-    obs_resolution: float = 0.1
-    obs_clip: float = 3.0
-    path_capacity: int = 25
+    variance: float = 1.0  # authors' code: LEIso(l, 0.0), log sigma = 0
+    noise_std: float = math.exp(-3.0)  # authors' code: GP logNoise = -3
+    num_initial: int = 2  # authors' run_gp_experiment.jl: n_initial = 2 (observed, not placed)
+    horizon: int = 10  # authors' code: T = 10 placements
+    max_observations: int = 50  # authors' code: terminal at 50 observations (initial included)
+    delta: int = 2  # authors' solve scripts use 2 or 3 (the config csv is lost); chosen: 2
+    gamma: float = 0.9  # authors' GaussianPOMDP discount
+    place_cost: float = 1.0  # paper: reward = value at the cell minus one (authors' code: 0)
+    obs_resolution: float = 0.1  # authors' code: observations rounded to 0.1 ...
+    obs_clip: float = 3.0  # ... and clamped to [-3, 3]
+    path_capacity: int = 25  # = the experiments' max_depth: one simulation's longest path
+    # Chosen because scoring a node costs O(N C K) in the node-belief capacity K and the
+    # paper's PA-POMCPOW trees are ~8 deep; a node deeper than 12 is scored with its
+    # depth-12 ancestor's belief (the records' max_depth shows whether that happened).
     node_capacity: int = 12
-    score_form: str = "paper"
+    score_form: str = "paper"  # paper eq. 1 GP forms; "authors": their mu - gamma sigma variant
 
     def __post_init__(self):
         for name in ("height", "width", "horizon", "max_observations", "path_capacity",
@@ -198,6 +208,11 @@ class SensorPlacement(Problem):
     @property
     def discount(self) -> float:
         return float(self.gamma)
+
+    @property
+    def max_search_depth(self) -> int:
+        """A simulation state holds ``path_capacity`` steps."""
+        return self.path_capacity
 
     # ------------------------------------------------------------------ small helpers
     def split_action(self, action: Array) -> tuple[Array, Array]:

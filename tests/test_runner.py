@@ -1,8 +1,8 @@
-"""experiments.sensor_runner: first-step records against whole episodes, point validation."""
+"""experiments.runner: first-step records against whole episodes, point validation."""
 
 import pytest
 
-from experiments import sensor_runner
+from experiments import runner as sensor_runner
 
 TASK = {"name": "sensor_placement", "grid": 20}
 

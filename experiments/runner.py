@@ -1,12 +1,12 @@
-"""Sweep runner for the sensor-placement experiments (Table 1, depth, timing).
+"""The sweep runner of every task (Table 1, Table 2, tree depth, timing).
 
 ``run(task, planner, budget, seeds)`` runs the seeds' episodes in lockstep and returns one
 record per seed (the figures :mod:`experiments.report` reads). ``run_first_step`` plans
 only the first step of each episode (the paper's tree-depth measurement: the initial tree
 over many realizations); its records carry ``"scope": "first_step"`` and equal the first
-step of ``run``'s episodes for the same seeds. ``validate`` checks a point
-before a sweep runs anything. Task and planner dicts hold overrides of
-:mod:`experiments.sensor_config` (plus ``name``; the task's ``grid`` is the grid side).
+step of ``run``'s episodes for the same seeds. ``validate`` checks a point before a sweep
+runs anything. Task and planner dicts name a registered task and planner
+(:mod:`experiments.registry`) and hold overrides of their defaults.
 """
 
 from __future__ import annotations
@@ -15,43 +15,23 @@ from typing import Any
 
 import numpy as np
 
-from experiments.sensor_config import make_planner, make_problem
+from experiments.registry import build
 from pajax.episodes import run_episodes
-from pajax.policies import FunctionPolicy
-from pajax.tasks.sensor_placement import greedy_action
+from pajax.search.driver import check_depth
 
 __all__ = ["make_record", "run", "run_first_step", "validate"]
 
 
-def _split(task: dict, planner: dict):
-    task = dict(task)
-    if task.pop("name", "sensor_placement") != "sensor_placement":
-        raise ValueError(f"task.name: expected 'sensor_placement', got {task.get('name')!r}")
-    planner = dict(planner)
-    name = planner.pop("name")
-    return task, name, planner
-
-
 def _build(task: dict, planner: dict, budget: int):
-    task, name, overrides = _split(task, planner)
-    problem = make_problem(**task)
-    if name == "greedy":
-        if overrides:
-            raise ValueError(f"planner: greedy takes no settings, got {sorted(overrides)}")
-        return problem, FunctionPolicy(greedy_action)
-    config = make_planner(name, budget, **overrides)
-    depth = config.depth(problem.discount)
-    if depth > problem.path_capacity:
-        raise ValueError(
-            f"planner.max_depth: search depth {depth} exceeds the task's path_capacity "
-            f"{problem.path_capacity}"
-        )
-    return problem, config
+    entry, problem, config = build(task, planner, budget)
+    if hasattr(config, "parts"):
+        check_depth(problem, config)
+    return entry, problem, config
 
 
 def validate(task: dict, planner: dict, budget: int) -> None:
     """Raises ValueError for a point that cannot run (before a sweep starts)."""
-    if int(budget) != budget or budget < 1:
+    if isinstance(budget, bool) or int(budget) != budget or budget < 1:
         raise ValueError(f"budget: expected a positive integer, got {budget!r}")
     _build(task, planner, budget)
 
@@ -86,9 +66,8 @@ def make_record(episode) -> dict[str, Any]:
 
 def run(task: dict, planner: dict, budget: int, seeds: list[int]) -> list[dict]:
     """Runs one sweep point's episodes for ``seeds`` in lockstep; one record per seed."""
-    problem, config = _build(task, planner, budget)
-    max_steps = problem.max_observations - problem.num_initial
-    episodes = run_episodes(problem, config, list(seeds), max_steps)
+    entry, problem, config = _build(task, planner, budget)
+    episodes = run_episodes(problem, config, list(seeds), entry.max_steps(problem))
     return [make_record(e) for e in episodes]
 
 
@@ -97,6 +76,6 @@ def run_first_step(task: dict, planner: dict, budget: int, seeds: list[int]) -> 
 
     The keys are those of :func:`run` (``run_episodes`` derives them per seed and step), so
     each record's ``first_step`` is that of the full episode with the same seed."""
-    problem, config = _build(task, planner, budget)
+    _, problem, config = _build(task, planner, budget)
     episodes = run_episodes(problem, config, list(seeds), max_steps=1)
     return [{"scope": "first_step", **make_record(e)} for e in episodes]

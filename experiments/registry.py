@@ -1,0 +1,174 @@
+"""The task and planner registries that every experiment builds from.
+
+A sweep point names a task (``{"name": "sensor_placement", "grid": 25, ...}``) and a
+planner (``{"name": "pa_pomcpow", ...}``); the rest of each dict are overrides. This
+module turns them into a problem and a planner config (or a policy):
+
+* **tasks**: ``TASKS`` maps a task name to the module of its experiment config, which
+  exports ``TASK``, a :class:`TaskEntry` (how to build the problem from overrides, the
+  task's planner overrides with their sources, its baseline policies, its episode
+  length, its row label in reports). Adding a task = a config module + one line here.
+* **planners**: ``PLANNERS`` maps a planner name to its config class; the planner dicts of
+  a spec hold the config's fields (JSON values) plus the JSON forms of the typed
+  options: ``method`` ("subset" / "priority"), ``tie_break`` ("random" / "index"),
+  ``priority_chunk`` (int) and ``next`` ("best" / "uniform"). A task's policies
+  (Greedy, Expert) are planners too, with no settings.
+
+Defaults live in the dataclasses only; a task's ``planner_overrides`` and the spec hold
+overrides, so a record's task and planner dicts are its exact settings.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import enum
+import importlib
+from typing import Any, Callable, Mapping
+
+import numpy as np
+
+from pajax.policies import FunctionPolicy
+from pajax.search import (
+    PAPOMCPOWConfig,
+    POMCPConfig,
+    POMCPOWConfig,
+    PrioritySelection,
+    SubsetSelection,
+    TieBreak,
+    next_best,
+    next_uniform,
+)
+
+__all__ = ["PLANNERS", "TASKS", "TaskEntry", "build", "make_planner", "planner_names", "task_entry", "to_json"]
+
+TASKS: dict[str, str] = {
+    "sensor_placement": "experiments.sensor_config",
+    "wildfire": "experiments.wildfire_config",
+}
+
+PLANNERS: dict[str, type] = {
+    "pa_pomcpow": PAPOMCPOWConfig,
+    "pomcpow": POMCPOWConfig,
+    "pomcp": POMCPConfig,
+}
+
+_NEXT_RULES = {"best": next_best, "uniform": next_uniform}
+
+
+@dataclasses.dataclass(frozen=True)
+class TaskEntry:
+    """What the experiments need to know of one task.
+
+    Attributes:
+        name: the registry name.
+        make_problem: ``make_problem(**overrides) -> Problem`` (a spec's task dict without
+            ``name``).
+        planner_overrides: ``{planner name: {field: value}}``, the task's experiment
+            settings of each planner (each with its source in the config module).
+        policies: ``{name: fn(problem, belief) -> action}``, the task's baselines.
+        max_steps: ``max_steps(problem) -> int``, the episode length limit.
+        label: ``label(task dict) -> str``, the row label of a task point in reports.
+    """
+
+    name: str
+    make_problem: Callable[..., Any]
+    planner_overrides: Mapping[str, Mapping[str, Any]]
+    policies: Mapping[str, Callable]
+    max_steps: Callable[[Any], int]
+    label: Callable[[Mapping[str, Any]], str]
+
+
+def task_entry(name: str) -> TaskEntry:
+    """The registered task ``name`` (ValueError naming ``task.name`` if unknown)."""
+    if name not in TASKS:
+        raise ValueError(f"task.name: unknown task {name!r}; expected one of {sorted(TASKS)}")
+    return importlib.import_module(TASKS[name]).TASK
+
+
+def planner_names(task: str) -> tuple[str, ...]:
+    """The planners a task can run: the searching planners, then the task's policies."""
+    return tuple(PLANNERS) + tuple(task_entry(task).policies)
+
+
+def _typed_options(name: str, settings: dict[str, Any]) -> dict[str, Any]:
+    """JSON forms of the typed PA-POMCPOW options to their values (other planners: as is)."""
+    if name != "pa_pomcpow":
+        return settings
+    settings = dict(settings)
+    method = settings.pop("method", None)
+    tie_break = settings.pop("tie_break", None)
+    chunk = settings.pop("priority_chunk", None)
+    if method not in (None, "subset", "priority"):
+        raise ValueError(f"planner.method: expected 'subset' or 'priority', got {method!r}")
+    if method == "priority":
+        if tie_break is not None:
+            raise ValueError("planner.tie_break: the priority method always breaks ties by the lowest id")
+        settings["selection"] = PrioritySelection() if chunk is None else PrioritySelection(chunk=chunk)
+    else:
+        if chunk is not None:
+            raise ValueError("planner.priority_chunk: only for method='priority'")
+        if tie_break is not None:
+            try:
+                settings["selection"] = SubsetSelection(tie_break=TieBreak(tie_break))
+            except ValueError:
+                raise ValueError(f"planner.tie_break: expected 'random' or 'index', got {tie_break!r}") from None
+    if "next" in settings:
+        rule = settings["next"]
+        if rule not in _NEXT_RULES:
+            raise ValueError(f"planner.next: expected one of {sorted(_NEXT_RULES)}, got {rule!r}")
+        settings["next"] = _NEXT_RULES[rule]
+    if "lambdas" in settings:
+        settings["lambdas"] = tuple(settings["lambdas"])
+    return settings
+
+
+def make_planner(task: str, name: str, budget: int, **overrides: Any):
+    """The planner ``name`` for ``task`` with ``budget`` tree queries: a config with the
+    task's planner overrides and then ``overrides`` applied; a policy for a baseline."""
+    entry = task_entry(task)
+    if name in entry.policies:
+        if overrides:
+            raise ValueError(f"planner: {name} takes no settings, got {sorted(overrides)}")
+        return FunctionPolicy(entry.policies[name])
+    if name not in PLANNERS:
+        raise ValueError(f"planner: unknown planner {name!r}; expected one of {planner_names(task)}")
+    cls = PLANNERS[name]
+    settings = {**entry.planner_overrides.get(name, {}), **overrides}
+    fields = {f.name for f in dataclasses.fields(cls)} | {"method", "tie_break", "priority_chunk"}
+    unknown = set(settings) - fields
+    if unknown:
+        raise ValueError(f"planner: unknown setting(s) {sorted(unknown)} for {name}")
+    return cls(tree_queries=budget, **_typed_options(name, settings))
+
+
+def to_json(value: Any) -> Any:
+    """A JSON form of resolved settings: a dataclass as ``{"type": class, field: ...}``, an
+    enum by its value, a function by ``"module:name"``, tuples as lists."""
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        out = {"type": type(value).__name__}
+        for f in dataclasses.fields(value):
+            out[f.name] = to_json(getattr(value, f.name))
+        return out
+    if isinstance(value, enum.Enum):
+        return value.value
+    if callable(value):
+        return f"{value.__module__}:{value.__qualname__}"
+    if isinstance(value, (tuple, list)):
+        return [to_json(v) for v in value]
+    if isinstance(value, dict):
+        return {str(k): to_json(v) for k, v in value.items()}
+    if isinstance(value, (np.generic, np.ndarray)):
+        return value.tolist()
+    return value
+
+
+def build(task: Mapping[str, Any], planner: Mapping[str, Any], budget: int):
+    """``(entry, problem, planner config or policy)`` of a sweep point."""
+    task = dict(task)
+    entry = task_entry(task.pop("name", None))
+    planner = dict(planner)
+    if "name" not in planner:
+        raise ValueError("planner.name: missing")
+    name = planner.pop("name")
+    problem = entry.make_problem(**task)
+    return entry, problem, make_planner(entry.name, name, budget, **planner)

@@ -1,0 +1,313 @@
+"""Lockstep search: B independent trees, one padded batched call per kind of work.
+
+The driver knows no planner: it composes the :class:`pajax.search.parts.PlannerParts`
+that ``config.parts()`` returns. Each lockstep iteration runs one simulation in every
+tree: a root-sampling call, then per round one call per kind of pending request (the
+planner's own kinds first, e.g. PA-POMCPOW's scorings, then generative steps, then
+rollouts for the new leaves). The model calls have fixed shapes ``[B, ...]``: trees with
+nothing to ask are padded with row 0 and their answers ignored, so nothing retraces.
+Batched calls come from :mod:`pajax.search.device` (the one place where jit and vmap are
+applied).
+
+Randomness is per episode: the device key of tree b at (simulation i, purpose t) is
+``fold_in(fold_in(keys[b], i), t)`` and its host choices come from a NumPy ``Generator``
+seeded from ``keys[b]``'s words, so an episode's search does not depend on its batch.
+States, observations and rewards stay in a host row store (one input batch and one output
+batch per call); the batched ``ctx`` stays on the device.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from pajax.search import device
+from pajax.search.device import to_host
+from pajax.search.config import search_depth
+from pajax.search.parts import PlannerParts, SearchView, StepNeeds
+from pajax.search.requests import Answer, RolloutRequest, StepBatch, StepRequest
+from pajax.search.stats import SearchStats, summarize_tree
+from pajax.search.tree import HostRandom, RowStore, Tree
+
+__all__ = ["check_depth", "plan"]
+
+SAMPLE_TAG, ROLLOUT_TAG, STEP_TAG = 0, 1, 2
+
+
+def _key(key, sim, tag):
+    return jax.random.fold_in(jax.random.fold_in(key, sim), tag)
+
+
+# ---------------------------------------------------------------------- model calls (one episode)
+def _packed_valid(mask):
+    return jnp.packbits(mask), jnp.sum(mask).astype(jnp.int32)
+
+
+def _context(problem, belief):
+    return problem.context(belief)
+
+
+def _root_valid(problem, ctx):
+    return _packed_valid(problem.root_valid_actions(ctx))
+
+
+def _sample(problem, key, sim, ctx):
+    state = problem.sample_state(_key(key, sim, SAMPLE_TAG), ctx)
+    return state, problem.is_terminal(ctx, state)
+
+
+def _step(problem, needs: StepNeeds, key, sim, action_level, ctx, state, child_obs):
+    action, level = action_level[0], action_level[1]
+    out = problem.step(_key(key, sim, STEP_TAG + level), ctx, state, action)
+    if needs.valid_sets:
+        bits, n_valid = _packed_valid(problem.valid_actions(ctx, out.state))
+    else:
+        bits, n_valid = jnp.zeros((1,), jnp.uint8), jnp.int32(problem.num_actions)
+    terminal = problem.is_terminal(ctx, out.state)
+    if needs.obs_weights:
+        w_gen = problem.obs_weight(ctx, state, action, out.state, out.obs)
+        w_child = problem.obs_weight(ctx, state, action, out.state, child_obs)
+    else:
+        w_gen = w_child = jnp.zeros((), jnp.float32)
+    floats = jnp.stack([out.reward, w_gen, w_child]).astype(jnp.float32)
+    ints = jnp.stack([terminal.astype(jnp.int32), n_valid])
+    return out.state, out.obs, floats, ints, bits
+
+
+def _rollout(problem, rollout_steps: int, key, sim, ctx, state, steps):
+    return problem.rollout(_key(key, sim, ROLLOUT_TAG), ctx, state, steps, rollout_steps)
+
+
+def _first_obs(problem, key, ctx, state):
+    return problem.step(key, ctx, state, jnp.zeros((), jnp.int32)).obs
+
+
+def _seed_words(keys) -> np.ndarray:
+    data = jax.random.key_data(keys) if jnp.issubdtype(keys.dtype, jax.dtypes.prng_key) else keys
+    return np.asarray(data, np.uint32).reshape(len(keys), -1)
+
+
+class Rows:
+    """Host store of simulation rows (state, observation, reward, terminal) of B trees."""
+
+    def __init__(self, states, obs):
+        self.states = RowStore(states)
+        self.obs = RowStore(obs)
+        self.reward: list[float] = []
+        self.terminal: list[bool] = []
+
+    def append(self, states, obs, reward, terminal) -> int:
+        row0 = self.states.append(states)
+        self.obs.append(obs)
+        self.reward.extend(np.asarray(reward, np.float64).tolist())
+        self.terminal.extend(np.asarray(terminal, bool).tolist())
+        return row0
+
+
+def check_depth(problem, config) -> int:
+    """The search depth of ``config`` on ``problem``; ValueError naming ``max_depth`` if the
+    problem's simulation states cannot hold a path that deep (``max_search_depth``)."""
+    depth = search_depth(config, float(problem.discount))
+    limit = problem.max_search_depth
+    if limit is not None and depth > limit:
+        raise ValueError(f"max_depth: search depth {depth} exceeds the problem's max_search_depth {limit}")
+    return depth
+
+
+class _Lockstep:
+    """One planning step for B episodes (see the module docstring)."""
+
+    def __init__(self, problem, config, parts: PlannerParts, keys, beliefs, active, params):
+        self.parts = parts
+        self.keys = keys
+        self.num_trees = len(keys)
+        self.active = np.ones(self.num_trees, bool) if active is None else np.asarray(active, bool)
+        discount = float(problem.discount)
+        depth = check_depth(problem, config)
+        needs = parts.step_needs
+        self.sample = device.vmapped(problem, _sample, (0, None, 0))
+        self.step = device.vmapped(problem, _step, (0, None, 0, 0, 0, 0), static=(needs,))
+        self.rollout = (device.vmapped(problem, _rollout, (0, None, 0, 0, 0), static=(depth - 1,))
+                        if depth > 1 else None)
+        self.ctx = device.vmapped(problem, _context, (0,))(beliefs)
+        bits, n_valid = to_host(device.vmapped(problem, _root_valid, (0,))(self.ctx))
+        empty = np.flatnonzero(self.active & (n_valid == 0))
+        if empty.size:
+            raise ValueError(f"beliefs: no valid action at the root of episode(s) {empty.tolist()}")
+        num_actions = problem.num_actions
+        self.trees = [
+            Tree(num_actions, bits[b].copy() if n_valid[b] < num_actions else None, int(n_valid[b]))
+            for b in range(self.num_trees)
+        ]
+        words = _seed_words(keys)
+        rngs = tuple(HostRandom([0x5EA7C4, *words[b].tolist()]) for b in range(self.num_trees))
+        states, _ = self.sample(keys, np.zeros((), np.int32), self.ctx)
+        obs_shape = device.cached(
+            ("obs_shape", device.split_problem(problem)[0], self.num_trees),
+            lambda: jax.eval_shape(jax.vmap(lambda k, c, s: _first_obs(problem, k, c, s)), keys, self.ctx, states),
+        )
+        obs = np.zeros(obs_shape.shape, obs_shape.dtype)
+        states = to_host(states)
+        self.rows = Rows(states, obs)
+        self.rows.append(states, obs, np.zeros(self.num_trees), np.ones(self.num_trees, bool))
+        self.view = SearchView(
+            problem=problem, config=config, params=params, ctx=self.ctx, num_trees=self.num_trees,
+            num_actions=num_actions, discount=discount, depth=depth, obs_key=problem.obs_key,
+            rows=self.rows, rngs=rngs, active=self.active,
+        )
+        self.state = parts.start(self.view, self.trees) if parts.start is not None else None
+
+    # ------------------------------------------------------------------ one simulation
+    def run_simulation(self, sim: int, depths: list[list[int]]) -> None:
+        """One lockstep iteration: one simulation in every active tree."""
+        sim_arr = np.asarray(sim, np.int32)
+        states, terminal = to_host(self.sample(self.keys, sim_arr, self.ctx))
+        dummy_obs = self.rows.obs.gather(np.zeros(self.num_trees, np.int64))
+        row0 = self.rows.append(states, dummy_obs, np.zeros(self.num_trees), terminal)
+        simulate, view, state = self.parts.simulate, self.view, self.state
+        gens = {b: simulate(self.trees[b], view.rngs[b], view, state, row0 + b)
+                for b in np.flatnonzero(self.active).tolist()}
+        pending: dict[int, Any] = {}
+
+        def advance(b, answer):
+            try:
+                pending[b] = gens[b].send(answer)
+            except StopIteration as stop:
+                pending.pop(b, None)
+                depths[b].append(int(stop.value))
+
+        for b in list(gens):
+            advance(b, None)
+        handlers = self.parts.handlers
+        while pending:
+            for kind, handle in handlers.items():
+                asked = [(b, r) for b, r in pending.items() if type(r) is kind]
+                if asked:
+                    for (b, _), answer in zip(asked, handle(view, state, asked)):
+                        advance(b, answer)
+                    break
+            else:
+                steps = [b for b, r in pending.items() if type(r) is StepRequest]
+                if steps:
+                    out = self._step(sim_arr, steps, pending)
+                    for b in steps:
+                        advance(b, Answer(out, b))
+                    continue
+                rollouts = [b for b, r in pending.items() if type(r) is RolloutRequest]
+                if len(rollouts) < len(pending):
+                    unknown = {type(r).__name__ for r in pending.values()} - {"RolloutRequest"}
+                    raise TypeError(f"config: the planner yielded requests nobody serves: {sorted(unknown)}")
+                values = self._rollout(sim_arr, rollouts, pending)
+                for b in rollouts:
+                    advance(b, float(values[b]))
+
+    # ------------------------------------------------------------------ model calls
+    def _step(self, sim_arr, trees, pending) -> StepBatch:
+        n = self.num_trees
+        rows, child_rows = np.zeros(n, np.int64), np.zeros(n, np.int64)
+        action_level = np.zeros((n, 2), np.int32)
+        for b in trees:
+            req = pending[b]
+            rows[b], child_rows[b] = req.row, max(req.child_row, 0)
+            action_level[b, 0], action_level[b, 1] = req.action, req.level
+        states = self.rows.states.gather(rows)
+        child_obs = self.rows.obs.gather(child_rows)
+        next_state, obs, floats, ints, bits = to_host(
+            self.step(self.keys, sim_arr, action_level, self.ctx, states, child_obs))
+        reward = floats[:, 0]
+        row0 = self.rows.append(next_state, obs, reward, ints[:, 0])
+        return StepBatch(row0=row0, obs=obs, reward=reward, w_gen=floats[:, 1], w_child=floats[:, 2],
+                         n_valid=ints[:, 1], valid_bits=bits)
+
+    def _rollout(self, sim_arr, trees, pending) -> np.ndarray:
+        n = self.num_trees
+        rows, steps = np.zeros(n, np.int64), np.zeros(n, np.int32)
+        for b in trees:
+            req: RolloutRequest = pending[b]
+            rows[b], steps[b] = req.row, req.steps
+        states = self.rows.states.gather(rows)
+        return np.asarray(self.rollout(self.keys, sim_arr, self.ctx, states, steps))
+
+    # ------------------------------------------------------------------ results
+    def best_actions(self) -> np.ndarray:
+        actions = np.zeros(self.num_trees, np.int32)
+        for b in np.flatnonzero(self.active):
+            action = self.parts.best_action(self.trees[b])
+            if action < 0:
+                raise ValueError(f"beliefs: every sampled root state of episode {int(b)} was terminal")
+            actions[b] = action
+        return actions
+
+    def tree_stats(self, b: int) -> dict:
+        if self.parts.tree_stats is None:
+            return {}
+        return self.parts.tree_stats(self.state, b, self.trees[b])
+
+
+def _check_inputs(config, keys, beliefs, active):
+    if not callable(getattr(config, "parts", None)):
+        raise ValueError(f"config must be a planner config (POMCPConfig, POMCPOWConfig, PAPOMCPOWConfig, ...), "
+                         f"got {type(config).__name__}")
+    keys = jnp.asarray(keys) if not isinstance(keys, jax.Array) else keys
+    if keys.ndim < 1 or len(keys) == 0:
+        raise ValueError("keys must be a non-empty [B] batch of keys")
+    batch = len(keys)
+    for leaf in jax.tree_util.tree_leaves(beliefs):
+        if np.ndim(leaf) == 0 or np.shape(leaf)[0] != batch:
+            raise ValueError(f"beliefs: every leaf must have leading size B = {batch}, got shape {np.shape(leaf)}")
+    if active is not None and np.shape(active) != (batch,):
+        raise ValueError(f"active must have shape ({batch},), got {np.shape(active)}")
+    return keys
+
+
+def resolve_params(config, params):
+    """``params`` checked against the config's defaults (``config.default_params()``)."""
+    default = config.default_params() if hasattr(config, "default_params") else None
+    if params is None:
+        return default
+    check = getattr(config, "check_params", None)
+    return check(params) if check is not None else params
+
+
+def plan(problem, config, keys, beliefs, *, params=None, keep_tree: bool = False, active=None):
+    """Plans one step for B episodes in lockstep.
+
+    Args:
+        problem: a :class:`pajax.problems.base.Problem`.
+        config: a planner config (:class:`POMCPConfig`, :class:`POMCPOWConfig`,
+            :class:`PAPOMCPOWConfig`, or any config whose ``parts()`` gives
+            :class:`pajax.search.parts.PlannerParts`).
+        keys: ``[B]`` JAX keys, one per episode (this planning step's).
+        beliefs: the B beliefs stacked as one pytree (leaves ``[B, ...]``).
+        params: run-time parameters (a pytree of arrays, e.g. PA-POMCPOW's
+            :class:`pajax.search.prioritized.PAParams`); traced, so changing them never
+            recompiles. ``None``: ``config.default_params()``.
+        keep_tree: return each episode's host-side tree in its stats.
+        active: optional ``[B]`` bool; inactive episodes are padded (no search, action 0).
+
+    Returns:
+        ``(actions [B] int32, stats)`` with ``stats`` a list of B :class:`SearchStats`
+        (``None`` for inactive episodes).
+
+    Raises:
+        ValueError: a bad config, params or discount, mismatched ``keys``/``beliefs``, or
+            a root without valid actions.
+    """
+    keys = _check_inputs(config, keys, beliefs, active)
+    params = resolve_params(config, params)
+    start = time.perf_counter()
+    search = _Lockstep(problem, config, config.parts(), keys, beliefs, active, params)
+    depths: list[list[int]] = [[] for _ in range(len(keys))]
+    for sim in range(int(config.tree_queries)):
+        search.run_simulation(sim, depths)
+    actions = search.best_actions()
+    elapsed = time.perf_counter() - start
+    stats: list[SearchStats | None] = [None] * len(keys)
+    for b in np.flatnonzero(search.active).tolist():
+        stats[b] = summarize_tree(search.trees[b], actions[b], depths[b], elapsed, keep_tree,
+                                  **search.tree_stats(b))
+    return actions, stats

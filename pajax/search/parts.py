@@ -1,0 +1,96 @@
+"""The contract between the lockstep driver and a planner.
+
+The driver (:mod:`pajax.search.driver`) knows no planner. A planner is a module that
+exports a config class whose ``parts()`` returns a :class:`PlannerParts`: its simulation
+(a generator of requests), its final-action rule, what the generative step must compute
+for it, and, optionally, its own request types with the handlers that serve them (e.g.
+PA-POMCPOW's scoring). A planner reads the search only through a :class:`SearchView`.
+
+Adding a planner: write a module with a frozen config dataclass (``tree_queries``,
+``depth(discount)``, ``parts()``, optionally ``default_params()``) and its parts; nothing
+in the driver changes.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any, Callable, Mapping, NamedTuple
+
+__all__ = ["PlannerParts", "SearchView", "StepNeeds"]
+
+
+class StepNeeds(NamedTuple):
+    """What the batched generative step computes besides (s', o, r) and terminal.
+
+    Attributes:
+        obs_weights: Z(o | s, a, s') of the generated and of a requested child's
+            observation (POMCPOW's weighted node particles).
+        valid_sets: the valid actions of s' (packed bits), for planners that widen over
+            a node's valid actions.
+    """
+
+    obs_weights: bool
+    valid_sets: bool
+
+
+@dataclasses.dataclass(frozen=True)
+class SearchView:
+    """What a planner may read of one lockstep search (frozen; the stores it points to
+    grow as the search runs).
+
+    Attributes:
+        problem: the problem (for its static facts and hooks on the host).
+        config: the planner's config.
+        params: the run-time parameters (a pytree of arrays, traced in device calls).
+        ctx: the ``[B]`` planning contexts, on the device.
+        num_trees: B.
+        num_actions, discount: the problem's.
+        depth: the search's depth limit.
+        obs_key: host key under which two observations count as equal.
+        rows: the host row store of (state, observation, reward, terminal).
+        rngs: the B trees' host random streams.
+        active: ``[B]`` bool, the episodes that search.
+    """
+
+    problem: Any
+    config: Any
+    params: Any
+    ctx: Any
+    num_trees: int
+    num_actions: int
+    discount: float
+    depth: int
+    obs_key: Callable
+    rows: Any
+    rngs: tuple
+    active: Any
+
+
+Handler = Callable[[SearchView, Any, list], list]
+
+
+@dataclasses.dataclass(frozen=True)
+class PlannerParts:
+    """A planner, as the driver composes it.
+
+    Attributes:
+        simulate: ``simulate(tree, rng, view, state, root_row)``: one simulation from the
+            root state in ``root_row``, a generator that yields requests and receives
+            their answers; returns (``StopIteration.value``) the levels it descended.
+        best_action: ``best_action(tree) -> action`` after the search (-1: none).
+        step_needs: what the generative step must compute for this planner.
+        start: ``start(view, trees) -> state``, called once per search after the trees
+            are made (e.g. PA-POMCPOW scores the B roots); ``state`` is passed to
+            ``simulate``, the handlers and ``tree_stats``. ``None``: no state.
+        handlers: ``{request type: handler(view, state, [(b, request)]) -> [answer]}``
+            for the planner's own request types (one batched call per type and round).
+        tree_stats: ``tree_stats(state, b, tree) -> dict`` of extra
+            :class:`pajax.search.stats.SearchStats` fields.
+    """
+
+    simulate: Callable
+    best_action: Callable
+    step_needs: StepNeeds
+    start: Callable | None = None
+    handlers: Mapping[type, Handler] = dataclasses.field(default_factory=dict)
+    tree_stats: Callable | None = None

@@ -1,0 +1,146 @@
+"""Run-time parameters reach the planner as data: no recompiles, bounded cache, checks.
+
+``plan(..., params=PAParams(...))`` passes Lambda, the score-term weights and task-field
+overrides to the scoring as traced arrays; a problem's array-valued fields are data too.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import chex
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from pajax.problems import Tiger
+from pajax.scoring import ScoreTerms
+from pajax.search import PAParams, PAPOMCPOWConfig, PrioritySelection, device, plan
+
+NUM_EXTRA = 200  # useless actions beyond Tiger's three
+SIMS = 60
+
+
+def _terms(num_actions, reward_row, info_row):
+    return ScoreTerms(reward=reward_row, info=info_row, valid=jnp.ones((num_actions,), bool))
+
+
+def _weighted_terms(num_actions, weights):
+    """Action a scores ``reward = weights[a % 4]``, ``info = 3 - weights[a % 4]``: which
+    action is first depends on lambda (exactly representable values, no rounding)."""
+    reward = weights[jnp.arange(num_actions) % 4]
+    return _terms(num_actions, reward, 3.0 - reward)
+
+
+@dataclasses.dataclass(frozen=True)
+class _WeightedTiger(Tiger):
+    """Tiger with useless actions whose scores come from an array-valued field."""
+
+    weights: jax.Array = dataclasses.field(default_factory=lambda: jnp.asarray([0.0, 1.0, 2.0, 3.0]))
+    terms_fn: object = _weighted_terms
+
+    @property
+    def num_actions(self) -> int:
+        return 3 + NUM_EXTRA
+
+    def valid_actions(self, ctx, s):
+        return jnp.ones((self.num_actions,), bool)
+
+    def step(self, key, ctx, s, a):
+        return super().step(key, ctx, s, jnp.where(a < 3, a, 0))
+
+    def score_terms(self, ctx, node_belief):
+        return self.terms_fn(self.num_actions, self.weights)
+
+
+def _belief(batch=1):
+    return jnp.full((batch, 2), 0.5, jnp.float32)
+
+
+def _keys(batch=1, seed=0):
+    return jax.random.split(jax.random.key(seed), batch)
+
+
+def _first_root_action(problem, config, params):
+    _, stats = plan(problem, config, _keys(), _belief(), params=params, keep_tree=True)
+    tree = stats[0].tree
+    return tree.action[tree.children[0][0]]
+
+
+def test_lambda_weights_and_task_fields_change_without_recompiling():
+    """Values that each make another action score first; a retrace raises (chex)."""
+    # Traced twice at most: the root scoring and one node-scoring shape (B = 1).
+    counted = chex.assert_max_traces(n=2)(lambda num_actions, weights: _weighted_terms(num_actions, weights))
+    problem = _WeightedTiger(terms_fn=counted)
+    config = PAPOMCPOWConfig(tree_queries=SIMS, lambdas=(1.0,), selection=PrioritySelection(chunk=4), max_depth=4)
+    up, down = jnp.asarray([0.0, 1.0, 2.0, 3.0]), jnp.asarray([3.0, 2.0, 1.0, 0.0])
+
+    def params(lam, reward_weight=1.0, info_weight=1.0, weights=up):
+        return PAParams(lambdas=np.asarray([lam]), reward_weight=np.float32(reward_weight),
+                        info_weight=np.float32(info_weight), task={"weights": weights})
+
+    # score(a) = w + lam (3 - w) with w = weights[a % 4]: lam < 1 favours w = 3, lam > 1
+    # favours w = 0; the lowest id wins ties.
+    cases = [
+        (params(0.0), 3),
+        (params(2.0), 0),
+        (params(0.5, reward_weight=0.0), 0),  # info only: w = 0 is best
+        (params(2.0, info_weight=0.0), 3),  # reward only: w = 3 is best
+        (params(0.0, weights=down), 0),  # a task field overridden at run time
+    ]
+    for value, expected in cases:
+        assert _first_root_action(problem, config, value) == expected, value
+    # An array-valued task field is data: another array, the same compiled code.
+    other = dataclasses.replace(problem, weights=jnp.asarray([0.0, 3.0, 1.0, 2.0]))
+    assert _first_root_action(other, config, params(0.0, weights=other.weights)) == 1
+    assert _first_root_action(other, config, params(0.0, weights=jnp.asarray([0.0, 1.0, 3.0, 2.0]))) == 2
+
+
+def test_params_none_is_the_config_compiled_in():
+    problem = Tiger()
+    config = PAPOMCPOWConfig(tree_queries=SIMS, lambdas=(0.0, 1.0))
+    assert config.default_params() == PAParams()
+    a, _ = plan(problem, config, _keys(3), _belief(3))
+    b, _ = plan(problem, config, _keys(3), _belief(3), params=None)
+    np.testing.assert_array_equal(a, b)
+
+
+@pytest.mark.parametrize("params, field", [
+    (PAParams(lambdas=np.asarray([0.0, 1.0, 2.0])), "params.lambdas"),  # config has 2
+    (PAParams(lambdas=np.asarray([0.0, -1.0])), "params.lambdas"),
+    (PAParams(lambdas=np.asarray([0.0, np.nan])), "params.lambdas"),
+    (PAParams(reward_weight=np.asarray([1.0, 2.0])), "params.reward_weight"),
+    (PAParams(info_weight=np.inf), "params.info_weight"),
+    (PAParams(task=[1, 2]), "params.task"),
+    ({"lambdas": [0.0, 1.0]}, "params"),
+])
+def test_bad_params_name_the_field(params, field):
+    config = PAPOMCPOWConfig(tree_queries=5, lambdas=(0.0, 1.0))
+    with pytest.raises(ValueError, match=field):
+        plan(Tiger(), config, _keys(), _belief(), params=params)
+
+
+def test_unknown_task_field_is_named():
+    config = PAPOMCPOWConfig(tree_queries=5, lambdas=(1.0,), selection=PrioritySelection(chunk=2))
+    with pytest.raises(ValueError, match="params.task"):
+        plan(_WeightedTiger(), config, _keys(), _belief(), params=PAParams(task={"nope": jnp.zeros(2)}))
+
+
+def test_compiled_calls_cache_is_bounded(monkeypatch):
+    """Many distinct static configs never hold more than CACHE_SIZE compiled entries."""
+    monkeypatch.setattr(device, "CACHE_SIZE", 6)
+    problem = Tiger()
+    for i in range(8):
+        config = PAPOMCPOWConfig(tree_queries=2, lambdas=(0.0, 1.0 + i), max_depth=2)
+        plan(problem, config, _keys(), _belief())
+        assert len(device._CACHE) <= 6
+
+
+def test_split_problem_keeps_arrays_as_data():
+    problem = _WeightedTiger()
+    static, arrays = device.split_problem(problem)
+    assert set(arrays) == {"weights"} and static.weights is None
+    hash(static)  # the jit-cache key is hashable although the problem holds an array
+    rebuilt = device.with_fields(static, arrays)
+    np.testing.assert_array_equal(rebuilt.weights, problem.weights)
