@@ -2,7 +2,8 @@
 
 (a) ``pajax.beliefs.gp.condition`` at N = 625, 2,500, 10,000 cells after n = 10 and 60
     observations, jitted with the belief donated (its buffers are updated in place; each
-    repeat gets a fresh copy, made outside the timed region); (b) the sensor task's scoring of all 2N actions (place: reward mu - 1,
+    repeat gets a fresh copy, made outside the timed region); (b) the sensor task's
+    scoring of all 2N actions (place: reward mu - 1,
     observe: reward 0; info var - sigma_o; normalised) plus ``select_subset`` with
     Lambda = 0, 0.1, ..., 1.9, and the naive direct formulation (an [L, A] score matrix and
     an argmax loop with removal) for comparison. Each for one belief and per belief under

@@ -26,8 +26,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from pajax.search import device
-from pajax.search.device import to_host
 from pajax.search.config import search_depth
+from pajax.search.device import to_host
 from pajax.search.parts import PlannerParts, SearchView, StepNeeds
 from pajax.search.requests import Answer, RolloutRequest, StepBatch, StepRequest
 from pajax.search.stats import SearchStats, summarize_tree

@@ -153,7 +153,8 @@ class PAPOMCPOWConfig(POMCPOWConfig):
                     check(bool(np.all(values >= 0)), "params.lambdas", f"must be >= 0, got {values}")
             out[name] = jnp.asarray(value, jnp.float32)
         if params.task is not None:
-            check(isinstance(params.task, dict), "params.task", f"must be a dict of field overrides, got {params.task!r}")
+            check(isinstance(params.task, dict), "params.task",
+                  f"must be a dict of field overrides, got {params.task!r}")
         return PAParams(task=params.task, **out)
 
 

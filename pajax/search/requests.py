@@ -10,7 +10,7 @@ itself; any other request type is served by the planner that yields it
 
 from __future__ import annotations
 
-from typing import Any, Generic, NamedTuple, TypeVar
+from typing import Generic, NamedTuple, TypeVar
 
 import numpy as np
 

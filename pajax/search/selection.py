@@ -130,7 +130,8 @@ class SubsetSelection:
         check(isinstance(self.tie_break, TieBreak), "tie_break", f"must be a TieBreak, got {self.tie_break!r}")
 
     def check(self, lambdas: tuple) -> None:
-        check(len(lambdas) >= 2, "lambdas", "needs >= 2 values for the subset method (one value: use PrioritySelection)")
+        check(len(lambdas) >= 2, "lambdas",
+              "needs >= 2 values for the subset method (one value: use PrioritySelection)")
 
     def size(self, num_lambdas: int) -> int:
         return num_lambdas
