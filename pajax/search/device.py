@@ -33,7 +33,8 @@ from typing import Any, Callable, Hashable
 import jax
 import numpy as np
 
-__all__ = ["CACHE_SIZE", "cached", "gathered", "mapped", "split_problem", "to_host", "vmapped", "with_fields"]
+__all__ = ["CACHE_SIZE", "cached", "gathered", "mapped", "split_problem", "to_host", "vmapped",
+           "vmapped_shape", "with_fields"]
 
 CACHE_SIZE = 64
 _CACHE: collections.OrderedDict = collections.OrderedDict()
@@ -103,6 +104,15 @@ def vmapped(problem, fn: Callable, in_axes: tuple, static: tuple = ()) -> Callab
     jitted = cached(("vmapped", fn, skeleton, tuple(in_axes), static),
                     lambda: jax.jit(jax.vmap(_bind(skeleton, fn, static), in_axes=(None, *in_axes))))
     return lambda *args: jitted(arrays, *args)
+
+
+def vmapped_shape(problem, fn: Callable, in_axes: tuple, *args):
+    """The output shapes and dtypes of ``vmapped(problem, fn, in_axes)(*args)``, traced
+    once per (function, static problem, argument shapes) and cached; nothing runs."""
+    skeleton, arrays = split_problem(problem)
+    shapes = tuple((np.shape(x), str(getattr(x, "dtype", type(x)))) for x in jax.tree_util.tree_leaves(args))
+    return cached(("shape", fn, skeleton, tuple(in_axes), shapes),
+                  lambda: jax.eval_shape(jax.vmap(_bind(skeleton, fn, ()), in_axes=(None, *in_axes)), arrays, *args))
 
 
 def mapped(problem, fn: Callable, static: tuple = ()) -> Callable:

@@ -146,10 +146,7 @@ class _Lockstep:
         words = _seed_words(keys)
         rngs = tuple(HostRandom([0x5EA7C4, *words[b].tolist()]) for b in range(self.num_trees))
         states, _ = self.sample(keys, np.zeros((), np.int32), self.ctx)
-        obs_shape = device.cached(
-            ("obs_shape", device.split_problem(problem)[0], self.num_trees),
-            lambda: jax.eval_shape(jax.vmap(lambda k, c, s: _first_obs(problem, k, c, s)), keys, self.ctx, states),
-        )
+        obs_shape = device.vmapped_shape(problem, _first_obs, (0, 0, 0), keys, self.ctx, states)
         obs = np.zeros(obs_shape.shape, obs_shape.dtype)
         states = to_host(states)
         self.rows = Rows(states, obs)
