@@ -1,0 +1,758 @@
+"""Wildfire containment (the paper's second task), as a :class:`pajax.problems.Problem`.
+
+A fire spreads over an H x W grid (Julian & Kochenderfer's model, with the constants of the
+authors' ``WildfirePOMDP``; ``shared/reference/tasks.md`` section 1). Each cell holds an
+integer amount of fuel and a burning flag. One **sub-step** of the fire (:meth:`Wildfire.fire_step`):
+
+1. ignition weight ``W(i, j) = sum_{(di, dj) in S} B(i+di, j+dj) max(0, 1 - sgn(di) w_0 -
+   sgn(dj) w_1) / (di^2 + dj^2)`` over a 5 x 5 stencil ``S`` (neighbours off the grid count
+   as not burning), with the wind ``w = (w_0, w_1)`` (row, column components; a positive
+   component pushes the fire towards larger indices);
+2. burning cells lose ``burn_rate`` fuel (never below 0);
+3. a cell burns next if it burned or ``W > U * burn_threshold`` (``U ~ U[0, 1)`` per cell,
+   so a fuelled non-burning cell ignites with probability ``min(1, W / burn_threshold)``),
+   and only while it has fuel left;
+4. the wind moves by ``U(-wind_step, wind_step)`` per component (a random walk, no clamp).
+
+``S`` is the full 24-neighbour stencil (``stencil="full"``, the model as intended) or the
+16 neighbours the authors' code actually used (``stencil="authors"``: its ``ii != 0 | jj
+!= 0`` parses as ``(ii != jj) && (jj != 0)``, dropping every ``(d, 0)`` and ``(d, d)``).
+
+One **step** (one action, :meth:`Wildfire.step` / :meth:`Wildfire.env_step`) runs
+``substeps`` sub-steps, then clears the action's cell and its eight neighbours of fuel
+(``clear_timing="after"``, the authors' order; ``"before"`` clears first), skipping
+keep-out cells and cells burning at that moment. Four ``zone_size`` x ``zone_size``
+keep-out zones sit in the corners (0 top-left, 1 top-right, 2 bottom-left, 3 bottom-right),
+each with a counter that starts at ``counter_init`` and drops by one per sub-step (clamped
+at 0). After the sub-steps, every zone with a non-zero counter that holds a burning cell
+is **breached**: the reward is ``-breach_cost * counter`` summed over the breached zones,
+and their counters become 0. There is no other reward. The episode ends when every counter
+is 0 (at most ``ceil(counter_init / substeps)`` = 20 steps).
+
+**Reward and loss.** Rewards are <= 0. The paper's Table 2 reports the **loss** of an
+episode, the negated undiscounted total reward: ``loss = -sum_t r_t = breach_cost *
+sum(counter of each zone at its breach)`` (:func:`episode_loss`); between 0 and
+``4 * breach_cost * counter_init`` = 4,000.
+
+**Actions.** Action ``a`` in ``[0, H W)`` clears around cell ``a`` (row-major). Valid: cells
+outside the keep-out zones that are not burning.
+
+**Observations.** The burn map, the fuel map and the counters are observed exactly; the
+wind is measured with noise ``o_w = w' + sigma(d_f) eps`` (``w'`` the wind after the
+sub-steps, ``eps ~ N(0, I_2)``), rounded to ``obs_resolution`` (the authors rounded to
+0.01; we do not clamp to [-1, 1] as they did, since the true wind is not bounded).
+``d_f`` is the Euclidean distance from the action's cell to the nearest burning cell
+before the step. ``noise_direction="paper"`` (default): ``sigma = noise_floor +
+noise_gain * clip(d_f / noise_range, 0, 1)``, growing with the distance as the paper says;
+``"authors"``: ``noise_floor + noise_gain * clip((noise_range - d_f) / noise_range, 0, 1)``,
+larger near the fire, as the authors' code does. Both span [0.1, 1.1] by default. We treat
+the rounded measurement as ``w' + N(0, v I)`` with ``v = sigma^2 + obs_resolution^2 / 12``
+(:meth:`Wildfire.measurement_var`) in the belief update, the likelihood and the scores.
+
+An observation is one ``uint8`` array (:meth:`Wildfire.encode_obs`): a 28-byte header of
+seven int32 (the two wind codes ``round(o_w / obs_resolution)``, the bits of ``sigma`` as
+float32, the four counters) followed by the ``H W`` cell codes of the maps (below). The
+tree branches on the wind measurement only: :meth:`Wildfire.obs_key` is the pair of wind
+codes, and :meth:`Wildfire.obs_weight` is the Gaussian density of the measurement under
+the particle's wind (with the particle's own ``sigma``). The maps in an observation are
+**not** weighted (the authors' ``obs_weight`` ignored them too): weighting them exactly
+would give every particle but the generating one weight 0, collapsing POMCPOW's belief
+nodes to single particles; branching on them would make every observation a new node. The
+maps are still in the observation because the belief update (real or in the tree) takes
+them from it, as the authors' updater did: the node belief of PA-POMCPOW holds the maps of
+the observation that created the node.
+
+**Belief.** The maps and counters are known; the wind is a Gaussian
+(:class:`pajax.beliefs.gaussian.GaussianBelief`), initially the moments of ``U(-wind_init,
+wind_init)^2`` (mean 0, variance ``wind_init^2 / 3``; the authors used variance 2). Per
+step: the random walk adds ``substeps * wind_step^2 / 3`` to each variance, then a Kalman
+update with the measurement (``H = I``, ``R = v I``).
+
+**State encoding.** The maps are one ``uint8`` code per cell: fuel in bits 0-6 (at most
+127) and the burning flag in bit 7 (:func:`encode_cells` / :func:`decode_cells`), so a
+state is ~1.6 kB (the search keeps every simulated state and observation in host rows).
+
+**PA-POMCPOW scores** (:meth:`Wildfire.score_terms`, the paper's linear-Gaussian forms):
+the shaped reward ``r(a) = theta d_f(a) + beta d_k(a)`` with ``d_f`` the distance to the
+nearest burning cell and ``d_k`` the distance to the nearest cell of a keep-out zone whose
+counter is not 0 (both from the node belief's maps), and the information gain
+``log|P| - log|E[Sigma']| = log|P + R_a| - log|R_a|`` of the wind measurement (``P`` the
+predicted wind covariance, ``R_a = v(sigma(d_f(a))) I``). Actions that would clear no fuel
+are masked (the authors gave cells without fuel the lowest score).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import math
+from typing import NamedTuple
+
+import chex
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax.extend.random import threefry_2x32
+
+from pajax.beliefs.gaussian import GaussianBelief, kalman_update
+from pajax.problems.base import EnvStep, Problem, Step
+from pajax.scoring import ScoreTerms
+from pajax.types import Array, PRNGKey
+
+__all__ = [
+    "CLEAR_TIMINGS",
+    "NOISE_DIRECTIONS",
+    "STENCILS",
+    "Wildfire",
+    "WildfireBelief",
+    "WildfireObs",
+    "WildfireState",
+    "decode_cells",
+    "encode_cells",
+    "episode_loss",
+    "expert_action",
+    "stencil_mask",
+]
+
+STENCILS = ("full", "authors")
+NOISE_DIRECTIONS = ("paper", "authors")
+CLEAR_TIMINGS = ("after", "before")
+NUM_ZONES = 4
+HEADER_BYTES = 28  # seven int32: wind codes [2], sigma bits, counters [4]
+_BURN_BIT = 128
+_FUEL_MASK = 127
+_FAR = 1e9  # squared distance standing for "no burning cell"
+
+
+# ----------------------------------------------------------------------------- encoding
+def encode_cells(fuel: Array, burning: Array) -> Array:
+    """One uint8 code per cell: ``fuel`` (0..127) in bits 0-6, ``burning`` in bit 7."""
+    return (fuel.astype(jnp.uint8) & _FUEL_MASK) | (burning.astype(jnp.uint8) << 7)
+
+
+def decode_cells(cells: Array) -> tuple[Array, Array]:
+    """``(fuel uint8, burning bool)`` of cell codes (any shape)."""
+    return cells & jnp.uint8(_FUEL_MASK), cells >= _BURN_BIT
+
+
+def stencil_mask(stencil: str) -> np.ndarray:
+    """[5, 5] bool: the offsets ``(di, dj) = (r - 2, c - 2)`` of the ignition stencil."""
+    if stencil not in STENCILS:
+        raise ValueError(f"stencil: expected one of {STENCILS}, got {stencil!r}")
+    di, dj = np.meshgrid(np.arange(-2, 3), np.arange(-2, 3), indexing="ij")
+    if stencil == "full":
+        return (di != 0) | (dj != 0)
+    return (di != dj) & (dj != 0)  # Julia's `ii != 0 | jj != 0` = `ii != (0 | jj) != 0`
+
+
+def episode_loss(rewards) -> float:
+    """The paper's loss of an episode: minus its undiscounted total reward (>= 0)."""
+    return -float(np.sum(np.asarray(rewards, np.float64)))
+
+
+# ----------------------------------------------------------------------------- pytrees
+@chex.dataclass(frozen=True)
+class WildfireState:
+    """A full state (true environment and simulations alike).
+
+    Attributes:
+      cells: [H, W] uint8 cell codes (fuel and burning flag, :func:`encode_cells`).
+      wind: [2] float32 (row, column) wind.
+      counters: [4] int32 keep-out counters.
+    """
+
+    cells: Array
+    wind: Array
+    counters: Array
+
+
+@chex.dataclass(frozen=True)
+class WildfireBelief:
+    """The agent's belief: known maps and counters, a Gaussian over the wind.
+
+    Attributes:
+      cells: [H, W] uint8 cell codes.
+      counters: [4] int32.
+      wind: Gaussian over the wind, mean [2], cov [2, 2].
+    """
+
+    cells: Array
+    counters: Array
+    wind: GaussianBelief
+
+
+class WildfireObs(NamedTuple):
+    """A decoded observation (:meth:`Wildfire.decode_obs`).
+
+    Attributes:
+      wind: [2] float32 measured wind (rounded to ``obs_resolution``).
+      codes: [2] int32 the measurement in units of ``obs_resolution``.
+      noise_std: [] float32 sigma of the measurement.
+      counters: [4] int32.
+      cells: [H, W] uint8 cell codes after the step.
+    """
+
+    wind: Array
+    codes: Array
+    noise_std: Array
+    counters: Array
+    cells: Array
+
+
+# ----------------------------------------------------------------------------- problem
+@dataclasses.dataclass(frozen=True)
+class Wildfire(Problem):
+    """The wildfire-containment POMDP (see the module docstring).
+
+    Defaults are the experiment's settings; each comment names its source (tasks.md =
+    ``shared/reference/tasks.md`` section 1, reading sisl/PA-POMCPOW.jl@67c56f1
+    ``src/pomdps/wildfirepomdp.jl`` and ``scripts/run_wildfire_experiment.jl``).
+
+    Attributes:
+      height, width: grid size.
+      fuel_mean, fuel_std, fuel_max: initial fuel ``round(clip(N(mean, std), 0, max))``.
+      burn_threshold: ignition when ``W > U * burn_threshold``.
+      burn_rate: fuel a burning cell loses per sub-step (a positive integer).
+      substeps: fire sub-steps per action.
+      stencil: "full" (24 neighbours) or "authors" (their 16).
+      fire_size: side of the initially burning square at the grid's centre.
+      zone_size: side of each corner keep-out zone.
+      counter_init: initial keep-out counters (-1 per sub-step).
+      breach_cost: a breached zone costs ``breach_cost * counter``.
+      clear_radius: an action clears the (2 r + 1)^2 square around its cell.
+      clear_timing: "after" (clear after the sub-steps, the authors) or "before".
+      wind_init: initial wind ``U(-wind_init, wind_init)^2``.
+      wind_step: per sub-step wind change ``U(-wind_step, wind_step)`` per component.
+      noise_direction: "paper" (sigma grows with d_f) or "authors" (sigma shrinks).
+      noise_floor, noise_gain, noise_range: sigma = floor + gain * clip(x, 0, 1) with
+        ``x = d_f / range`` ("paper") or ``(range - d_f) / range`` ("authors").
+      obs_resolution: the wind measurement is rounded to this (and ``obs_key`` uses it).
+      gamma: discount.
+      theta, beta: shaped reward ``theta d_f + beta d_k`` of the PA-POMCPOW score.
+    """
+
+    height: int = 40  # paper: 40 x 40; authors' run_wildfire_experiment.jl: grid_dim = 40
+    width: int = 40
+    fuel_mean: float = 18.0  # authors: avg_fuel = 18
+    fuel_std: float = 1.5  # authors: (max_fuel - min_fuel) / 4 = (21 - 15) / 4
+    fuel_max: int = 25  # authors: clamp(fuel, 0, 25), then round
+    burn_threshold: float = 15.0  # authors: burn_threshold = 15 (Julian's model: 22)
+    burn_rate: int = 1  # authors and Julian: burn_rate = 1
+    substeps: int = 5  # authors: jumpsteps = 5
+    # Chosen because the authors' 16-neighbour set is a parse bug (tasks.md 1b) and the
+    # paper describes spread "up to two cells away" in every direction (Julian's model).
+    stencil: str = "full"
+    fire_size: int = 4  # authors: 4 x 4 block, rows and cols grid/2-1 : grid/2+2 (1-based)
+    zone_size: int = 5  # authors: area_sizes = [5, 5, 5, 5]
+    counter_init: int = 100  # authors: ac = [100, 100, 100, 100], -1 per sub-step
+    breach_cost: float = 10.0  # paper: "a cost equal to ten times the counter value"
+    clear_radius: int = 1  # paper: the selected cell and its eight neighbours (3 x 3)
+    clear_timing: str = "after"  # authors: clear_fuel after the dynamics; paper silent
+    wind_init: float = 1.0  # paper and authors: U(-1, 1)^2
+    wind_step: float = 0.025  # authors: w += U(-0.025, 0.025) per component per sub-step
+    # Chosen because the paper states it ("noise ... proportional to the distance between
+    # the action location and the fire"); the authors' code did the reverse ("authors").
+    noise_direction: str = "paper"
+    noise_floor: float = 0.1  # authors: sigma = 0.1 + clamp((20 - d_f) / 20, 0, 2)
+    noise_gain: float = 1.0  # authors: the ramp's height (clamp's upper bound 2 is never hit)
+    noise_range: float = 20.0  # authors: the ramp's length in cells
+    obs_resolution: float = 0.01  # authors: round(ow, digits=2)
+    gamma: float = 0.99  # authors: POMDPs.discount(::WildfirePOMDP) = 0.99
+    # Chosen because nearer the fire and nearer a live zone must score higher (so both are
+    # negative), and equal weights per cell match the authors' score mu + c sig with
+    # mu = -d_k, sig = -d_f and c in [0.5, 1.5] (mean 1). With the planners' min-max
+    # normalisation only the ratio theta / beta matters.
+    theta: float = -1.0
+    beta: float = -1.0
+
+    def __post_init__(self):
+        ints = ("height", "width", "fuel_max", "burn_rate", "substeps", "fire_size",
+                "zone_size", "counter_init")
+        for name in ints:
+            value = getattr(self, name)
+            if int(value) != value or value < 1:
+                raise ValueError(f"{name}: expected a positive integer, got {value!r}")
+        if int(self.clear_radius) != self.clear_radius or self.clear_radius < 0:
+            raise ValueError(f"clear_radius: expected a non-negative integer, got {self.clear_radius!r}")
+        if self.fuel_max > _FUEL_MASK:
+            raise ValueError(f"fuel_max: at most {_FUEL_MASK} (7-bit cell codes), got {self.fuel_max}")
+        if self.zone_size > min(self.height, self.width):
+            raise ValueError(
+                f"zone_size: {self.zone_size} exceeds the grid {self.height} x {self.width}"
+            )
+        if 2 * self.zone_size > min(self.height, self.width):
+            raise ValueError(
+                f"zone_size: corner zones of {self.zone_size} overlap on a "
+                f"{self.height} x {self.width} grid (need 2 * zone_size <= each side)"
+            )
+        if self.fire_size > min(self.height, self.width):
+            raise ValueError(f"fire_size: {self.fire_size} exceeds the grid {self.height} x {self.width}")
+        if np.any(self.initial_burning & self.keepout):
+            raise ValueError(f"fire_size: the initial fire of {self.fire_size} overlaps a keep-out zone")
+        for name in ("fuel_std", "breach_cost", "wind_init", "wind_step", "noise_gain"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0.0):
+                raise ValueError(f"{name}: expected a finite value >= 0, got {value!r}")
+        for name in ("burn_threshold", "noise_floor", "noise_range", "obs_resolution"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0.0):
+                raise ValueError(f"{name}: expected a finite value > 0, got {value!r}")
+        if not (math.isfinite(self.fuel_mean) and 0.0 <= self.fuel_mean <= self.fuel_max):
+            raise ValueError(f"fuel_mean: expected a value in [0, fuel_max], got {self.fuel_mean!r}")
+        if not 0.0 < self.gamma <= 1.0:
+            raise ValueError(f"gamma: expected a value in (0, 1], got {self.gamma!r}")
+        for name in ("theta", "beta"):
+            if not math.isfinite(getattr(self, name)):
+                raise ValueError(f"{name}: expected a finite value, got {getattr(self, name)!r}")
+        for name, allowed in (("stencil", STENCILS), ("noise_direction", NOISE_DIRECTIONS),
+                              ("clear_timing", CLEAR_TIMINGS)):
+            if getattr(self, name) not in allowed:
+                raise ValueError(f"{name}: expected one of {allowed}, got {getattr(self, name)!r}")
+
+    # ------------------------------------------------------------------ static facts
+    @property
+    def num_cells(self) -> int:
+        return self.height * self.width
+
+    @property
+    def num_actions(self) -> int:
+        return self.num_cells
+
+    @property
+    def discount(self) -> float:
+        return float(self.gamma)
+
+    @property
+    def max_episode_steps(self) -> int:
+        """Steps after which every counter is 0: ``ceil(counter_init / substeps)``."""
+        return -(-self.counter_init // self.substeps)
+
+    @property
+    def obs_size(self) -> int:
+        """Bytes of an observation: the header and one code per cell."""
+        return HEADER_BYTES + self.num_cells
+
+    @property
+    def wind_process_var(self) -> float:
+        """Variance the wind's random walk adds per component in one step."""
+        return self.substeps * self.wind_step**2 / 3.0
+
+    @functools.cached_property
+    def zone_bounds(self) -> np.ndarray:
+        """[4, 4] int: ``(row0, row1, col0, col1)`` (inclusive) of each keep-out zone."""
+        k, h, w = self.zone_size, self.height, self.width
+        return np.array([[0, k - 1, 0, k - 1], [0, k - 1, w - k, w - 1],
+                         [h - k, h - 1, 0, k - 1], [h - k, h - 1, w - k, w - 1]])
+
+    @functools.cached_property
+    def zone_masks(self) -> np.ndarray:
+        """[4, H, W] bool cells of each keep-out zone."""
+        rows, cols = np.meshgrid(np.arange(self.height), np.arange(self.width), indexing="ij")
+        r0, r1, c0, c1 = (self.zone_bounds[:, i, None, None] for i in range(4))
+        return (rows >= r0) & (rows <= r1) & (cols >= c0) & (cols <= c1)
+
+    @functools.cached_property
+    def keepout(self) -> np.ndarray:
+        """[H, W] bool cells inside any keep-out zone."""
+        return self.zone_masks.any(axis=0)
+
+    @functools.cached_property
+    def zone_rings(self) -> np.ndarray:
+        """[4, H, W] bool cells bordering each zone (Chebyshev distance 1, outside every zone)."""
+        rows, cols = np.meshgrid(np.arange(self.height), np.arange(self.width), indexing="ij")
+        r0, r1, c0, c1 = (self.zone_bounds[:, i, None, None] for i in range(4))
+        near = (rows >= r0 - 1) & (rows <= r1 + 1) & (cols >= c0 - 1) & (cols <= c1 + 1)
+        return near & ~self.keepout[None]
+
+    @functools.cached_property
+    def initial_burning(self) -> np.ndarray:
+        """[H, W] bool: the ``fire_size`` square at the centre (authors: rows/cols 19:22 of 40)."""
+        burning = np.zeros((self.height, self.width), bool)
+        r, c, f = self.height // 2 - self.fire_size // 2, self.width // 2 - self.fire_size // 2, self.fire_size
+        burning[r : r + f, c : c + f] = True
+        return burning
+
+    def _stencil_base(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """[5, 5] ``mask / (di^2 + dj^2)`` and the signs of ``di`` and ``dj``."""
+        di, dj = np.meshgrid(np.arange(-2, 3), np.arange(-2, 3), indexing="ij")
+        mask = stencil_mask(self.stencil)
+        dist2 = np.where(mask, di**2 + dj**2, 1)
+        return np.where(mask, 1.0 / dist2, 0.0).astype(np.float32), np.sign(di), np.sign(dj)
+
+    # ------------------------------------------------------------------ fire dynamics
+    def stencil_weights(self, wind: Array) -> Array:
+        """[5, 5] float32 ``max(0, 1 - sgn(di) w_0 - sgn(dj) w_1) / (di^2 + dj^2)`` on S."""
+        base, sign_i, sign_j = self._stencil_base()
+        factor = 1.0 - sign_i.astype(np.float32) * wind[0] - sign_j.astype(np.float32) * wind[1]
+        return jnp.asarray(base) * jnp.maximum(factor, 0.0)
+
+    def ignition_weight(self, burning: Array, wind: Array) -> Array:
+        """[H, W] float32 ``W`` of every cell: the stencil as 24 (or 16) shifted adds."""
+        h, w = self.height, self.width
+        padded = jnp.pad(burning.astype(jnp.float32), 2)
+        kernel = self.stencil_weights(wind)
+        mask = stencil_mask(self.stencil)
+        total = jnp.zeros((h, w), jnp.float32)
+        for r in range(5):  # 25 static offsets, unrolled: no loop over cells
+            for c in range(5):
+                if mask[r, c]:
+                    total = total + kernel[r, c] * padded[r : r + h, c : c + w]
+        return total
+
+    def fire_step(self, fuel: Array, burning: Array, wind: Array, uniforms: Array) -> tuple[Array, Array]:
+        """One sub-step of the fire, given the per-cell uniforms (the wind is not moved).
+
+        Args:
+          fuel: [H, W] uint8 fuel.
+          burning: [H, W] bool.
+          wind: [2] the wind of this sub-step.
+          uniforms: [H, W] float32 in [0, 1).
+
+        Returns:
+          ``(fuel, burning)`` after the sub-step.
+        """
+        weight = self.ignition_weight(burning, wind)
+        rate = jnp.uint8(self.burn_rate)
+        fuel = jnp.where(burning, fuel - jnp.minimum(fuel, rate), fuel)
+        burning = (burning | (weight > uniforms * jnp.float32(self.burn_threshold))) & (fuel > 0)
+        return fuel, burning
+
+    def fire_uniforms(self, key: PRNGKey) -> Array:
+        """[S, H, W] float32 uniforms ``(k + 0.5) / 2^16`` of the sub-steps' ignition tests.
+
+        Four 16-bit uniforms per Threefry-2x32 call (a counter stream under two words drawn
+        from ``key``), against one per call for ``jax.random.uniform``: drawing them was
+        most of the step's cost. The 16-bit grid moves an ignition probability by at most
+        ``2^-17`` (7.6e-6), and ``U > 0`` keeps ``W = 0`` from ever igniting.
+        """
+        count = self.substeps * self.num_cells
+        words = -(-count // 4)
+        seed = jax.random.bits(key, (2,), jnp.uint32)
+        bits = threefry_2x32(seed, jnp.arange(2 * words, dtype=jnp.uint32))  # [2 words]
+        halves = jnp.concatenate([bits & jnp.uint32(0xFFFF), bits >> 16])[:count]
+        uniforms = (halves.astype(jnp.float32) + 0.5) * jnp.float32(2.0**-16)
+        return uniforms.reshape(self.substeps, self.height, self.width)
+
+    def fire_dynamics(self, fuel: Array, burning: Array, wind: Array, uniforms: Array,
+                      wind_steps: Array) -> tuple[Array, Array, Array]:
+        """``substeps`` sub-steps (a ``fori_loop``) given their uniforms.
+
+        Args:
+          fuel, burning: [H, W] maps.
+          wind: [2] wind before the first sub-step.
+          uniforms: [S, H, W] per-cell uniforms of each sub-step.
+          wind_steps: [S, 2] wind change after each sub-step.
+
+        Returns:
+          ``(fuel, burning, wind)`` after ``S`` sub-steps.
+        """
+
+        def body(t, carry):
+            fuel, burning, wind = carry
+            fuel, burning = self.fire_step(fuel, burning, wind, uniforms[t])
+            return fuel, burning, wind + wind_steps[t]
+
+        return jax.lax.fori_loop(0, uniforms.shape[0], body, (fuel, burning, wind.astype(jnp.float32)))
+
+    def clear_window(self, action: Array) -> Array:
+        """[H, W] bool cells within ``clear_radius`` (Chebyshev) of the action's cell."""
+        r, c = jnp.divmod(jnp.asarray(action, jnp.int32), self.width)
+        rows = jnp.abs(jnp.arange(self.height) - r) <= self.clear_radius
+        cols = jnp.abs(jnp.arange(self.width) - c) <= self.clear_radius
+        return rows[:, None] & cols[None, :]
+
+    def clear(self, fuel: Array, burning: Array, action: Array) -> Array:
+        """Fuel after clearing around ``action``: keep-out and burning cells are untouched."""
+        cleared = self.clear_window(action) & ~jnp.asarray(self.keepout) & ~burning
+        return jnp.where(cleared, jnp.uint8(0), fuel)
+
+    def _breach(self, burning: Array, counters: Array) -> tuple[Array, Array]:
+        """``(reward, counters)`` after charging every live zone that holds fire."""
+        hit = jnp.any(jnp.asarray(self.zone_masks) & burning[None], axis=(1, 2)) & (counters > 0)
+        reward = -jnp.float32(self.breach_cost) * jnp.sum(jnp.where(hit, counters, 0)).astype(jnp.float32)
+        return reward, jnp.where(hit, 0, counters)
+
+    def _advance(self, key: PRNGKey, state: WildfireState, action: Array):
+        """Dynamics of one step: ``(next_state, reward)``."""
+        fire_key, wind_key = jax.random.split(key)
+        fuel, burning = decode_cells(state.cells)
+        if self.clear_timing == "before":
+            fuel = self.clear(fuel, burning, action)
+        uniforms = self.fire_uniforms(fire_key)
+        wind_steps = jax.random.uniform(wind_key, (self.substeps, 2), jnp.float32,
+                                        -self.wind_step, self.wind_step)
+        fuel, burning, wind = self.fire_dynamics(fuel, burning, state.wind, uniforms, wind_steps)
+        if self.clear_timing == "after":
+            fuel = self.clear(fuel, burning, action)
+        counters = jnp.maximum(state.counters - self.substeps, 0)
+        reward, counters = self._breach(burning, counters)
+        return WildfireState(cells=encode_cells(fuel, burning), wind=wind, counters=counters), reward
+
+    # ------------------------------------------------------------------ measurement
+    def distance_to_fire(self, cells: Array, action: Array) -> Array:
+        """[] float32 Euclidean distance from the action's cell to the nearest burning cell
+        (``inf`` if none burns)."""
+        _, burning = decode_cells(cells)
+        r, c = jnp.divmod(jnp.asarray(action, jnp.int32), self.width)
+        dr = (jnp.arange(self.height) - r).astype(jnp.float32) ** 2
+        dc = (jnp.arange(self.width) - c).astype(jnp.float32) ** 2
+        d2 = jnp.min(jnp.where(burning, dr[:, None] + dc[None, :], jnp.inf))
+        return jnp.sqrt(d2)
+
+    def noise_std(self, distance: Array) -> Array:
+        """sigma of the wind measurement at fire distance ``distance`` (see the module docstring)."""
+        distance = jnp.asarray(distance, jnp.float32)
+        if self.noise_direction == "paper":
+            ramp = distance / self.noise_range
+        else:
+            ramp = (self.noise_range - distance) / self.noise_range
+        return jnp.float32(self.noise_floor) + jnp.float32(self.noise_gain) * jnp.clip(ramp, 0.0, 1.0)
+
+    def measurement_var(self, noise_std: Array) -> Array:
+        """Variance per component of the rounded measurement: ``sigma^2 + res^2 / 12``."""
+        return jnp.square(noise_std) + jnp.float32(self.obs_resolution**2 / 12.0)
+
+    def _measure(self, key: PRNGKey, wind: Array, noise_std: Array) -> Array:
+        """[2] int32 codes of ``round((wind + sigma eps) / obs_resolution)``."""
+        raw = wind + noise_std * jax.random.normal(key, (2,), jnp.float32)
+        return jnp.round(raw / jnp.float32(self.obs_resolution)).astype(jnp.int32)
+
+    def encode_obs(self, codes: Array, noise_std: Array, counters: Array, cells: Array) -> Array:
+        """[obs_size] uint8: header (int32 codes [2], sigma bits, counters [4]), then cells."""
+        sigma_bits = jax.lax.bitcast_convert_type(jnp.asarray(noise_std, jnp.float32), jnp.int32)
+        header = jnp.concatenate([codes.astype(jnp.int32), sigma_bits[None], counters.astype(jnp.int32)])
+        header = jax.lax.bitcast_convert_type(header, jnp.uint8).reshape(HEADER_BYTES)
+        return jnp.concatenate([header, cells.reshape(self.num_cells).astype(jnp.uint8)])
+
+    def decode_obs(self, obs: Array) -> WildfireObs:
+        """The fields of an observation (see :meth:`encode_obs`)."""
+        header = jax.lax.bitcast_convert_type(obs[:HEADER_BYTES].reshape(7, 4), jnp.int32)
+        codes = header[:2]
+        return WildfireObs(
+            wind=codes.astype(jnp.float32) * jnp.float32(self.obs_resolution),
+            codes=codes,
+            noise_std=jax.lax.bitcast_convert_type(header[2], jnp.float32),
+            counters=header[3:],
+            cells=obs[HEADER_BYTES:].reshape(self.height, self.width),
+        )
+
+    @staticmethod
+    def _step_keys(key: PRNGKey) -> tuple[PRNGKey, PRNGKey]:
+        """``(dynamics key, measurement key)`` of one step's key."""
+        dyn_key, obs_key = jax.random.split(key)
+        return dyn_key, obs_key
+
+    def _step(self, key: PRNGKey, state: WildfireState, action: Array):
+        dyn_key, obs_key = self._step_keys(key)
+        sigma = self.noise_std(self.distance_to_fire(state.cells, action))
+        next_state, reward = self._advance(dyn_key, state, action)
+        codes = self._measure(obs_key, next_state.wind, sigma)
+        obs = self.encode_obs(codes, sigma, next_state.counters, next_state.cells)
+        return next_state, obs, reward
+
+    # ------------------------------------------------------------------ real environment
+    def initial_belief(self, cells: Array, counters: Array) -> WildfireBelief:
+        """The belief at the start: known maps, wind ``N(0, wind_init^2 / 3 I)``."""
+        var = jnp.float32(max(self.wind_init**2 / 3.0, 1e-6))
+        wind = GaussianBelief(mean=jnp.zeros(2, jnp.float32), cov=var * jnp.eye(2, dtype=jnp.float32))
+        return WildfireBelief(cells=cells, counters=counters, wind=wind)
+
+    def reset(self, key: PRNGKey) -> tuple[WildfireState, WildfireBelief]:
+        """Truncated-Gaussian fuel, the central fire, ``U(-wind_init, wind_init)^2`` wind."""
+        fuel_key, wind_key = jax.random.split(key)
+        shape = (self.height, self.width)
+        fuel = self.fuel_mean + self.fuel_std * jax.random.normal(fuel_key, shape, jnp.float32)
+        fuel = jnp.round(jnp.clip(fuel, 0.0, float(self.fuel_max))).astype(jnp.uint8)
+        burning = jnp.asarray(self.initial_burning) & (fuel > 0)
+        cells = encode_cells(fuel, burning)
+        wind = jax.random.uniform(wind_key, (2,), jnp.float32, -self.wind_init, self.wind_init)
+        counters = jnp.full((NUM_ZONES,), self.counter_init, jnp.int32)
+        return WildfireState(cells=cells, wind=wind, counters=counters), self.initial_belief(cells, counters)
+
+    def env_step(self, key: PRNGKey, env_state: WildfireState, action: Array) -> EnvStep:
+        next_state, obs, reward = self._step(key, env_state, action)
+        return EnvStep(next_state, obs, reward, jnp.all(next_state.counters == 0))
+
+    def update_belief(self, belief: WildfireBelief, action: Array, obs: Array) -> WildfireBelief:
+        """Maps and counters from ``obs``; the wind: random-walk prediction, Kalman update."""
+        del action  # sigma comes with the observation
+        seen = self.decode_obs(obs)
+        eye = jnp.eye(2, dtype=jnp.float32)
+        prior = GaussianBelief(belief.wind.mean, belief.wind.cov + jnp.float32(self.wind_process_var) * eye)
+        wind = kalman_update(prior, eye, self.measurement_var(seen.noise_std) * eye, seen.wind)
+        return WildfireBelief(cells=seen.cells, counters=seen.counters, wind=wind)
+
+    # ------------------------------------------------------------------ planning model
+    def sample_state(self, key: PRNGKey, ctx: WildfireBelief) -> WildfireState:
+        """The known maps and counters with a wind drawn from ``N(mean, cov)``."""
+        cov = ctx.wind.cov
+        a = jnp.sqrt(jnp.maximum(cov[0, 0], 0.0))
+        b = jnp.where(a > 0, cov[1, 0] / jnp.where(a > 0, a, 1.0), 0.0)
+        c = jnp.sqrt(jnp.maximum(cov[1, 1] - b * b, 0.0))
+        z = jax.random.normal(key, (2,), jnp.float32)
+        wind = ctx.wind.mean + jnp.stack([a * z[0], b * z[0] + c * z[1]])
+        return WildfireState(cells=ctx.cells, wind=wind.astype(jnp.float32), counters=ctx.counters)
+
+    def step(self, key: PRNGKey, ctx: WildfireBelief, state: WildfireState, action: Array) -> Step:
+        next_state, obs, reward = self._step(key, state, action)
+        return Step(next_state, obs, reward)
+
+    def is_terminal(self, ctx, state: WildfireState) -> Array:
+        return jnp.all(state.counters == 0)
+
+    def _valid_cells(self, cells: Array) -> Array:
+        _, burning = decode_cells(cells)
+        return (~burning & ~jnp.asarray(self.keepout)).reshape(self.num_cells)
+
+    def valid_actions(self, ctx, state: WildfireState) -> Array:
+        """[H W] bool: cells outside the keep-out zones that are not burning."""
+        return self._valid_cells(state.cells)
+
+    def root_valid_actions(self, ctx: WildfireBelief) -> Array:
+        return self._valid_cells(ctx.cells)
+
+    def obs_weight(self, ctx, state: WildfireState, action: Array, next_state: WildfireState,
+                   obs: Array) -> Array:
+        """Gaussian density of the measured wind under ``next_state``'s wind, with the
+        sigma of ``(state, action)``: ``N(o_w; w', v I)``, ``v`` = :meth:`measurement_var`."""
+        measured = self.decode_obs(obs).wind
+        var = self.measurement_var(self.noise_std(self.distance_to_fire(state.cells, action)))
+        err2 = jnp.sum(jnp.square(measured - next_state.wind))
+        return jnp.exp(-0.5 * err2 / var) / (2.0 * jnp.pi * var)
+
+    def obs_key(self, obs: np.ndarray) -> tuple[int, int]:
+        """The two wind codes (measurement / 0.01): the tree branches on the wind only."""
+        header = np.frombuffer(np.ascontiguousarray(np.asarray(obs, np.uint8)[:8]).tobytes(), np.int32)
+        return int(header[0]), int(header[1])
+
+    def rollout_action(self, key: PRNGKey, ctx, state: WildfireState) -> Array:
+        """A uniformly random valid action: the k-th valid cell, k uniform (one cumsum).
+
+        Exact like the base class's Gumbel draw, without [H W] random numbers. With no
+        valid cell (never in practice) it returns 0, a keep-out cell: a no-op.
+        """
+        valid = self.valid_actions(ctx, state)
+        count = jnp.sum(valid.astype(jnp.int32))
+        k = jax.random.randint(key, (), 0, jnp.maximum(count, 1), jnp.int32)
+        return jnp.argmax(jnp.cumsum(valid.astype(jnp.int32)) > k).astype(jnp.int32)
+
+    # ------------------------------------------------------------------ leaf estimate
+    def rollout(self, key: PRNGKey, ctx, state: WildfireState, steps: Array, max_steps: int) -> Array:
+        """The base class's rollout as a ``while_loop`` that stops at a terminal state.
+
+        Same keys, actions and steps as :meth:`Problem.rollout` (same return), but it
+        stops as soon as the state is terminal instead of masking the rest of a fixed
+        ``max_steps`` scan; every episode is terminal after at most
+        ``ceil(max(counters) / substeps)`` steps. It skips the measurement (only the
+        dynamics' key of each step is used), which the return does not depend on.
+        """
+        keys = jax.random.split(key, max_steps)
+        limit = jnp.minimum(jnp.asarray(steps, jnp.int32), max_steps)
+
+        def cond(carry):
+            t, state, _, _ = carry
+            return (t < limit) & ~self.is_terminal(ctx, state)
+
+        def body(carry):
+            t, state, ret, disc = carry
+            act_key, step_key = jax.random.split(keys[t])
+            action = self.rollout_action(act_key, ctx, state)
+            next_state, reward = self._advance(self._step_keys(step_key)[0], state, action)
+            return t + 1, next_state, ret + disc * reward, disc * jnp.float32(self.discount)
+
+        init = (jnp.int32(0), state, jnp.float32(0.0), jnp.float32(1.0))
+        return jax.lax.while_loop(cond, body, init)[2]
+
+    # ------------------------------------------------------------------ PA-POMCPOW
+    def fire_distances(self, cells: Array) -> tuple[Array, Array]:
+        """``(d_f [H, W], any_fire [])``: exact Euclidean distance of every cell to the
+        nearest burning cell, by the separable two-pass transform (O(H W (H + W)))."""
+        _, burning = decode_cells(cells)
+        rows = jnp.arange(self.height, dtype=jnp.float32)
+        cols = jnp.arange(self.width, dtype=jnp.float32)
+        drow2 = jnp.square(rows[:, None] - rows[None, :])  # [i, i']
+        dcol2 = jnp.square(cols[:, None] - cols[None, :])  # [j, j']
+        # Pass 1: g[i, j'] = min over burning (i', j') of (i - i')^2.
+        g = jnp.min(jnp.where(burning[None, :, :], drow2[:, :, None], _FAR), axis=1)
+        # Pass 2: d2[i, j] = min over j' of g[i, j'] + (j - j')^2.
+        d2 = jnp.min(g[:, None, :] + dcol2[None, :, :], axis=2)
+        return jnp.sqrt(d2), jnp.any(burning)
+
+    def zone_distances(self, counters: Array) -> tuple[Array, Array]:
+        """``(d_k [H, W], any_live [])``: distance of every cell to the nearest cell of a
+        keep-out zone whose counter is not 0."""
+        rows = jnp.arange(self.height, dtype=jnp.float32)[None, :, None]
+        cols = jnp.arange(self.width, dtype=jnp.float32)[None, None, :]
+        r0, r1, c0, c1 = (jnp.asarray(self.zone_bounds[:, i, None, None], jnp.float32) for i in range(4))
+        dr = jnp.maximum(jnp.maximum(r0 - rows, rows - r1), 0.0)
+        dc = jnp.maximum(jnp.maximum(c0 - cols, cols - c1), 0.0)
+        dist = jnp.sqrt(dr * dr + dc * dc)  # [4, H, W]
+        live = counters > 0
+        return jnp.min(jnp.where(live[:, None, None], dist, jnp.inf), axis=0), jnp.any(live)
+
+    def useful_actions(self, cells: Array) -> Array:
+        """[H W] bool: actions whose clearing would remove some fuel."""
+        fuel, burning = decode_cells(cells)
+        clearable = ((fuel > 0) & ~burning & ~jnp.asarray(self.keepout)).astype(jnp.int32)
+        r, h, w = self.clear_radius, self.height, self.width
+        padded = jnp.pad(clearable, r)
+        total = jnp.zeros((h, w), jnp.int32)
+        for dr in range(2 * r + 1):
+            for dc in range(2 * r + 1):
+                total = total + padded[dr : dr + h, dc : dc + w]
+        return (total > 0).reshape(self.num_cells)
+
+    def score_terms(self, ctx, node_belief: WildfireBelief) -> ScoreTerms:
+        """Shaped reward ``theta d_f + beta d_k`` and wind information gain, [H W] each.
+
+        ``info(a) = log|P + R_a| - log|R_a|`` with ``P`` the wind covariance predicted one
+        step ahead and ``R_a = v_a I``: the paper's ``Tr log Sigma_b - Tr log E[Sigma_b']``
+        of the linear-Gaussian measurement (2 x 2 determinants in closed form). Valid:
+        :meth:`valid_actions` of the node's maps, restricted to :meth:`useful_actions`
+        when any is useful.
+        """
+        d_f, any_fire = self.fire_distances(node_belief.cells)
+        d_k, any_live = self.zone_distances(node_belief.counters)
+        reward = (jnp.float32(self.theta) * jnp.where(any_fire, d_f, 0.0)
+                  + jnp.float32(self.beta) * jnp.where(any_live, d_k, 0.0))
+        noise_var = self.measurement_var(self.noise_std(jnp.where(any_fire, d_f, jnp.inf)))
+        cov = node_belief.wind.cov
+        p00 = cov[0, 0] + jnp.float32(self.wind_process_var)
+        p11 = cov[1, 1] + jnp.float32(self.wind_process_var)
+        p01 = 0.5 * (cov[0, 1] + cov[1, 0])
+        det = (p00 + noise_var) * (p11 + noise_var) - p01 * p01
+        info = jnp.log(det) - 2.0 * jnp.log(noise_var)
+        valid = self._valid_cells(node_belief.cells)
+        useful = valid & self.useful_actions(node_belief.cells)
+        valid = jnp.where(jnp.any(useful), useful, valid)
+        return ScoreTerms(reward=reward.reshape(self.num_cells).astype(jnp.float32),
+                          info=info.reshape(self.num_cells).astype(jnp.float32), valid=valid)
+
+
+# ----------------------------------------------------------------------------- baseline
+def expert_action(problem: Wildfire, belief: WildfireBelief) -> Array:
+    """The paper's Expert: ring the live keep-out zone nearest the fire, then the next.
+
+    Among the live zones (counter not 0) whose border ring (:attr:`Wildfire.zone_rings`)
+    still has a clearable cell (fuel, not burning), take the one nearest the fire
+    (smallest distance from a zone cell to a burning cell; ties: lowest zone index) and
+    clear its clearable ring cell nearest the fire (ties: lowest cell index); an action
+    on a ring cell also clears its ring neighbours. Once every live zone is ringed, clear
+    the fuelled valid cell nearest the fire; failing that, the first valid cell.
+    Deterministic; ``[]`` int32.
+    """
+    fuel, burning = decode_cells(belief.cells)
+    d_f, any_fire = problem.fire_distances(belief.cells)
+    d_f = jnp.where(any_fire, d_f, 0.0)
+    keepout = jnp.asarray(problem.keepout)
+    clearable = (fuel > 0) & ~burning & ~keepout
+    rings = jnp.asarray(problem.zone_rings) & clearable[None]  # [4, H, W]
+    zone_fire = jnp.min(jnp.where(jnp.asarray(problem.zone_masks), d_f[None], jnp.inf), axis=(1, 2))
+    pending = (belief.counters > 0) & jnp.any(rings, axis=(1, 2))
+    zone = jnp.argmin(jnp.where(pending, zone_fire, jnp.inf))
+    n = problem.num_cells
+    ring_pick = jnp.argmin(jnp.where(rings[zone], d_f, jnp.inf).reshape(n))
+    fallback = jnp.argmin(jnp.where(clearable, d_f, jnp.inf).reshape(n))
+    first_valid = jnp.argmax((~burning & ~keepout).reshape(n))
+    action = jnp.where(jnp.any(pending), ring_pick, jnp.where(jnp.any(clearable), fallback, first_valid))
+    return action.astype(jnp.int32)
