@@ -1,0 +1,617 @@
+"""The wildfire task against slow, obviously correct NumPy references and Monte Carlo.
+
+References are written independently of ``pajax/tasks/wildfire.py``: the fire sub-step is
+a loop over cells and offsets (the authors' stencil as the literal Julia expression
+``ii != 0 | jj != 0``), distances are brute-force minima over cells, the Kalman filter is
+the float64 information form, and observations are decoded from their bytes with NumPy.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+
+import jax
+import jax.numpy as jnp
+import matplotlib.image as mpimg
+import numpy as np
+import pytest
+
+from experiments import figure2
+from experiments.wildfire_config import BUDGETS, PLANNERS, make_planner, make_policy, make_problem
+from pajax.beliefs.gaussian import GaussianBelief
+from pajax.episodes import run_episodes
+from pajax.problems.base import Problem
+from pajax.search import plan
+from pajax.tasks.wildfire import (
+    Wildfire,
+    WildfireBelief,
+    WildfireState,
+    decode_cells,
+    encode_cells,
+    episode_loss,
+    expert_action,
+)
+
+SMALL = {"height": 16, "width": 16, "zone_size": 3, "fire_size": 2, "noise_range": 8.0}
+
+
+@functools.cache
+def _jit(problem, method: str, batched: bool = False):
+    """``problem.<method>`` jitted (and vmapped over every argument), shared by the tests."""
+    fn = getattr(problem, method)
+    return jax.jit(jax.vmap(fn) if batched else fn)
+
+
+@pytest.fixture(scope="module")
+def small():
+    return Wildfire(**SMALL)
+
+
+@pytest.fixture(scope="module")
+def default():
+    return Wildfire()
+
+
+# --------------------------------------------------------------------------- references
+def _np_uses(stencil, di, dj):
+    if stencil == "full":
+        return (di, dj) != (0, 0)
+    # Julia: `ii != 0 | jj != 0` with `|` binding tighter: the chained `ii != (0|jj) != 0`.
+    return di != (0 | dj) and (0 | dj) != 0
+
+
+def _np_weight(burning, wind, stencil):
+    h, w = burning.shape
+    out = np.zeros((h, w))
+    for i in range(h):
+        for j in range(w):
+            total = 0.0
+            for di in range(-2, 3):
+                for dj in range(-2, 3):
+                    ii, jj = i + di, j + dj
+                    if _np_uses(stencil, di, dj) and 0 <= ii < h and 0 <= jj < w and burning[ii, jj]:
+                        factor = 1.0 - np.sign(di) * float(wind[0]) - np.sign(dj) * float(wind[1])
+                        total += max(0.0, factor) / (di * di + dj * dj)
+            out[i, j] = total
+    return out
+
+
+def _np_fire_step(fuel, burning, wind, uniforms, stencil, threshold, rate):
+    """(fuel, burning, ambiguous) after one sub-step; ambiguous: |W - U thr| < 1e-4."""
+    weight = _np_weight(burning, wind, stencil)
+    fuel = np.where(burning, np.maximum(fuel.astype(np.int64) - rate, 0), fuel)
+    test = weight - uniforms.astype(np.float64) * threshold
+    new_burning = (burning | (test > 0)) & (fuel > 0)
+    return fuel, new_burning, np.abs(test) < 1e-4
+
+
+def _np_fire_distance(burning):
+    """[H, W] distance of every cell to the nearest burning cell (inf if none)."""
+    h, w = burning.shape
+    out = np.full((h, w), np.inf)
+    for r, c in zip(*np.nonzero(burning)):
+        rows, cols = np.meshgrid(np.arange(h), np.arange(w), indexing="ij")
+        out = np.minimum(out, np.hypot(rows - r, cols - c))
+    return out
+
+
+def _np_corner_zones(h, w, k):
+    zones = np.zeros((4, h, w), bool)
+    zones[0, :k, :k] = True
+    zones[1, :k, w - k:] = True
+    zones[2, h - k:, :k] = True
+    zones[3, h - k:, w - k:] = True
+    return zones
+
+
+def _np_sigma(problem, distance):
+    if problem.noise_direction == "paper":
+        x = distance / problem.noise_range
+    else:
+        x = (problem.noise_range - distance) / problem.noise_range
+    return problem.noise_floor + problem.noise_gain * min(max(x, 0.0), 1.0)
+
+
+def _np_obs_wind(problem, obs):
+    codes = np.frombuffer(np.asarray(obs, np.uint8)[:8].tobytes(), np.int32)
+    return codes.astype(np.float64) * problem.obs_resolution
+
+
+def _random_maps(rng, h, w, p_burn=0.2, p_empty=0.1):
+    fuel = rng.integers(1, 20, (h, w)).astype(np.uint8)
+    fuel[rng.random((h, w)) < p_empty] = 0
+    fuel[rng.random((h, w)) < 0.05] = 1  # cells about to burn out
+    burning = (rng.random((h, w)) < p_burn) & (fuel > 0)
+    return fuel, burning
+
+
+def _state(fuel, burning, wind, counters):
+    return WildfireState(cells=encode_cells(jnp.asarray(fuel), jnp.asarray(burning)),
+                         wind=jnp.asarray(wind, jnp.float32), counters=jnp.asarray(counters, jnp.int32))
+
+
+# --------------------------------------------------------------------------- dynamics
+@pytest.mark.parametrize("stencil", ["full", "authors"])
+def test_fire_step_matches_numpy_loop(stencil):
+    problem = Wildfire(**SMALL, stencil=stencil)
+    step = jax.jit(problem.fire_step)
+    rng = np.random.default_rng(0 if stencil == "full" else 1)
+    ambiguous = 0
+    for _ in range(4):
+        fuel, burning = _random_maps(rng, 16, 16)
+        wind = rng.uniform(-1.5, 1.5, 2).astype(np.float32)
+        uniforms = rng.random((16, 16)).astype(np.float32) * 0.6  # many ignitions
+        got_fuel, got_burning = step(jnp.asarray(fuel), jnp.asarray(burning), jnp.asarray(wind),
+                                     jnp.asarray(uniforms))
+        ref_fuel, ref_burning, amb = _np_fire_step(fuel, burning, wind, uniforms, stencil,
+                                                   problem.burn_threshold, problem.burn_rate)
+        np.testing.assert_array_equal(np.asarray(got_fuel), ref_fuel)
+        np.testing.assert_array_equal(np.asarray(got_burning)[~amb], ref_burning[~amb])
+        np.testing.assert_allclose(np.asarray(problem.ignition_weight(jnp.asarray(burning), jnp.asarray(wind))),
+                                   _np_weight(burning, wind, stencil), rtol=1e-5, atol=1e-5)
+        ambiguous += amb.sum()
+    assert ambiguous <= 2
+
+
+def test_stencil_sizes_and_total_weight(default):
+    """24 and 16 neighbours; windless total weights 9.1 and 5.35 (tasks.md 1a, 1b)."""
+    for stencil, count, total in (("full", 24, 9.1), ("authors", 16, 5.35)):
+        problem = Wildfire(stencil=stencil)
+        kernel = np.asarray(problem.stencil_weights(jnp.zeros(2)))
+        assert (kernel > 0).sum() == count
+        assert kernel.sum() == pytest.approx(total, rel=1e-6)
+
+
+def test_fire_dynamics_matches_iterated_numpy(small):
+    rng = np.random.default_rng(2)
+    fuel, burning = _random_maps(rng, 16, 16, p_burn=0.1)
+    wind = np.array([0.3, -0.6], np.float32)
+    uniforms = rng.random((5, 16, 16)).astype(np.float32)
+    wind_steps = rng.uniform(-0.025, 0.025, (5, 2)).astype(np.float32)
+    got = jax.jit(small.fire_dynamics)(jnp.asarray(fuel), jnp.asarray(burning), jnp.asarray(wind),
+                                       jnp.asarray(uniforms), jnp.asarray(wind_steps))
+    ref_fuel, ref_burning, ref_wind = fuel, burning, wind.astype(np.float64)
+    for t in range(5):
+        ref_fuel, ref_burning, amb = _np_fire_step(ref_fuel, ref_burning, ref_wind.astype(np.float32),
+                                                   uniforms[t], "full", 15.0, 1)
+        assert not amb.any()
+        ref_wind = ref_wind + wind_steps[t]
+    np.testing.assert_array_equal(np.asarray(got[0]), ref_fuel)
+    np.testing.assert_array_equal(np.asarray(got[1]), ref_burning)
+    np.testing.assert_allclose(np.asarray(got[2]), ref_wind, atol=1e-6)
+
+
+@pytest.mark.parametrize("stencil", ["full", "authors"])
+def test_ignition_frequencies_match_the_stated_probabilities(stencil):
+    """P(ignite) = min(1, W / burn_threshold) for a fuelled non-burning cell, per sub-step,
+    with the task's own uniforms (every sub-step's slice); binomial z-scores."""
+    problem = Wildfire(**SMALL, stencil=stencil)
+    rng = np.random.default_rng(3)
+    fuel, burning = _random_maps(rng, 16, 16, p_burn=0.3)
+    wind = np.array([0.4, -0.7], np.float32)
+    n = 3000
+    uniforms = jax.jit(jax.vmap(problem.fire_uniforms))(jax.random.split(jax.random.key(0), n))
+    assert float(uniforms.min()) > 0.0 and float(uniforms.max()) < 1.0
+
+    def ignitions(u):
+        return problem.fire_step(jnp.asarray(fuel), jnp.asarray(burning), jnp.asarray(wind), u)[1]
+
+    lit = jax.jit(jax.vmap(jax.vmap(ignitions)))(uniforms)  # [n, S, H, W]
+    freq = np.asarray(lit, np.float64).mean(axis=0)  # [S, H, W]
+    p = np.minimum(1.0, _np_weight(burning, wind, stencil) / problem.burn_threshold)
+    candidate = ~burning & (fuel > 0)
+    for t in range(problem.substeps):
+        f = freq[t]
+        assert np.all(f[candidate & (p == 0)] == 0) and np.all(f[candidate & (p == 1)] == 1)
+        assert np.all(f[fuel == 0] == 0)
+        assert np.all(f[burning & (fuel > 1)] == 1)  # burning cells keep burning while fuelled
+        mid = candidate & (p > 0) & (p < 1)
+        assert mid.sum() > 50
+        z = (f[mid] - p[mid]) / np.sqrt(p[mid] * (1 - p[mid]) / n)
+        assert np.abs(z).max() < 5.5
+    # Sub-steps draw independent uniforms: correlation of two slices ~ 0.
+    u = np.asarray(uniforms[:, :2], np.float64).reshape(n, 2, -1)
+    corr = np.corrcoef(u[:, 0].ravel(), u[:, 1].ravel())[0, 1]
+    assert abs(corr) < 0.01
+
+
+def test_clearing_skips_keepout_and_burning_cells(small):
+    fuel = np.full((16, 16), 9, np.uint8)
+    burning = np.zeros((16, 16), bool)
+    burning[3, 4] = True  # inside the window of (3, 3), outside the zone
+    keepout = _np_corner_zones(16, 16, 3).any(0)
+    for action in (3 * 16 + 3, 0 * 16 + 15, 15 * 16 + 8, 7 * 16 + 7):
+        got = np.asarray(small.clear(jnp.asarray(fuel), jnp.asarray(burning), jnp.int32(action)))
+        r, c = divmod(action, 16)
+        expected = fuel.copy()
+        for i in range(max(r - 1, 0), min(r + 2, 16)):
+            for j in range(max(c - 1, 0), min(c + 2, 16)):
+                if not keepout[i, j] and not burning[i, j]:
+                    expected[i, j] = 0
+        np.testing.assert_array_equal(got, expected)
+    assert np.asarray(small.clear(jnp.asarray(fuel), jnp.asarray(burning), jnp.int32(3 * 16 + 3)))[2, 2] == 9
+
+
+@pytest.mark.parametrize("timing", ["after", "before"])
+def test_step_clears_and_burns_without_spread(timing):
+    """No spread (huge threshold): burning cells lose substeps * rate fuel; the action's
+    window is cleared except keep-out and burning cells; the fire never moves."""
+    problem = Wildfire(**SMALL, burn_threshold=1e9, clear_timing=timing)
+    fuel = np.full((16, 16), 12, np.uint8)
+    burning = np.zeros((16, 16), bool)
+    burning[8, 8] = burning[8, 9] = True
+    fuel[8, 9] = 3  # burns out during the step
+    state = _state(fuel, burning, [0.2, 0.1], [100] * 4)
+    out = _jit(problem, "env_step")(jax.random.key(0), state, jnp.int32(8 * 16 + 8 + 16))  # (9, 8)
+    got_fuel, got_burning = map(np.asarray, decode_cells(out.env_state.cells))
+    expected_burning = np.zeros((16, 16), bool)
+    expected_burning[8, 8] = True
+    np.testing.assert_array_equal(got_burning, expected_burning)
+    expected = fuel.copy()
+    expected[8, 8], expected[8, 9] = 12 - 5, 0
+    window = np.zeros((16, 16), bool)
+    window[8:11, 7:10] = True
+    # (8, 8) burns throughout, so neither timing clears it; (8, 9) burns out either way.
+    expected[window & ~expected_burning] = 0
+    np.testing.assert_array_equal(got_fuel, expected)
+
+
+# --------------------------------------------------------------------------- counters, loss
+def test_counters_breaches_and_loss_on_a_hand_built_state():
+    problem = Wildfire(**SMALL, burn_threshold=1e9)
+    zones = _np_corner_zones(16, 16, 3)
+    fuel = np.full((16, 16), 20, np.uint8)
+    burning = np.zeros((16, 16), bool)
+    burning[1, 14] = True  # zone 1 (top-right), counter 40 -> 35 -> breached: -350
+    burning[14, 1] = True  # zone 2, counter 3 -> 0 at this step: no cost
+    burning[15, 15] = True  # zone 3, counter already 0: no cost
+    assert zones[1, 1, 14] and zones[2, 14, 1] and zones[3, 15, 15]
+    state = _state(fuel, burning, [0.0, 0.0], [100, 40, 3, 0])
+    step = _jit(problem, "env_step")
+    out = step(jax.random.key(0), state, jnp.int32(8 * 16 + 8))
+    assert float(out.reward) == -10.0 * 35
+    np.testing.assert_array_equal(np.asarray(out.env_state.counters), [95, 0, 0, 0])
+    assert not bool(out.done)
+    rewards = [float(out.reward)]
+    state = out.env_state
+    for t in range(1, 30):
+        out = step(jax.random.key(t), state, jnp.int32(8 * 16 + 8))
+        rewards.append(float(out.reward))
+        state = out.env_state
+        if bool(out.done):
+            break
+    assert len(rewards) == 20  # zone 0 counts 95 -> 0 in 19 more steps of 5 sub-steps
+    assert rewards[1:] == [0.0] * 19
+    assert episode_loss(rewards) == 350.0
+    assert bool(problem.is_terminal(None, state))
+    # A zone breached with its full counter costs 10 * (counter - substeps).
+    burning[1, 1] = True
+    out = step(jax.random.key(0), _state(fuel, burning, [0.0, 0.0], [100, 0, 0, 0]), jnp.int32(8 * 16 + 8))
+    assert float(out.reward) == -950.0 and bool(out.done)
+    assert problem.max_episode_steps == 20 == math.ceil(100 / 5)
+
+
+def test_reset_fuel_fire_wind_and_belief(default):
+    env, belief = _jit(default, "reset")(jax.random.key(5))
+    fuel, burning = map(np.asarray, decode_cells(env.cells))
+    assert fuel.dtype == np.uint8 and fuel.max() <= 25
+    # Rounded N(18, 1.5): mean 18, variance 1.5^2 + 1/12.
+    assert abs(fuel.mean() - 18.0) < 4 * 1.5 / 40
+    assert abs(fuel.var() - (1.5**2 + 1 / 12)) < 0.3
+    expected = np.zeros((40, 40), bool)
+    expected[18:22, 18:22] = True  # authors: rows and cols 19:22 (1-based)
+    np.testing.assert_array_equal(burning, expected)
+    assert np.all(np.abs(np.asarray(env.wind)) <= 1.0)
+    np.testing.assert_array_equal(np.asarray(env.counters), [100] * 4)
+    np.testing.assert_array_equal(np.asarray(belief.cells), np.asarray(env.cells))
+    np.testing.assert_allclose(np.asarray(belief.wind.cov), np.eye(2) / 3.0, rtol=1e-6)
+
+
+# --------------------------------------------------------------------------- observations
+@pytest.mark.parametrize("direction", ["paper", "authors"])
+def test_obs_weight_is_the_gaussian_density_of_the_measurement(direction):
+    problem = Wildfire(**SMALL, noise_direction=direction)
+    rng = np.random.default_rng(6)
+    fuel, burning = _random_maps(rng, 16, 16, p_burn=0.03)
+    burning[8, 8] = True
+    fuel[8, 8] = 10
+    state = _state(fuel, burning, [0.5, -0.2], [100] * 4)
+    _, belief = _jit(problem, "reset")(jax.random.key(0))
+    step, weight = _jit(problem, "step"), _jit(problem, "obs_weight")
+    for action in (7 * 16 + 7, 5 * 16 + 12, 12 * 16 + 3):
+        out = step(jax.random.key(action), belief, state, jnp.int32(action))
+        r, c = divmod(action, 16)
+        distance = _np_fire_distance(burning)[r, c]
+        sigma = _np_sigma(problem, distance)
+        var = sigma**2 + problem.obs_resolution**2 / 12
+        header = np.frombuffer(np.asarray(out.obs)[:28].tobytes(), np.int32)
+        assert header[2:3].view(np.float32)[0] == pytest.approx(sigma, rel=1e-6)
+        measured = _np_obs_wind(problem, out.obs)
+        assert problem.obs_key(np.asarray(out.obs)) == tuple(int(x) for x in header[:2])
+        for shift in (0.0, 0.07):
+            wind = np.asarray(out.state.wind, np.float64) + shift
+            other = out.state.replace(wind=jnp.asarray(wind, jnp.float32))
+            density = math.exp(-0.5 * np.sum((measured - wind) ** 2) / var) / (2 * math.pi * var)
+            got = float(weight(belief, state, jnp.int32(action), other, out.obs))
+            assert got == pytest.approx(density, rel=1e-4)
+
+
+def test_measurement_noise_monte_carlo(small):
+    """Measured minus true wind: mean 0, variance sigma^2 + res^2 / 12 per component."""
+    fuel = np.full((16, 16), 10, np.uint8)
+    burning = np.zeros((16, 16), bool)
+    burning[8, 8] = True
+    state = _state(fuel, burning, [0.1, 0.3], [100] * 4)
+    _, belief = _jit(small, "reset")(jax.random.key(0))
+    action = 8 * 16 + 12  # distance 4: sigma = 0.1 + 4 / 8 = 0.6 ("paper", noise_range 8)
+    n = 4000
+    out = jax.jit(jax.vmap(lambda k: small.step(k, belief, state, jnp.int32(action))))(
+        jax.random.split(jax.random.key(1), n))
+    obs = np.asarray(out.obs)
+    measured = np.stack([_np_obs_wind(small, o) for o in obs])
+    err = measured - np.asarray(out.state.wind, np.float64)
+    var = 0.6**2 + small.obs_resolution**2 / 12
+    assert np.all(np.abs(err.mean(0)) < 4 * math.sqrt(var / n))
+    assert np.all(np.abs(err.var(0) / var - 1) < 4 * math.sqrt(2 / n))
+    # The walk: 5 sub-steps of U(-0.025, 0.025) per component.
+    walk = np.asarray(out.state.wind, np.float64) - [0.1, 0.3]
+    assert np.all(np.abs(walk) <= 5 * 0.025 + 1e-6)
+    assert np.all(np.abs(walk.var(0) / small.wind_process_var - 1) < 0.15)
+
+
+@pytest.mark.parametrize("direction", ["paper", pytest.param("authors", marks=pytest.mark.slow)])
+def test_kalman_wind_belief_is_calibrated_over_long_runs(direction):
+    """Squared Mahalanobis error of the wind belief: mean 2 (chi-square, 2 dof), over whole
+    episodes of random valid actions; the fuel never rises on the way.
+
+    Errors are correlated within an episode, so the tolerance is 4 standard errors of the
+    mean over independent episodes (of their per-episode means, and of the last step).
+    """
+    problem = Wildfire(**SMALL, noise_direction=direction)
+    n = 2048
+    env, belief = _jit(problem, "reset", True)(jax.random.split(jax.random.key(7), n))
+    step, update = _jit(problem, "env_step", True), _jit(problem, "update_belief", True)
+    act = jax.jit(jax.vmap(lambda k, s: problem.rollout_action(k, None, s)))
+    assert int(decode_cells(env.cells)[0].max()) <= problem.fuel_max
+    nees = []
+    for t in range(problem.max_episode_steps):
+        actions = act(jax.random.split(jax.random.key(1000 + t), n), env)
+        out = step(jax.random.split(jax.random.key(t), n), env, actions)
+        before = np.asarray(decode_cells(env.cells)[0])
+        belief, env = update(belief, actions, out.obs), out.env_state
+        # Fuel only falls (uint8: an underflow would wrap up), burning cells hold fuel.
+        fuel, burning = map(np.asarray, decode_cells(env.cells))
+        assert np.all(fuel <= before) and np.all(fuel[burning] > 0)
+        err = np.asarray(env.wind, np.float64) - np.asarray(belief.wind.mean, np.float64)
+        cov = np.asarray(belief.wind.cov, np.float64)
+        nees.append(np.einsum("bi,bij,bj->b", err, np.linalg.inv(cov), err))
+    nees = np.asarray(nees)  # [T, n]
+    for sample in (nees.mean(axis=0), nees[-1]):
+        se = sample.std() / np.sqrt(n)
+        assert abs(sample.mean() - 2.0) < 4 * se
+        assert se < 0.08  # the test has power: a filter off by 10% in variance fails
+
+
+def test_update_belief_matches_a_numpy_kalman_filter(small):
+    env, belief = _jit(small, "reset")(jax.random.key(8))
+    step, update = _jit(small, "env_step"), _jit(small, "update_belief")
+    mean, cov = np.zeros(2), np.eye(2) / 3.0
+    for t, action in enumerate((5 * 16 + 5, 10 * 16 + 4, 2 * 16 + 9)):
+        _, burning = decode_cells(env.cells)
+        r, c = divmod(action, 16)
+        sigma = _np_sigma(small, _np_fire_distance(np.asarray(burning))[r, c])
+        out = step(jax.random.key(t), env, jnp.int32(action))
+        belief, env = update(belief, jnp.int32(action), out.obs), out.env_state
+        prior = cov + 5 * 0.025**2 / 3 * np.eye(2)
+        r_cov = (sigma**2 + 0.01**2 / 12) * np.eye(2)
+        cov = np.linalg.inv(np.linalg.inv(prior) + np.linalg.inv(r_cov))
+        mean = cov @ (np.linalg.inv(prior) @ mean + np.linalg.inv(r_cov) @ _np_obs_wind(small, out.obs))
+        np.testing.assert_allclose(np.asarray(belief.wind.mean), mean, atol=1e-5)
+        np.testing.assert_allclose(np.asarray(belief.wind.cov), cov, rtol=1e-5)
+        np.testing.assert_array_equal(np.asarray(belief.cells), np.asarray(env.cells))
+        np.testing.assert_array_equal(np.asarray(belief.counters), np.asarray(env.counters))
+
+
+def test_sample_state_draws_the_wind_from_the_belief(small):
+    _, belief = _jit(small, "reset")(jax.random.key(0))
+    cov = np.array([[0.09, 0.03], [0.03, 0.04]])
+    belief = belief.replace(wind=GaussianBelief(jnp.asarray([0.3, -0.5], jnp.float32),
+                                                jnp.asarray(cov, jnp.float32)))
+    n = 20000
+    states = jax.jit(jax.vmap(lambda k: small.sample_state(k, belief)))(jax.random.split(jax.random.key(1), n))
+    wind = np.asarray(states.wind, np.float64)
+    assert np.all(np.abs(wind.mean(0) - [0.3, -0.5]) < 4 * np.sqrt(np.diag(cov) / n))
+    np.testing.assert_allclose(np.cov(wind.T), cov, atol=0.004)
+    assert np.all(np.asarray(states.cells) == np.asarray(belief.cells)[None])
+
+
+def test_rollout_override_equals_the_generic_rollout(small):
+    env, belief = _jit(small, "reset")(jax.random.key(9))
+    state = _jit(small, "step")(jax.random.key(1), belief, env, jnp.int32(40)).state
+    keys = jax.random.split(jax.random.key(2), 6)
+    steps = jnp.asarray([19, 19, 3, 0, 7, 19], jnp.int32)
+    fast = jax.jit(jax.vmap(lambda k, n: small.rollout(k, belief, state, n, 19)))(keys, steps)
+    slow = jax.jit(jax.vmap(lambda k, n: Problem.rollout(small, k, belief, state, n, 19)))(keys, steps)
+    np.testing.assert_allclose(np.asarray(fast), np.asarray(slow), rtol=1e-6, atol=1e-3)
+    assert float(fast[3]) == 0.0 and float(np.min(fast)) < 0.0
+
+
+def test_rollout_action_is_uniform_over_valid_actions(small):
+    env, belief = _jit(small, "reset")(jax.random.key(3))
+    state = _jit(small, "step")(jax.random.key(1), belief, env, jnp.int32(40)).state
+    _, burning = map(np.asarray, decode_cells(state.cells))
+    valid = (~burning & ~_np_corner_zones(16, 16, 3).any(0)).ravel()
+    np.testing.assert_array_equal(np.asarray(small.valid_actions(belief, state)), valid)
+    actions = np.asarray(jax.jit(jax.vmap(lambda k: small.rollout_action(k, belief, state)))(
+        jax.random.split(jax.random.key(4), 40000)))
+    assert valid[actions].all()
+    counts = np.bincount(actions, minlength=256)[valid]
+    expected = len(actions) / valid.sum()
+    chi2 = ((counts - expected) ** 2 / expected).sum()
+    dof = valid.sum() - 1
+    assert chi2 < dof + 5 * np.sqrt(2 * dof)
+
+
+# --------------------------------------------------------------------------- scores
+@pytest.mark.parametrize("direction", ["paper", "authors"])
+def test_score_terms_against_numpy(direction):
+    problem = Wildfire(**SMALL, noise_direction=direction, theta=-1.0, beta=-0.5)
+    rng = np.random.default_rng(10)
+    fuel, burning = _random_maps(rng, 16, 16, p_burn=0.04, p_empty=0.3)
+    root = rng.standard_normal((2, 2))
+    cov = root @ root.T * 0.05 + 0.01 * np.eye(2)
+    counters = np.array([100, 0, 35, 5])
+    node = WildfireBelief(cells=encode_cells(jnp.asarray(fuel), jnp.asarray(burning)),
+                          counters=jnp.asarray(counters, jnp.int32),
+                          wind=GaussianBelief(jnp.zeros(2, jnp.float32), jnp.asarray(cov, jnp.float32)))
+    terms = jax.jit(problem.score_terms)(node, node)
+    zones = _np_corner_zones(16, 16, 3)
+    d_f = _np_fire_distance(burning)
+    rows, cols = np.meshgrid(np.arange(16), np.arange(16), indexing="ij")
+    d_k = np.full((16, 16), np.inf)
+    for k in np.flatnonzero(counters > 0):
+        for r, c in zip(*np.nonzero(zones[k])):
+            d_k = np.minimum(d_k, np.hypot(rows - r, cols - c))
+    np.testing.assert_allclose(np.asarray(terms.reward), (-1.0 * d_f - 0.5 * d_k).ravel(), rtol=1e-5, atol=1e-5)
+    prior = cov + 5 * 0.025**2 / 3 * np.eye(2)
+    info = np.zeros((16, 16))
+    for r in range(16):
+        for c in range(16):
+            v = _np_sigma(problem, d_f[r, c]) ** 2 + 0.01**2 / 12
+            post = np.linalg.inv(np.linalg.inv(prior) + np.eye(2) / v)
+            info[r, c] = np.linalg.slogdet(prior)[1] - np.linalg.slogdet(post)[1]
+    np.testing.assert_allclose(np.asarray(terms.info), info.ravel(), rtol=1e-4, atol=1e-5)
+    keepout = zones.any(0)
+    clearable = (fuel > 0) & ~burning & ~keepout
+    useful = np.zeros((16, 16), bool)
+    for r in range(16):
+        for c in range(16):
+            useful[r, c] = clearable[max(r - 1, 0):r + 2, max(c - 1, 0):c + 2].any()
+    np.testing.assert_array_equal(np.asarray(terms.valid), (~burning & ~keepout & useful).ravel())
+    # Nearer the fire and nearer a live zone score higher.
+    assert problem.theta < 0 and Wildfire().theta < 0 and Wildfire().beta < 0
+
+
+def test_fire_distances_match_brute_force(default):
+    rng = np.random.default_rng(11)
+    fuel, burning = _random_maps(rng, 40, 40, p_burn=0.01)
+    got, any_fire = jax.jit(default.fire_distances)(encode_cells(jnp.asarray(fuel), jnp.asarray(burning)))
+    np.testing.assert_allclose(np.asarray(got), _np_fire_distance(burning), rtol=1e-6)
+    assert bool(any_fire)
+    action = 123
+    assert float(default.distance_to_fire(encode_cells(jnp.asarray(fuel), jnp.asarray(burning)), action)) == \
+        pytest.approx(_np_fire_distance(burning).ravel()[action], rel=1e-6)
+
+
+# --------------------------------------------------------------------------- expert
+def test_expert_rings_the_zone_nearest_the_fire_then_the_next():
+    problem = Wildfire(height=20, width=20, zone_size=3, fire_size=2)
+    fuel = np.full((20, 20), 10, np.uint8)
+    burning = np.zeros((20, 20), bool)
+    burning[12, 12] = True
+    belief = WildfireBelief(cells=encode_cells(jnp.asarray(fuel), jnp.asarray(burning)),
+                            counters=jnp.full(4, 100, jnp.int32),
+                            wind=GaussianBelief(jnp.zeros(2), jnp.eye(2)))
+    expert = jax.jit(lambda b: expert_action(problem, b))
+    clear = jax.jit(problem.clear)
+
+    def act(belief):
+        a = int(expert(belief))
+        f, b = decode_cells(belief.cells)
+        return a, belief.replace(cells=encode_cells(clear(f, b, jnp.int32(a)), b))
+
+    # Zone 3 (bottom-right, rows/cols 17-19) is nearest; its ring cell nearest the fire is
+    # (16, 16); then (16, 18) and (18, 16) tie at sqrt(52): the lower index first.
+    sequence = []
+    for _ in range(4):
+        a, belief = act(belief)
+        sequence.append(a)
+    # Zone 3 ringed; zones 1 and 2 tie at sqrt(125): zone 1 (top-right), its ring cell (3, 16).
+    assert sequence == [16 * 20 + 16, 16 * 20 + 18, 18 * 20 + 16, 3 * 20 + 16]
+    # A zone whose counter is 0 is skipped.
+    fresh = belief.replace(cells=encode_cells(jnp.asarray(fuel), jnp.asarray(burning)),
+                           counters=jnp.asarray([100, 100, 100, 0], jnp.int32))
+    assert int(expert(fresh)) == 3 * 20 + 16
+    # Every ring done: the fuelled valid cell nearest the fire, lowest index on ties.
+    f, b = decode_cells(fresh.cells)
+    rings = np.asarray(problem.zone_rings).any(0)
+    done = fresh.replace(cells=encode_cells(jnp.where(jnp.asarray(rings), jnp.uint8(0), f), b))
+    assert int(expert(done)) == 11 * 20 + 12
+
+
+# --------------------------------------------------------------------------- config
+@pytest.mark.parametrize(
+    "field, value",
+    [
+        ("zone_size", 21),  # corner zones overlap on 40 x 40
+        ("zone_size", 41),  # grid smaller than a zone
+        ("noise_floor", -0.1),
+        ("noise_floor", 0.0),
+        ("noise_gain", -1.0),
+        ("noise_range", 0.0),
+        ("substeps", 0),
+        ("substeps", 2.5),
+        ("stencil", "julia"),
+        ("noise_direction", "up"),
+        ("clear_timing", "never"),
+        ("fire_size", 38),  # reaches the keep-out zones
+        ("fuel_max", 200),
+        ("fuel_mean", 30.0),
+        ("burn_rate", 0),
+        ("burn_threshold", 0.0),
+        ("gamma", 0.0),
+        ("wind_step", -0.01),
+        ("obs_resolution", 0.0),
+        ("clear_radius", -1),
+        ("theta", math.inf),
+        ("height", 0),
+    ],
+)
+def test_bad_config_names_the_field(field, value):
+    with pytest.raises(ValueError) as err:
+        Wildfire(**{field: value})
+    assert str(err.value).startswith(field)
+
+
+def test_config_defaults_and_planners():
+    assert make_problem() == Wildfire()
+    assert make_problem(stencil="authors").stencil == "authors"
+    with pytest.raises(ValueError, match="unknown"):
+        make_problem(grid=40)
+    pa = make_planner("pa_pomcpow", 100)
+    np.testing.assert_allclose(pa.lambdas, 0.5 + 0.1 * np.arange(11))
+    assert len(pa.lambdas) == 11 and pa.max_depth == 20 and pa.method == "subset"
+    assert BUDGETS == (100, 250, 500) and set(PLANNERS) == {"pa_pomcpow", "pomcpow", "pomcp"}
+    assert pa.depth(Wildfire().discount) == 20
+
+
+# --------------------------------------------------------------------------- smoke
+TINY = {"height": 12, "width": 12, "zone_size": 2, "fire_size": 2, "counter_init": 15, "noise_range": 6.0}
+
+
+@pytest.mark.parametrize("name", ["pa_pomcpow", "pomcpow", "pomcp"])
+def test_planners_return_valid_actions(name):
+    problem = make_problem(**TINY)
+    keys = jax.random.split(jax.random.key(0), 2)
+    _, belief = _jit(problem, "reset", True)(keys)
+    actions, stats = plan(problem, make_planner(name, 8), keys, belief)
+    valid = np.asarray(jax.vmap(problem.root_valid_actions)(belief))
+    assert actions.shape == (2,) and all(valid[b, actions[b]] for b in range(2))
+    assert all(s is not None for s in stats)
+
+
+def test_expert_finishes_episodes():
+    problem = make_problem(**TINY)
+    records = run_episodes(problem, make_policy("expert"), [0, 1], max_steps=problem.max_episode_steps + 5)
+    assert problem.max_episode_steps == 3
+    for rec in records:
+        assert 1 <= rec.steps <= 3
+        assert episode_loss(rec.rewards) == -rec.total_reward >= 0
+
+
+def test_figure2_writes_a_png(tmp_path):
+    out = tmp_path / "fig2.png"
+    figure2.main(figure2.Config(out=str(out), grid=16, steps=2))
+    image = mpimg.imread(out)
+    assert image.ndim == 3 and image.shape[1] > image.shape[0] > 100
