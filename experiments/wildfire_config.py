@@ -38,6 +38,10 @@ __all__ = [
 # 24-neighbour stencil (their 16-neighbour set is a parse bug, tasks.md 1b; use
 # stencil="authors" to reproduce it) and the paper's noise direction (sigma grows with
 # the distance to the fire; noise_direction="authors" is their code's reverse).
+# Measured (128 episodes, seeds 0..127 of one batch): the Expert loses 1192 +- 34 with
+# the full stencil and 636 +- 28 with stencil="authors"; uniformly random actions 1792
+# +- 28 and 1086 +- 21. Table 2 reports Expert 722 +- 18 and POMCP ~1000-1021, the
+# scale of the authors' stencil: its slower fire is most likely what Table 2 measured.
 TASK_OVERRIDES: dict[str, Any] = {}
 
 # Simulator calls (tree queries) per planning step: paper, "Wildfire Containment" and

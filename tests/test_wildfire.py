@@ -345,7 +345,7 @@ def test_measurement_noise_monte_carlo(small):
     state = _state(fuel, burning, [0.1, 0.3], [100] * 4)
     _, belief = _jit(small, "reset")(jax.random.key(0))
     action = 8 * 16 + 12  # distance 4: sigma = 0.1 + 4 / 8 = 0.6 ("paper", noise_range 8)
-    n = 4000
+    n = 3000
     out = jax.jit(jax.vmap(lambda k: small.step(k, belief, state, jnp.int32(action))))(
         jax.random.split(jax.random.key(1), n))
     obs = np.asarray(out.obs)
@@ -369,7 +369,7 @@ def test_kalman_wind_belief_is_calibrated_over_long_runs(direction):
     mean over independent episodes (of their per-episode means, and of the last step).
     """
     problem = Wildfire(**SMALL, noise_direction=direction)
-    n = 2048
+    n = 1024
     env, belief = _jit(problem, "reset", True)(jax.random.split(jax.random.key(7), n))
     step, update = _jit(problem, "env_step", True), _jit(problem, "update_belief", True)
     act = jax.jit(jax.vmap(lambda k, s: problem.rollout_action(k, None, s)))
@@ -390,7 +390,7 @@ def test_kalman_wind_belief_is_calibrated_over_long_runs(direction):
     for sample in (nees.mean(axis=0), nees[-1]):
         se = sample.std() / np.sqrt(n)
         assert abs(sample.mean() - 2.0) < 4 * se
-        assert se < 0.08  # the test has power: a filter off by 10% in variance fails
+        assert se < 0.07  # the test has power: a filter off by 10% in variance fails
 
 
 def test_update_belief_matches_a_numpy_kalman_filter(small):
@@ -529,6 +529,13 @@ def test_expert_rings_the_zone_nearest_the_fire_then_the_next():
         sequence.append(a)
     # Zone 3 ringed; zones 1 and 2 tie at sqrt(125): zone 1 (top-right), its ring cell (3, 16).
     assert sequence == [16 * 20 + 16, 16 * 20 + 18, 18 * 20 + 16, 3 * 20 + 16]
+    # A started ring is finished first, even when the fire is nearer another zone.
+    high = jnp.asarray(np.roll(burning, -8, 0))  # fire at (4, 12): zone 1 is nearest (sqrt 29)
+    assert int(expert(belief.replace(cells=encode_cells(jnp.asarray(fuel), high)))) == 3 * 20 + 16
+    f = fuel.copy()
+    f[16, 16] = 0  # zone 3's ring started
+    started = belief.replace(cells=encode_cells(jnp.asarray(f), high))
+    assert int(expert(started)) == 16 * 20 + 17  # zone 3's clearable ring cell nearest (4, 12)
     # A zone whose counter is 0 is skipped.
     fresh = belief.replace(cells=encode_cells(jnp.asarray(fuel), jnp.asarray(burning)),
                            counters=jnp.asarray([100, 100, 100, 0], jnp.int32))

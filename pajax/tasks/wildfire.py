@@ -733,23 +733,29 @@ class Wildfire(Problem):
 def expert_action(problem: Wildfire, belief: WildfireBelief) -> Array:
     """The paper's Expert: ring the live keep-out zone nearest the fire, then the next.
 
-    Among the live zones (counter not 0) whose border ring (:attr:`Wildfire.zone_rings`)
-    still has a clearable cell (fuel, not burning), take the one nearest the fire
-    (smallest distance from a zone cell to a burning cell; ties: lowest zone index) and
-    clear its clearable ring cell nearest the fire (ties: lowest cell index); an action
-    on a ring cell also clears its ring neighbours. Once every live zone is ringed, clear
-    the fuelled valid cell nearest the fire; failing that, the first valid cell.
-    Deterministic; ``[]`` int32.
+    A zone is *pending* while its counter is not 0 and its border ring
+    (:attr:`Wildfire.zone_rings`) still has a clearable cell (fuel, not burning), and
+    *started* once a ring cell has no fuel. The Expert works on the pending zone nearest
+    the fire (smallest distance from a zone cell to a burning cell; ties: lowest zone
+    index), preferring started ones, so that it finishes a ring before it moves on (the
+    paper: "until all the bordering cells have been cleared. It then moves to the next
+    closest zone"), and clears that zone's clearable ring cell nearest the fire (ties:
+    lowest cell index); an action on a ring cell also clears its ring neighbours. Once no
+    zone is pending, it clears the fuelled valid cell nearest the fire; failing that, the
+    first valid cell. A function of the belief only (no memory); ``[]`` int32.
     """
     fuel, burning = decode_cells(belief.cells)
     d_f, any_fire = problem.fire_distances(belief.cells)
     d_f = jnp.where(any_fire, d_f, 0.0)
     keepout = jnp.asarray(problem.keepout)
     clearable = (fuel > 0) & ~burning & ~keepout
-    rings = jnp.asarray(problem.zone_rings) & clearable[None]  # [4, H, W]
+    ring_cells = jnp.asarray(problem.zone_rings)  # [4, H, W]
+    rings = ring_cells & clearable[None]
     zone_fire = jnp.min(jnp.where(jnp.asarray(problem.zone_masks), d_f[None], jnp.inf), axis=(1, 2))
     pending = (belief.counters > 0) & jnp.any(rings, axis=(1, 2))
-    zone = jnp.argmin(jnp.where(pending, zone_fire, jnp.inf))
+    started = pending & jnp.any(ring_cells & (fuel == 0)[None], axis=(1, 2))
+    first = jnp.where(jnp.any(started), started, pending)
+    zone = jnp.argmin(jnp.where(first, zone_fire, jnp.inf))
     n = problem.num_cells
     ring_pick = jnp.argmin(jnp.where(rings[zone], d_f, jnp.inf).reshape(n))
     fallback = jnp.argmin(jnp.where(clearable, d_f, jnp.inf).reshape(n))
