@@ -240,7 +240,9 @@ class Wildfire(Problem):
     burn_rate: int = 1  # authors and Julian: burn_rate = 1
     substeps: int = 5  # authors: jumpsteps = 5
     # Chosen because the authors' 16-neighbour set is a parse bug (tasks.md 1b) and the
-    # paper describes spread "up to two cells away" in every direction (Julian's model).
+    # paper (after Julian's model) lets the fire spread "up to two cells away", which the
+    # full 5 x 5 stencil is. Table 2's losses match the authors' stencil's slower fire
+    # (see experiments/wildfire_config.py): stencil="authors" reproduces it.
     stencil: str = "full"
     fire_size: int = 4  # authors: 4 x 4 block, rows and cols grid/2-1 : grid/2+2 (1-based)
     zone_size: int = 5  # authors: area_sizes = [5, 5, 5, 5]
