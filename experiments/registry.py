@@ -39,7 +39,8 @@ from pajax.search import (
     next_uniform,
 )
 
-__all__ = ["PLANNERS", "TASKS", "TaskEntry", "build", "make_planner", "planner_names", "task_entry", "to_json"]
+__all__ = ["PLANNERS", "TASKS", "TaskEntry", "build", "describe_task", "make_planner", "planner_names", "task_entry",
+           "to_json"]
 
 TASKS: dict[str, str] = {
     "sensor_placement": "experiments.sensor_config",
@@ -76,6 +77,12 @@ class TaskEntry:
     policies: Mapping[str, Callable]
     max_steps: Callable[[Any], int]
     label: Callable[[Mapping[str, Any]], str]
+
+
+def describe_task(task: Mapping[str, Any], shown: tuple[str, ...], head: str) -> str:
+    """A report label: ``head``, then every task setting not in ``shown`` (nor ``name``)."""
+    rest = [f"{k}={task[k]}" for k in sorted(task) if k not in shown and k != "name"]
+    return ", ".join([head, *rest])
 
 
 def task_entry(name: str) -> TaskEntry:

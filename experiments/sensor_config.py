@@ -14,7 +14,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from experiments.registry import TaskEntry
+from experiments.registry import TaskEntry, describe_task
 from experiments.registry import make_planner as _registry_planner
 from pajax.tasks.sensor_placement import SensorPlacement, greedy_action
 
@@ -83,7 +83,7 @@ def make_planner(name: str, budget: int, **overrides: Any):
 
 def _label(task) -> str:
     grid = task.get("grid", 25)
-    return f"{grid}×{grid}"
+    return describe_task(task, ("grid",), f"{grid}×{grid}")
 
 
 TASK = TaskEntry(

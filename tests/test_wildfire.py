@@ -18,11 +18,12 @@ import numpy as np
 import pytest
 
 from experiments import figure2
-from experiments.wildfire_config import BUDGETS, PLANNERS, make_planner, make_policy, make_problem
+from experiments.registry import planner_names
+from experiments.wildfire_config import BUDGETS, make_planner, make_problem
 from pajax.beliefs.gaussian import GaussianBelief
 from pajax.episodes import run_episodes
 from pajax.problems.base import Problem
-from pajax.search import plan
+from pajax.search import SubsetSelection, plan
 from pajax.tasks.wildfire import (
     Wildfire,
     WildfireBelief,
@@ -588,8 +589,9 @@ def test_config_defaults_and_planners():
         make_problem(grid=40)
     pa = make_planner("pa_pomcpow", 100)
     np.testing.assert_allclose(pa.lambdas, 0.5 + 0.1 * np.arange(11))
-    assert len(pa.lambdas) == 11 and pa.max_depth == 20 and pa.method == "subset"
-    assert BUDGETS == (100, 250, 500) and set(PLANNERS) == {"pa_pomcpow", "pomcpow", "pomcp"}
+    assert len(pa.lambdas) == 11 and pa.max_depth == 20 and isinstance(pa.selection, SubsetSelection)
+    assert BUDGETS == (100, 250, 500)
+    assert set(planner_names("wildfire")) == {"pa_pomcpow", "pomcpow", "pomcp", "expert"}
     assert pa.depth(Wildfire().discount) == 20
 
 
@@ -610,7 +612,7 @@ def test_planners_return_valid_actions(name):
 
 def test_expert_finishes_episodes():
     problem = make_problem(**TINY)
-    records = run_episodes(problem, make_policy("expert"), [0, 1], max_steps=problem.max_episode_steps + 5)
+    records = run_episodes(problem, make_planner("expert", 1), [0, 1], max_steps=problem.max_episode_steps + 5)
     assert problem.max_episode_steps == 3
     for rec in records:
         assert 1 <= rec.steps <= 3
