@@ -1,6 +1,7 @@
 """POMCP, POMCPOW and PA-POMCPOW: decisions, invariants, determinism, errors, tracing."""
 
 import dataclasses
+import math
 
 import chex
 import jax
@@ -265,3 +266,115 @@ def test_scoring_bucket_sizes_bound_padding_and_compiled_shapes():
             size = bucket_size(count, batch)
             assert count <= size <= batch
             assert size - count < size / 3  # a padded entry costs a whole scoring
+
+
+# ---------------------------------------------------------------------- the authors' options
+def _one_root_child_tried(v_tried: float, total: int, v_untried: float = 0.0):
+    """A root with a tried child (n = total, Q = ``v_tried``) and an untried one (n = 0)."""
+    from pajax.search.tree import Tree
+
+    tree = Tree(3, None, 3)
+    tried = tree.add_action_node(0, 0)
+    untried = tree.add_action_node(0, 1, v_untried)
+    tree.n[tried], tree.v[tried], tree.total_n[0] = total, v_tried, total
+    return tree, tried, untried
+
+
+@pytest.mark.parametrize("v_tried, total, v_untried, rule_2020", [
+    # N(h) = 1 (log N = 0): 2020 scores the untried child its v = 0 and the tried one
+    # v + c sqrt(0) = v, so a tried child with v > 0 wins; today the untried one (+inf).
+    (0.5, 1, 0.0, "tried"),
+    (-0.5, 1, 0.0, "untried"),
+    # N(h) = 3: n = 0 gives v + c sqrt(log 3 / 0) = +inf under both rules.
+    (0.5, 3, 0.0, "untried"),
+    # n = 0 and v = -inf: 2020 gives +inf once N(h) > 1 (today: v, -inf).
+    (0.5, 3, -math.inf, "untried"),
+    # ... but v (-inf) while N(h) <= 1.
+    (0.5, 1, -math.inf, "tried"),
+])
+def test_max_ucb_2020_rule(v_tried, total, v_untried, rule_2020):
+    from pajax.search.pomcpow import max_ucb
+    from pajax.search.tree import HostRandom
+
+    tree, tried, untried = _one_root_child_tried(v_tried, total, v_untried)
+    expected_2020 = tried if rule_2020 == "tried" else untried
+    expected_now = tried if v_untried == -math.inf else untried
+    assert max_ucb(tree, 0, 1.0, HostRandom(0), untried_2020=True) == expected_2020
+    assert max_ucb(tree, 0, 1.0, HostRandom(0)) == expected_now
+
+
+def test_untried_value_2020_changes_the_search_only_when_set():
+    """Tiger with a reward of +1 for listening, every root action added on the first visit:
+    after two simulations today's rule has tried two root actions once each; the 2020 rule
+    tries the first one again on the second visit when its return was above 0 (an untried
+    child scores 0 while N(h) <= 1)."""
+
+    @dataclasses.dataclass(frozen=True)
+    class _RewardedListenTiger(Tiger):
+        def reward_table(self):
+            table = np.array(Tiger.reward_table(self))
+            table[:, LISTEN] = 1.0
+            return table
+
+    problem = _RewardedListenTiger(rollout_listen=True)
+    base = POMCPOWConfig(tree_queries=2, max_depth=3, enable_action_pw=False)
+    for rule in (False, True):
+        config = dataclasses.replace(base, untried_value_2020=rule)
+        _, stats = plan(problem, config, _keys(8, 3), _belief_after_listens(0, 8), keep_tree=True)
+        counts = [sorted(s.root_n.tolist()) for s in stats]
+        if not rule:
+            assert all(n == [0, 1, 1] for n in counts), counts
+            continue
+        assert all(n in ([0, 1, 1], [0, 0, 2]) for n in counts) and [0, 0, 2] in counts, counts
+        for s, n in zip(stats, counts):
+            if n == [0, 1, 1]:  # the first child's return was <= 0, so an untried one (0) won
+                assert min(q for q, k in zip(s.root_q, s.root_n) if k) <= 0.0
+
+
+@dataclasses.dataclass(frozen=True)
+class _ListenOnlyBelowRootTiger(Tiger):
+    """Every action at the root, only LISTEN below it (and in the score terms)."""
+
+    def valid_actions(self, ctx, state):
+        return jnp.arange(self.num_actions) == LISTEN
+
+    def score_terms(self, ctx, node_belief):
+        terms = Tiger.score_terms(self, ctx, node_belief)
+        return terms._replace(valid=jnp.arange(self.num_actions) == LISTEN)
+
+
+@pytest.mark.parametrize("name", ["pomcp", "pomcpow", "pa"])
+def test_below_root_actions(name):
+    from pajax.search import ActionSet
+
+    problem = _ListenOnlyBelowRootTiger(num_extra_actions=2, rollout_listen=True)
+    make = {
+        "pomcp": lambda s: POMCPConfig(tree_queries=150, max_depth=4, below_root_actions=s),
+        "pomcpow": lambda s: POMCPOWConfig(tree_queries=150, max_depth=4, enable_action_pw=False,
+                                           below_root_actions=s),
+        "pa": lambda s: PAPOMCPOWConfig(tree_queries=150, max_depth=4, lambdas=(0.0, 1.0, 2.0),
+                                        k_observation=1.0, alpha_observation=0.0, below_root_actions=s),
+    }[name]
+    beliefs = _belief_after_listens(1, 2)
+    below = {}
+    for setting in (ActionSet.VALID, "all"):
+        config = make(setting)
+        _, stats = plan(problem, config, _keys(2, 8), beliefs, keep_tree=True)
+        actions = set()
+        for s in stats:
+            tree = s.tree
+            root_actions = {tree.action[ha] for ha in tree.children[0]}
+            assert (root_actions == {LISTEN}) == (name == "pa")  # PA's terms allow only LISTEN, root too
+            actions |= {tree.action[ha] for h in range(1, tree.num_obs_nodes) for ha in tree.children[h]}
+            if name != "pa":
+                assert all((tree.n_valid[h] == 1) == (setting is ActionSet.VALID) for h in range(1, tree.num_obs_nodes))
+        below[config.below_root_actions] = actions
+    assert below[ActionSet.VALID] == {LISTEN}
+    assert len(below[ActionSet.ALL]) > 1
+
+
+def test_below_root_actions_names_the_field():
+    with pytest.raises(ValueError, match="below_root_actions"):
+        POMCPConfig(below_root_actions="some")
+    with pytest.raises(ValueError, match="untried_value_2020"):
+        POMCPOWConfig(untried_value_2020="yes")

@@ -5,6 +5,7 @@ entry point; ``config`` picks the planner (:class:`POMCPConfig`, :class:`POMCPOW
 :class:`PAPOMCPOWConfig`, or a new planner's config: see :mod:`pajax.search.parts`).
 """
 
+from pajax.search.config import ActionSet
 from pajax.search.driver import plan
 from pajax.search.parts import PlannerParts, SearchView, StepNeeds
 from pajax.search.pomcp import POMCPConfig
@@ -21,6 +22,7 @@ from pajax.search.stats import SearchStats
 from pajax.search.tree import Tree
 
 __all__ = [
+    "ActionSet",
     "PAParams",
     "PAPOMCPOWConfig",
     "POMCPConfig",

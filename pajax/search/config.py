@@ -7,11 +7,41 @@ construction and a bad value raises ``ValueError`` naming the field.
 
 from __future__ import annotations
 
+import enum
 import math
 
 import numpy as np
 
-__all__ = ["check", "check_finite_nonneg", "check_tree_queries", "search_depth"]
+__all__ = ["ActionSet", "action_set", "check", "check_finite_nonneg", "check_tree_queries", "search_depth"]
+
+
+class ActionSet(enum.Enum):
+    """Which actions a planner widens over at the nodes below the root (the root always
+    uses the problem's ``root_valid_actions``).
+
+    ``VALID``: the node's ``valid_actions(ctx, s')`` (our default; for PA-POMCPOW the
+    score terms' ``valid`` mask). ``ALL``: every action of the problem, as POMCPOW.jl and
+    BasicPOMCP do where a problem defines ``actions(m, s)`` only for its own state and
+    belief types: below the root they pass a ``StateBelief`` / an ``AOHistoryBelief``
+    (``LeafNodeBelief`` since 2021), so POMDPs.jl's fallback ``actions(m, s) = actions(m)``
+    returns the whole action space (POMCPOW.jl ``src/solver2.jl``, BasicPOMCP
+    ``insert_obs_node!``).
+    """
+
+    VALID = "valid"
+    ALL = "all"
+
+
+def action_set(value, name: str) -> ActionSet:
+    """``value`` as an :class:`ActionSet` (its string value is accepted); ValueError
+    naming ``name`` otherwise."""
+    if isinstance(value, ActionSet):
+        return value
+    try:
+        return ActionSet(value)
+    except ValueError:
+        raise ValueError(f"{name} must be an ActionSet or one of {[m.value for m in ActionSet]}, "
+                         f"got {value!r}") from None
 
 
 def check(condition: bool, name: str, message: str) -> None:

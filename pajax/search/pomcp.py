@@ -11,6 +11,12 @@
   own random stream.
 * Observations are matched exactly through ``problem.obs_key``; an unseen one makes a new
   leaf valued by a rollout of ``steps - 1`` steps. Depth limit ``max_depth`` (default 20).
+* A node's action set is ``valid_actions(ctx, s')`` of the state that created it
+  (``root_valid_actions`` at the root); ``below_root_actions=ActionSet.ALL`` gives every
+  action below the root, as BasicPOMCP's ``insert_obs_node!`` does for a problem that
+  defines ``actions(m, s)`` only for its own state and belief types (it asks
+  ``actions(pomdp, AOHistoryBelief(...))``, ``LeafNodeBelief`` since 2021, and POMDPs.jl's
+  fallback answers ``actions(m)``).
 * The final action is the root action with the largest v, the last (highest action index)
   of tied ones winning, untried root actions counting with v = 0, as BasicPOMCP does.
 """
@@ -20,7 +26,7 @@ from __future__ import annotations
 import dataclasses
 import math
 
-from pajax.search.config import check, check_finite_nonneg, check_tree_queries
+from pajax.search.config import ActionSet, action_set, check, check_finite_nonneg, check_tree_queries
 from pajax.search.parts import PlannerParts, SearchView, StepNeeds
 from pajax.search.requests import RolloutRequest, StepRequest
 from pajax.search.tree import HostRandom, Tree, is_valid_action, uniform_valid_action_host
@@ -40,15 +46,22 @@ class POMCPConfig:
             scores its initial value 0 while ``N(h) <= 1`` (so a tried action can be chosen
             again on the second visit, BasicPOMCP issue #21); ``True`` scores untried
             actions ``+inf`` always (the POMCPOW PR #31 fix).
+        below_root_actions: the action set of the nodes below the root
+            (:class:`~pajax.search.config.ActionSet` or its string value): ``VALID``
+            (default) the node's ``valid_actions``, ``ALL`` every action (BasicPOMCP's
+            ``insert_obs_node!`` with the authors' sensor POMDP, whose ``actions`` knows
+            no ``AOHistoryBelief``). The root always uses ``root_valid_actions``.
     """
 
     tree_queries: int = 1000
     max_depth: int = 20
     c: float = 1.0
     untried_first: bool = False
+    below_root_actions: ActionSet = ActionSet.VALID
 
     def __post_init__(self):
         check_tree_queries(self.tree_queries)
+        object.__setattr__(self, "below_root_actions", action_set(self.below_root_actions, "below_root_actions"))
         check(int(self.max_depth) >= 1, "max_depth", f"must be >= 1, got {self.max_depth}")
         check_finite_nonneg(self.c, "c")
 
@@ -58,7 +71,7 @@ class POMCPConfig:
         return int(self.max_depth)
 
     def parts(self) -> PlannerParts:
-        return PARTS
+        return PARTS if self.below_root_actions is ActionSet.VALID else PARTS_ALL_ACTIONS
 
 
 class TriedActions:
@@ -172,3 +185,5 @@ def pomcp_best_action(tree: Tree) -> int:
 
 PARTS = PlannerParts(simulate=pomcp_simulate, best_action=pomcp_best_action,
                      step_needs=StepNeeds(obs_weights=False, valid_sets=True))
+# below_root_actions=ALL: no valid set computed, so every new node holds all actions.
+PARTS_ALL_ACTIONS = dataclasses.replace(PARTS, step_needs=StepNeeds(obs_weights=False, valid_sets=False))

@@ -9,7 +9,9 @@ the code and the paper differ we follow the code:
   (default :func:`random_widen`: one uniform valid action; a repeat adds nothing when
   ``check_repeat_act``);
 * MaxUCB: ``v`` if ``v`` is infinite, ``+inf`` if ``n == 0``, else
-  ``v + c sqrt(log N(h) / n)``; exact ties broken uniformly with the tree's stream;
+  ``v + c sqrt(log N(h) / n)``; exact ties broken uniformly with the tree's stream
+  (``untried_value_2020=True``: the rule before POMCPOW.jl PR #31, see
+  :func:`max_ucb`);
 * observation widening while ``n_children(ha) <= k_o n(ha)^alpha_o``: a generated
   observation equal (``obs_key``) to an existing child's reuses it (``check_repeat_obs``);
   ``generated[ha]`` keeps one entry per generated observation;
@@ -23,10 +25,11 @@ the code and the paper differ we follow the code:
 
 Our choices where the references are silent: a node's action set is fixed at creation,
 ``valid_actions(ctx, s')`` of the state that created it (``root_valid_actions`` at the
-root), as BasicPOMCP's ``LeafNodeBelief``; a node whose action set is empty is a leaf of
-value 0; ``obs_key`` must only identify observations with equal ``obs_weight`` (the
-default exact match does), because a matched child's weight is computed with the new
-observation.
+root), as BasicPOMCP's ``LeafNodeBelief`` (``below_root_actions=ActionSet.ALL``: every
+action below the root, as POMCPOW.jl does for a problem whose ``actions(m, s)`` knows only
+its own belief type); a node whose action set is empty is a leaf of value 0; ``obs_key``
+must only identify observations with equal ``obs_weight`` (the default exact match does),
+because a matched child's weight is computed with the new observation.
 """
 
 from __future__ import annotations
@@ -36,7 +39,7 @@ import math
 
 import numpy as np
 
-from pajax.search.config import check, check_finite_nonneg, check_tree_queries
+from pajax.search.config import ActionSet, action_set, check, check_finite_nonneg, check_tree_queries
 from pajax.search.parts import PlannerParts, SearchView, StepNeeds
 from pajax.search.requests import RolloutRequest, StepRequest
 from pajax.search.tree import HostRandom, Tree, uniform_valid_action_host
@@ -60,6 +63,20 @@ class POMCPOWConfig:
         check_repeat_act: never add the same action twice to a node.
         enable_action_pw: ``False`` adds every valid action on the first visit.
         init_v: initial Q of a new action node.
+        untried_value_2020: ``False`` (default): MaxUCB scores an untried child
+            (n = 0) ``+inf``, POMCPOW.jl since PR #31 (commit cdba2d4, 2021-12-08).
+            ``True``: the rule before it, which the authors' 2020 scripts ran with: an
+            untried child scores its value v (``init_v``, 0) while ``N(h) <= 1`` (so on
+            a node's second visit a tried child with v > 0 beats an untried one), ``+inf``
+            after that (POMCPOW.jl ``src/criteria.jl`` before cdba2d4; see
+            :func:`max_ucb`).
+        below_root_actions: the action set of the nodes below the root
+            (:class:`~pajax.search.config.ActionSet`, or its string value):
+            ``VALID`` (default) the node's ``valid_actions``, ``ALL`` every action (what
+            POMCPOW.jl widens over below the root when the problem's ``actions(m, s)``
+            does not know a ``StateBelief``, as the authors' sensor POMDP,
+            ``src/pomdps/gaussianpomdp.jl`` at sisl/PA-POMCPOW.jl 67c56f1). The root
+            always uses ``root_valid_actions``.
     """
 
     tree_queries: int = 1000
@@ -74,9 +91,14 @@ class POMCPOWConfig:
     check_repeat_act: bool = True
     enable_action_pw: bool = True
     init_v: float = 0.0
+    untried_value_2020: bool = False
+    below_root_actions: ActionSet = ActionSet.VALID
 
     def __post_init__(self):
         check_tree_queries(self.tree_queries)
+        object.__setattr__(self, "below_root_actions", action_set(self.below_root_actions, "below_root_actions"))
+        check(isinstance(self.untried_value_2020, bool), "untried_value_2020",
+              f"must be a bool, got {self.untried_value_2020!r}")
         if self.max_depth is not None:
             check(int(self.max_depth) >= 1, "max_depth", f"must be >= 1 or None, got {self.max_depth}")
         check(0.0 < self.eps < 1.0, "eps", f"must lie in (0, 1), got {self.eps}")
@@ -99,7 +121,7 @@ class POMCPOWConfig:
         return int(horizon if self.max_depth is None else min(self.max_depth, horizon))
 
     def parts(self) -> PlannerParts:
-        return PARTS
+        return PARTS if self.below_root_actions is ActionSet.VALID else PARTS_ALL_ACTIONS
 
 
 def widening_allowed(n_children: int, visits: int, k: float, alpha: float) -> bool:
@@ -107,8 +129,26 @@ def widening_allowed(n_children: int, visits: int, k: float, alpha: float) -> bo
     return n_children <= k * visits**alpha
 
 
-def max_ucb(tree: Tree, h: int, c: float, rng: HostRandom) -> int:
-    """MaxUCB at ``h`` over its children (see the module docstring); -1 if none."""
+def _ucb_2020(vv: float, nn: int, ltn: float, c: float) -> float:
+    """POMCPOW.jl's MaxUCB score before PR #31: ``v`` if ``n == 0 and log N(h) <= 0``,
+    ``+inf`` if ``n == 0 and v == -inf``, else ``v + c sqrt(log N(h) / n)`` in IEEE
+    arithmetic (n = 0: ``v + c * inf``, which is NaN for c = 0, never chosen)."""
+    if nn == 0 and ltn <= 0.0:
+        return vv
+    if nn == 0 and vv == -math.inf:
+        return math.inf
+    if nn == 0:
+        return vv + c * math.inf
+    return vv + c * math.sqrt(ltn / nn)
+
+
+def max_ucb(tree: Tree, h: int, c: float, rng: HostRandom, untried_2020: bool = False) -> int:
+    """MaxUCB at ``h`` over its children (see the module docstring); -1 if none.
+
+    ``untried_2020``: score with POMCPOW.jl's rule before PR #31 (:func:`_ucb_2020`:
+    an untried child scores its v while ``N(h) <= 1``) instead of today's (an untried
+    child scores ``+inf`` unless its v is infinite).
+    """
     kids = tree.children[h]
     total = tree.total_n[h]
     ltn = math.log(total) if total > 0 else 0.0
@@ -116,7 +156,9 @@ def max_ucb(tree: Tree, h: int, c: float, rng: HostRandom) -> int:
     best, ties = -math.inf, []
     for ha in kids:
         vv, nn = v[ha], n[ha]
-        if math.isinf(vv):
+        if untried_2020:
+            score = _ucb_2020(vv, nn, ltn, c)
+        elif math.isinf(vv):
             score = vv
         elif nn == 0:
             score = math.inf
@@ -185,7 +227,7 @@ def pomcpow_simulate(tree: Tree, rng: HostRandom, view: SearchView, state, root_
         requests = widen_actions(tree, rng, view, state, h)
         if requests is not None:
             yield from requests
-        ha = max_ucb(tree, h, config.c, rng)
+        ha = max_ucb(tree, h, config.c, rng, config.untried_value_2020)
         if ha < 0:
             break
         generated = tree.generated[ha]
@@ -235,3 +277,6 @@ def pomcpow_best_action(tree: Tree) -> int:
 
 PARTS = PlannerParts(simulate=pomcpow_simulate, best_action=pomcpow_best_action,
                      step_needs=StepNeeds(obs_weights=True, valid_sets=True))
+# below_root_actions=ALL: the step does not compute s''s valid set, so every new node's
+# action set is all actions (StepBatch.n_valid = num_actions); the root keeps its own.
+PARTS_ALL_ACTIONS = dataclasses.replace(PARTS, step_needs=StepNeeds(obs_weights=True, valid_sets=False))

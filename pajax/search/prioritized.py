@@ -16,7 +16,12 @@ visited again):
   :class:`~pajax.search.selection.PrioritySelection` (all actions, a chunk per refill),
   or any rule with the same interface;
 * ``next``: :func:`~pajax.search.selection.next_best` (E(h) in order) or
-  :func:`~pajax.search.selection.next_uniform`, or any ``next(remaining, rng)``.
+  :func:`~pajax.search.selection.next_uniform`, or any ``next(remaining, rng)``;
+* ``below_root_actions``: ``ActionSet.VALID`` (default) selects among the score terms'
+  ``valid`` actions at every node; ``ActionSet.ALL`` among every action below the root
+  (the root keeps the terms' mask). The authors' selector did not do this: it scored
+  ``actions(m, b)`` of the belief it carried, which excludes the cells near placed
+  sensors (sisl/PA-POMCPOW.jl 67c56f1 ``src/pomdps/gaussianpomdp.jl``, ``action_values``).
 
 Run-time parameters (:class:`PAParams`: Lambda's values, the term weights, task-field
 overrides for the scoring hooks) are traced arrays: changing them never recompiles.
@@ -37,7 +42,7 @@ import numpy as np
 
 from pajax import scoring
 from pajax.search import device
-from pajax.search.config import check
+from pajax.search.config import ActionSet, check
 from pajax.search.parts import PlannerParts, SearchView, StepNeeds
 from pajax.search.pomcpow import POMCPOWConfig, pomcpow_best_action, pomcpow_simulate, widening_allowed
 from pajax.search.requests import Answer
@@ -76,13 +81,15 @@ class PAParams(NamedTuple):
 class ScoreRequest(NamedTuple):
     """A scoring of one node. ``update``: the node belief is ``update_node_belief(belief in
     belief_row, action, obs in obs_row)`` (else the belief in ``belief_row`` itself, a
-    refill); ``cursor``: the selection rule's refill cursor (``None``: first scoring)."""
+    refill); ``cursor``: the selection rule's refill cursor (``None``: first scoring);
+    ``root``: the node is the root (a refill of E(root))."""
 
     belief_row: int
     action: int
     obs_row: int
     update: bool
     cursor: Any
+    root: bool = False
 
 
 class ScoreBatch(NamedTuple):
@@ -163,9 +170,14 @@ def _with_task(problem, task):
     return problem if task is None else device.with_fields(problem, task)
 
 
-def _select(problem, config: PAPOMCPOWConfig, params: PAParams, ctx, node_belief, cursor, salt):
-    """E-candidates of one node belief: ``(actions [K] int32, ok [K] bool, scores [K])``."""
+def _select(problem, config: PAPOMCPOWConfig, params: PAParams, ctx, node_belief, cursor, salt, below_root=None):
+    """E-candidates of one node belief: ``(actions [K] int32, ok [K] bool, scores [K])``.
+
+    ``below_root`` ([] bool, ``None`` at the root): with ``below_root_actions=ALL`` every
+    action of a node below the root is valid."""
     terms = problem.score_terms(ctx, node_belief)
+    if below_root is not None and config.below_root_actions is ActionSet.ALL:
+        terms = terms._replace(valid=terms.valid | below_root)
     if config.normalize:
         terms = scoring.normalize_terms(terms)
     if params.reward_weight is not None:
@@ -184,7 +196,8 @@ def score_root(problem, config: PAPOMCPOWConfig, params: PAParams, ctx, salt):
     return (belief,) + _select(problem, config, params, ctx, belief, cursor, salt)
 
 
-def score_node(problem, config: PAPOMCPOWConfig, params: PAParams, ctx, belief, action, obs, update, cursor, salt):
+def score_node(problem, config: PAPOMCPOWConfig, params: PAParams, ctx, belief, action, obs, update, cursor, salt,
+               below_root):
     """Node belief (updated by ``(action, obs)`` where ``update``) and its E-candidates.
 
     Args:
@@ -193,6 +206,8 @@ def score_node(problem, config: PAPOMCPOWConfig, params: PAParams, ctx, belief, 
         update: [] bool.
         cursor: the selection rule's refill cursor (a tuple of [] arrays).
         salt: [] int, the node's random tie-break relabelling.
+        below_root: [] bool, the node is not the root (read only with
+            ``below_root_actions=ALL``).
 
     Returns:
         ``(node_belief, actions [K], ok [K], scores [K])``.
@@ -200,7 +215,7 @@ def score_node(problem, config: PAPOMCPOWConfig, params: PAParams, ctx, belief, 
     problem = _with_task(problem, params.task)
     updated = problem.update_node_belief(ctx, belief, action, obs)
     belief = jax.tree_util.tree_map(lambda new, old: jnp.where(update, new, old), updated, belief)
-    return (belief,) + _select(problem, config, params, ctx, belief, cursor, salt)
+    return (belief,) + _select(problem, config, params, ctx, belief, cursor, salt, below_root)
 
 
 # ---------------------------------------------------------------------- host: the search state
@@ -269,19 +284,19 @@ def _serve_scores(view: SearchView, state: _PAState, asked: list) -> list[Answer
     n = bucket_size(len(asked), view.num_trees)
     rows = np.full(n, asked[0][0], np.int64)
     belief_rows, obs_rows = np.zeros(n, np.int64), np.zeros(n, np.int64)
-    actions, update = np.zeros(n, np.int32), np.zeros(n, bool)
+    actions, update, below_root = np.zeros(n, np.int32), np.zeros(n, bool), np.zeros(n, bool)
     selection = view.config.selection
     cursor = [np.zeros(n, dtype) for dtype in selection.cursor_dtypes]
     salts = np.zeros(n, np.int32)
     for j, (b, req) in enumerate(asked):
         salts[j] = _salt(view.rngs[b])
         rows[j], belief_rows[j], obs_rows[j] = b, req.belief_row, max(req.obs_row, 0)
-        actions[j], update[j] = req.action, req.update
+        actions[j], update[j], below_root[j] = req.action, req.update, not req.root
         for field, value in zip(cursor, selection.cursor_values(req.cursor)):
             field[j] = value
     belief, chosen, ok, scores = device.to_host(state.score(
         view.params, rows, view.ctx, state.beliefs.gather(belief_rows), actions,
-        view.rows.obs.gather(obs_rows), update, tuple(cursor), salts,
+        view.rows.obs.gather(obs_rows), update, tuple(cursor), salts, below_root,
     ))
     out = ScoreBatch(state.beliefs.append(belief), chosen, ok, scores)
     state.calls += 1
@@ -309,7 +324,7 @@ def _score_then_widen(tree: Tree, rng: HostRandom, view: SearchView, state, h: i
 
 
 def _refill_then_take(tree: Tree, rng: HostRandom, view: SearchView, h: int):
-    answer = yield ScoreRequest(tree.belief_row[h], 0, -1, False, tree.pa_cursor[h])
+    answer = yield ScoreRequest(tree.belief_row[h], 0, -1, False, tree.pa_cursor[h], h == 0)
     _record(tree, h, answer, view.config)
     _take_next(tree, rng, view.config, h)
 
