@@ -146,6 +146,26 @@ def test_rollout_action_is_uniform_over_valid(problem):
     assert chi2 < dof + 5 * np.sqrt(2 * dof)
 
 
+def test_rollout_actions_all_is_uniform_over_every_action(problem):
+    """``rollout_actions="all"`` (the authors' rollouts): blocked placements too."""
+    import dataclasses
+
+    every = dataclasses.replace(problem, rollout_actions="all")
+    _, belief = every.reset(jax.random.key(4))
+    state = every.sample_state(jax.random.key(0), belief)
+    state = every.step(jax.random.key(1), belief, state, jnp.int32(14)).state  # place at 14
+    valid = np.asarray(every.valid_actions(belief, state))
+    assert not valid.all()
+    keys = jax.random.split(jax.random.key(7), 20000)
+    actions = np.asarray(jax.jit(jax.vmap(lambda k: every.rollout_action(k, belief, state)))(keys))
+    counts = np.bincount(actions, minlength=every.num_actions)
+    expected = len(actions) / every.num_actions
+    chi2 = ((counts - expected) ** 2 / expected).sum()
+    dof = every.num_actions - 1
+    assert chi2 < dof + 5 * np.sqrt(2 * dof)
+    assert (~valid[actions]).any()
+
+
 def test_score_terms_use_the_node_posterior(problem):
     _, belief = problem.reset(jax.random.key(6))
     nb = problem.root_node_belief(belief)
@@ -186,7 +206,7 @@ def test_greedy_places_at_best_unblocked_mean(problem):
 @pytest.mark.parametrize(
     "field, value",
     [("height", 0), ("delta", -1), ("gamma", 1.5), ("kernel", "cubic"), ("score_form", "x"),
-     ("noise_std", -0.1), ("length_scale", 0.0), ("num_initial", 50)],
+     ("noise_std", -0.1), ("length_scale", 0.0), ("num_initial", 50), ("rollout_actions", "some")],
 )
 def test_bad_config_names_the_field(field, value):
     with pytest.raises(ValueError, match=field):

@@ -49,6 +49,7 @@ __all__ = [
 ]
 
 SCORE_FORMS = ("paper", "authors")
+ROLLOUT_ACTIONS = ("valid", "all")
 _MAX_TRIES = 64  # rejection tries of the rollout policy before the exact fallback
 
 
@@ -131,6 +132,9 @@ class SensorPlacement(Problem):
         max depth shows whether any run reached it).
       score_form: "paper" (E[r] = mu - cost or 0, I = var - sigma_o) or "authors"
         (place mu - gamma sigma, observe -max(mu)(1 - gamma), I = sigma).
+      rollout_actions: the random rollout's actions: "valid" (uniform over the valid
+        actions of the state) or "all" (uniform over all 2N actions, placements next to
+        a sensor included, as the authors' rollouts drew them).
     """
 
     # The defaults are the sensor experiments' settings. Sources: the paper; the authors'
@@ -160,6 +164,10 @@ class SensorPlacement(Problem):
     # depth-12 ancestor's belief (the records' max_depth shows whether that happened).
     node_capacity: int = 12
     score_form: str = "paper"  # paper eq. 1 GP forms; "authors": their mu - gamma sigma variant
+    # Chosen: the rollout policy honours the exclusion. The authors' RandomPolicy rollouts
+    # (RolloutEstimator(RandomSolver) with a NothingUpdater, so the policy sees no belief
+    # and draws from actions(m)) drew from all 2N actions: rollout_actions="all".
+    rollout_actions: str = "valid"
 
     def __post_init__(self):
         for name in ("height", "width", "horizon", "max_observations", "path_capacity",
@@ -183,6 +191,8 @@ class SensorPlacement(Problem):
                 raise ValueError(f"{name}: expected a positive value, got {getattr(self, name)!r}")
         if self.score_form not in SCORE_FORMS:
             raise ValueError(f"score_form: expected one of {SCORE_FORMS}, got {self.score_form!r}")
+        if self.rollout_actions not in ROLLOUT_ACTIONS:
+            raise ValueError(f"rollout_actions: expected one of {ROLLOUT_ACTIONS}, got {self.rollout_actions!r}")
         self.prior  # validates kernel, noise_std
 
     # ------------------------------------------------------------------ static facts
@@ -353,7 +363,8 @@ class SensorPlacement(Problem):
         return int(np.asarray(obs).reshape(()))
 
     def rollout_action(self, key: PRNGKey, ctx: SensorBelief, state: SensorPath) -> Array:
-        """A uniformly random valid action by rejection sampling, O(K) per try.
+        """A uniformly random valid action by rejection sampling, O(K) per try
+        (``rollout_actions="all"``: a uniform draw over all 2N actions).
 
         Exact unless ``_MAX_TRIES`` draws in a row are rejected (probability f^64 for a
         blocked fraction f, below 1e-19 for f <= 0.5); then it walks forward from the
@@ -361,6 +372,8 @@ class SensorPlacement(Problem):
         fallback to a Gumbel draw over all [2N] actions would be exact, but under vmap
         both branches run on every call, which costs O(N) per rollout step.
         """
+        if self.rollout_actions == "all":
+            return jax.random.randint(key, (), 0, self.num_actions, jnp.int32)
 
         def invalid(carry):
             tries, _, action = carry
