@@ -8,6 +8,10 @@ module turns them into a problem and a planner config (or a policy):
   exports ``TASK``, a :class:`TaskEntry` (how to build the problem from overrides, the
   task's planner overrides with their sources, its baseline policies, its episode
   length, its row label in reports). Adding a task = a config module + one line here.
+* **presets**: a task dict may name a protocol, ``{"name": "sensor_placement", "grid":
+  50, "preset": "authors"}``: the task's ``make_problem`` applies the preset's task
+  settings and the planners get the preset's overrides (``TaskEntry.presets``) instead
+  of the task's default ones; a spec's planner dict still overrides both.
 * **planners**: ``PLANNERS`` maps a planner name to its config class; the planner dicts of
   a spec hold the config's fields (JSON values) plus the JSON forms of the typed
   options: ``method`` ("subset" / "priority"), ``tie_break`` ("random" / "index"),
@@ -68,6 +72,10 @@ class TaskEntry:
         policies: ``{name: fn(problem, belief) -> action}``, the task's baselines.
         max_steps: ``max_steps(problem) -> int``, the episode length limit.
         label: ``label(task dict) -> str``, the row label of a task point in reports.
+        presets: ``{preset name: {planner name: {field: value}}}``: the planner
+            overrides of each named protocol (a task dict's ``"preset"``), used instead of
+            ``planner_overrides``; ``make_problem`` receives ``preset=`` and applies the
+            preset's task settings.
     """
 
     name: str
@@ -76,6 +84,17 @@ class TaskEntry:
     policies: Mapping[str, Callable]
     max_steps: Callable[[Any], int]
     label: Callable[[Mapping[str, Any]], str]
+    presets: Mapping[str, Mapping[str, Mapping[str, Any]]] = dataclasses.field(default_factory=dict)
+
+    def overrides_for(self, preset: str | None) -> Mapping[str, Mapping[str, Any]]:
+        """The planner overrides of ``preset`` (``None``: the task's default ones);
+        ValueError naming ``task.preset`` for an unknown one."""
+        if preset is None:
+            return self.planner_overrides
+        if preset not in self.presets:
+            raise ValueError(f"task.preset: unknown preset {preset!r} for {self.name}; "
+                             f"expected one of {sorted(self.presets)}")
+        return self.presets[preset]
 
 
 def task_entry(name: str) -> TaskEntry:
@@ -122,10 +141,12 @@ def _typed_options(name: str, settings: dict[str, Any]) -> dict[str, Any]:
     return settings
 
 
-def make_planner(task: str, name: str, budget: int, **overrides: Any):
+def make_planner(task: str, name: str, budget: int, *, preset: str | None = None, **overrides: Any):
     """The planner ``name`` for ``task`` with ``budget`` tree queries: a config with the
-    task's planner overrides and then ``overrides`` applied; a policy for a baseline."""
+    task's planner overrides (those of ``preset`` if given) and then ``overrides``
+    applied; a policy for a baseline."""
     entry = task_entry(task)
+    task_overrides = entry.overrides_for(preset)
     if name in entry.policies:
         if overrides:
             raise ValueError(f"planner: {name} takes no settings, got {sorted(overrides)}")
@@ -133,7 +154,7 @@ def make_planner(task: str, name: str, budget: int, **overrides: Any):
     if name not in PLANNERS:
         raise ValueError(f"planner: unknown planner {name!r}; expected one of {planner_names(task)}")
     cls = PLANNERS[name]
-    settings = {**entry.planner_overrides.get(name, {}), **overrides}
+    settings = {**task_overrides.get(name, {}), **overrides}
     fields = {f.name for f in dataclasses.fields(cls)} | {"method", "tie_break", "priority_chunk"}
     unknown = set(settings) - fields
     if unknown:
@@ -170,5 +191,7 @@ def build(task: Mapping[str, Any], planner: Mapping[str, Any], budget: int):
     if "name" not in planner:
         raise ValueError("planner.name: missing")
     name = planner.pop("name")
+    preset = task.get("preset")
+    entry.overrides_for(preset)  # an unknown preset names task.preset before anything is built
     problem = entry.make_problem(**task)
-    return entry, problem, make_planner(entry.name, name, budget, **planner)
+    return entry, problem, make_planner(entry.name, name, budget, preset=preset, **planner)

@@ -8,17 +8,25 @@ the paper (section), the authors' code (sisl/PA-POMCPOW.jl at commit 67c56f1), o
 "chosen because ...". The README lists the same table. Experiments build problems and
 planners only through :func:`make_problem` and :func:`make_planner` (or the registry,
 :mod:`experiments.registry`), so a sweep's JSONL records hold the exact overrides.
+
+Protocols (a task dict's ``"preset"``): ``"paper"`` (the default: the paper's text where
+it says something, the choices above where it does not), ``"authors"`` (Table 1 as the
+authors' ``scripts/run_gp_experiment.jl`` ran it: :data:`AUTHORS_TASK`,
+:data:`AUTHORS_PLANNERS`) and ``"authors_trees"`` (the tree-depth study as their
+``scripts/analyze_trees.jl`` ran it: :data:`AUTHORS_TASK`, :data:`AUTHORS_TREE_PLANNERS`).
 """
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 from experiments.registry import TaskEntry
 from experiments.registry import make_planner as _registry_planner
 from pajax.tasks.sensor_placement import SensorPlacement, greedy_action
 
-__all__ = ["GRIDS", "LENGTH_SCALE_FRACTION", "PLANNER_OVERRIDES", "TASK", "length_scale_for", "make_planner",
+__all__ = ["AUTHORS_PLANNERS", "AUTHORS_TASK", "AUTHORS_TREE_PLANNERS", "GRIDS", "LENGTH_SCALE_FRACTION",
+           "PLANNER_OVERRIDES", "PRESETS", "TASK", "authors_length_scale", "length_scale_for", "make_planner",
            "make_problem"]
 
 # Grid sides of Table 1. The paper's text says 25x25 (1,250 actions) while the table says
@@ -40,7 +48,9 @@ MAX_DEPTH = 25  # authors' run_gp_experiment.jl: max_depth = 25 for every solver
 # Placement"), Next = the best remaining (paper Algorithm 1; authors: uniform),
 # normalised terms (paper: normalising both terms improves search), and the random
 # tie-break (chosen because GP score terms tie exactly by thousands and the lowest id
-# then picks cells from the grid's corner in raster order; see TieBreak).
+# would pick cells from the grid's corner in raster order; the authors' argmax did not
+# do that either: their action list is collect() of a Julia Set, so exact ties fall in
+# the Set's hash order, which no NumPy order reproduces; see TieBreak).
 PLANNER_OVERRIDES: dict[str, dict[str, Any]] = {
     "pa_pomcpow": {
         "max_depth": MAX_DEPTH,
@@ -52,8 +62,93 @@ PLANNER_OVERRIDES: dict[str, dict[str, Any]] = {
     "pomcp": {"max_depth": MAX_DEPTH},  # authors: POMCPSolver(tree_queries, max_depth)
 }
 
-# Leaf estimate: a random rollout (uniformly random valid action) to the depth limit, the
-# default of both reference solvers and of the authors' scripts.
+# Leaf estimate: a random rollout to the depth limit, the default of both reference solvers
+# and of the authors' scripts; ours draws uniformly among the valid actions (chosen: the
+# exclusion holds in the rollout too), the authors' among all actions
+# (rollout_actions="all" in their presets).
+
+# ---------------------------------------------------------------------- the authors' protocol
+# Sources are sisl/PA-POMCPOW.jl at commit 67c56f1 (2020-03-25): scripts/run_gp_experiment.jl
+# (Table 1, "rge.jl" below), scripts/analyze_trees.jl (tree depth, "at.jl"),
+# src/pomdps/gaussianpomdp.jl ("gp.jl"), src/utils/linexp_kernel.jl, src/action_select.jl,
+# src/beliefstates.jl; and POMCPOW.jl / BasicPOMCP.jl / POMDPPolicies as of March 2020.
+
+
+def authors_length_scale(grid: int) -> float:
+    """The authors' length scale for a grid side: at.jl l.22-23 ``true_cl = belief_cl =
+    4.0*(grid_size/50.)``, passed to ``LEIso(l, 0.0)`` (gp.jl l.23, l.53), whose ``l`` is
+    the log length scale (linexp_kernel.jl: ``LEIso(ll, lσ) = LEIso(exp(ll), exp(2lσ))``) of
+    ``exp(-r²/ℓ)`` (r² the squared distance: ``Isotropic{SqEuclidean}``). So ℓ =
+    exp(4 grid / 50) under our ``kernel="authors"``: e⁴ ≈ 54.6 at 50 (a squared exponential
+    of length √(ℓ/2) ≈ 5.2 cells), e² ≈ 7.4 at 25, e⁸ ≈ 2981 at 100. (rge.jl l.31 reads
+    ``l`` from the uncommitted gp_config.csv; at.jl and the solve scripts use this rule.)"""
+    return math.exp(4.0 * int(grid) / 50.0)
+
+
+# Task settings of both authors' presets (the length scale: authors_length_scale(grid)).
+AUTHORS_TASK: dict[str, Any] = {
+    "kernel": "authors",  # linexp_kernel.jl: LEIso <: Isotropic{SqEuclidean}: exp(-r²/ℓ)
+    "delta": 3,  # at.jl l.20 (rge.jl l.30 reads delta from the uncommitted gp_config.csv)
+    "num_initial": 2,  # rge.jl l.22, at.jl l.21 (the default already)
+    "horizon": 10,  # rge.jl l.21, at.jl l.19: max_steps = 10 placements (the default already)
+    "place_cost": 0.0,  # gp.jl l.32-33: a placement's reward is the observed value, r = o
+    "score_form": "authors",  # gp.jl l.133-161 action_values: place mu - γσ, observe -max(mu)(1-γ), sig σ
+    # POMDPPolicies' RandomPolicy under RolloutEstimator(RandomSolver): its updater is a
+    # NothingUpdater, so action(policy, nothing) draws from actions(m), all 2N actions.
+    "rollout_actions": "all",
+}
+
+# Settings the authors' scripts shared across planners.
+_AUTHORS_POMCPOW: dict[str, Any] = {
+    "max_depth": 25,  # rge.jl l.55, l.59; at.jl l.32, l.36
+    # check_repeat_obs = check_repeat_act = true (rge.jl l.55-60, at.jl l.31-36): our defaults.
+    # POMCPOW.jl's MaxUCB in March 2020 (src/criteria.jl before cdba2d4 / PR #31, 2021-12-08):
+    # an untried child scores v = 0 while N(h) <= 1.
+    "untried_value_2020": True,
+    # Below the root POMCPOW.jl calls actions(m, StateBelief(...)); gp.jl l.90-125 defines
+    # actions only for a GaussianProcessState or GaussianProcessBelief, so POMDPs.jl's
+    # fallback actions(m) gives every action, the exclusion around sensors ignored.
+    "below_root_actions": "all",
+}
+_AUTHORS_PA: dict[str, Any] = {
+    **_AUTHORS_POMCPOW,
+    # The selector scores action_values(pomdp, b) of the belief it carries down the path
+    # (src/pa_pomcpow.jl), whose actions(p, b) excludes cells near its sensors (gp.jl
+    # l.114-125, l.133-134; the updater extends x_act, beliefstates.jl l.36-47).
+    "below_root_actions": "valid",
+    "normalize": False,  # action_values' mu and sig enter max_action unscaled (action_select.jl l.50)
+    "next": "uniform",  # action_select.jl l.83: act = rand(acts)
+    # tie_break stays "random": argmax over collect(Set(...)) breaks exact ties in Julia's
+    # hash order (gp.jl l.115), which we cannot reproduce; "index" would be raster order.
+}
+
+# Table 1 as rge.jl ran it (the grids and budgets come from the uncommitted config: the
+# specs use the paper's).
+AUTHORS_PLANNERS: dict[str, dict[str, Any]] = {
+    # rge.jl l.54: ActionSelector(action_values, [0:0.01:1.0;]) (101 values); k_observation
+    # is POMCPOW's default 10 (rge.jl l.55 does not set it).
+    "pa_pomcpow": {**_AUTHORS_PA, "lambdas": tuple(round(0.01 * i, 2) for i in range(101))},
+    "pomcpow": dict(_AUTHORS_POMCPOW),  # rge.jl l.59-60
+    # rge.jl l.63: POMCPSolver(tree_queries=queries, max_depth=25); BasicPOMCP's UCB keeps
+    # its quirk (untried_first=False, our default).
+    "pomcp": {"max_depth": 25, "below_root_actions": "all"},
+}
+
+# The tree-depth study as at.jl ran it (grid 50, 500 queries, 100 trials; first step).
+AUTHORS_TREE_PLANNERS: dict[str, dict[str, Any]] = {
+    # at.jl l.28-32: C = [0:0.1:2.0;] (21 values), k_observation=5, max_depth=25.
+    "pa_pomcpow": {**_AUTHORS_PA, "lambdas": tuple(round(0.1 * i, 1) for i in range(21)),
+                   "k_observation": 5.0},
+    "pomcpow": {**_AUTHORS_POMCPOW, "k_observation": 5.0},  # at.jl l.35-36
+    # at.jl l.39: POMCPSolver(tree_queries=N_QUERIES): BasicPOMCP's default max_depth 20.
+    "pomcp": {"max_depth": 20, "below_root_actions": "all"},
+}
+
+PRESETS: dict[str, dict[str, dict[str, Any]]] = {
+    "paper": PLANNER_OVERRIDES,
+    "authors": AUTHORS_PLANNERS,
+    "authors_trees": AUTHORS_TREE_PLANNERS,
+}
 
 
 def length_scale_for(grid: int, fraction: float = LENGTH_SCALE_FRACTION) -> float:
@@ -61,29 +156,43 @@ def length_scale_for(grid: int, fraction: float = LENGTH_SCALE_FRACTION) -> floa
     return float(fraction) * int(grid)
 
 
-def make_problem(grid: int = 25, length_scale_fraction: float = LENGTH_SCALE_FRACTION,
+def make_problem(grid: int = 25, length_scale_fraction: float | None = None, preset: str = "paper",
                  **overrides: Any) -> SensorPlacement:
-    """The sensor task on a ``grid x grid`` field; ``overrides`` are fields of
-    :class:`SensorPlacement` (``length_scale`` replaces the fraction rule)."""
+    """The sensor task on a ``grid x grid`` field under the protocol ``preset``
+    (:data:`PRESETS`); ``overrides`` are fields of :class:`SensorPlacement`
+    (``length_scale`` replaces the preset's rule: ``length_scale_fraction`` x grid for
+    "paper", :func:`authors_length_scale` for the authors' presets)."""
     if isinstance(grid, bool) or int(grid) != grid:
         raise ValueError(f"task.grid: expected an integer, got {grid!r}")
+    if preset not in PRESETS:
+        raise ValueError(f"task.preset: expected one of {sorted(PRESETS)}, got {preset!r}")
+    if preset != "paper":
+        if length_scale_fraction is not None:
+            raise ValueError(f"task.length_scale_fraction: preset {preset!r} scales the length scale as "
+                             "exp(4 grid / 50); set length_scale instead")
+        overrides = {**AUTHORS_TASK, "length_scale": authors_length_scale(grid), **overrides}
+    elif length_scale_fraction is None:
+        length_scale_fraction = LENGTH_SCALE_FRACTION
     unknown = set(overrides) - {f for f in SensorPlacement.__dataclass_fields__} - {"height", "width"}
     if unknown or {"height", "width"} & set(overrides):
         raise ValueError(f"task: unknown setting(s) {sorted(unknown | ({'height', 'width'} & set(overrides)))}"
                          " (the grid side is 'grid')")
-    overrides.setdefault("length_scale", length_scale_for(grid, length_scale_fraction))
+    if "length_scale" not in overrides:
+        overrides["length_scale"] = length_scale_for(grid, length_scale_fraction)
     return SensorPlacement(height=int(grid), width=int(grid), **overrides)
 
 
-def make_planner(name: str, budget: int, **overrides: Any):
+def make_planner(name: str, budget: int, preset: str | None = None, **overrides: Any):
     """The planner ``name`` with ``budget`` tree queries, as the sensor experiments run it
-    (a :class:`pajax.policies.FunctionPolicy` for "greedy")."""
-    return _registry_planner("sensor_placement", name, budget, **overrides)
+    under ``preset`` (default "paper"; a :class:`pajax.policies.FunctionPolicy` for
+    "greedy")."""
+    return _registry_planner("sensor_placement", name, budget, preset=preset, **overrides)
 
 
 def _label(task) -> str:
     grid = task.get("grid", 25)
-    return f"{grid}×{grid}"
+    preset = task.get("preset")
+    return f"{grid}×{grid}" + ("" if preset in (None, "paper") else f" ({preset})")
 
 
 TASK = TaskEntry(
@@ -95,4 +204,5 @@ TASK = TaskEntry(
     policies={"greedy": greedy_action},
     max_steps=lambda problem: problem.max_observations - problem.num_initial,
     label=_label,
+    presets=PRESETS,
 )
