@@ -1,10 +1,15 @@
 """Turns sweep JSONL records into the paper's tables (markdown).
 
     python -m experiments.report results/table1/table1.jsonl [--out results/table1/table1.md]
+        [--score total_reward | discounted_return]
 
-Tables: scores (Table 1: mean +- standard error of the total reward per task point x
-budget x planner), the tree depth of the first planning step (paper: "initial tree from
-500 simulations over 100 realizations"), and the planning time per simulation. Rows are
+Tables: scores (Table 1: mean +- standard error of the episode score per task point x
+budget x planner; ``--score`` picks the record field: ``total_reward``, the default, or
+``discounted_return``, what the authors' ``RolloutSimulator`` summed; the table title
+names it), the tree depth of the first planning step (paper: "initial tree from 500
+simulations over 100 realizations"), the depth measures of :mod:`experiments.depth` where
+the records carry them (``run_depth``), the agreement of repeated searches
+(``run_agreement``), and the planning time per simulation. Rows are
 the records' task points (labelled by the task's registry entry, e.g. "25×25"), columns
 their planners with any overrides; a task's policies (Greedy, Expert) do not search, so
 their figure is the same for every budget. Every figure is computed from the records;
@@ -22,8 +27,10 @@ from collections.abc import Iterable, Sequence
 
 from experiments import registry
 
-__all__ = ["depth_table", "full_report", "load_records", "mean_se", "score_table", "split_scope",
-           "timing_table"]
+__all__ = ["SCORES", "agreement_table", "depth_measures_table", "depth_table", "full_report", "load_records",
+           "mean_se", "score_table", "split_scope", "timing_table"]
+
+SCORES = ("total_reward", "discounted_return")
 
 PLANNER_ORDER = ("pa_pomcpow", "pomcpow", "pomcp", "greedy", "expert")
 PLANNER_LABEL = {"pa_pomcpow": "PA-POMCPOW", "pomcpow": "POMCPOW", "pomcp": "POMCP",
@@ -111,11 +118,18 @@ def _planners_present(records) -> list[str]:
     return [p for p in PLANNER_ORDER if p in names] + sorted(names - set(PLANNER_ORDER))
 
 
-def score_table(records: list[dict]) -> str:
-    """Table 1: total reward, mean ± SE (n), rows task point x budget, columns planners.
+def _check_score(score: str) -> None:
+    if score not in SCORES:
+        raise ValueError(f"score: expected one of {SCORES}, got {score!r}")
+
+
+def score_table(records: list[dict], score: str = "total_reward") -> str:
+    """Table 1: the records' ``score`` field (``total_reward`` or ``discounted_return``),
+    mean ± SE (n), rows task point x budget, columns planners.
 
     A policy does not search, so its figure is the same for every budget of a task point.
     """
+    _check_score(score)
     planners = _planners_present(records)
     policies = {_planner(r) for r in records if _is_policy(r)}
     by_point = _group(records, lambda r: (_task_key(r), _planner(r), int(r["budget"])))
@@ -131,7 +145,7 @@ def score_table(records: list[dict]) -> str:
                     pool = [r for (t, q, _), rs in by_point.items() if t == task and q == p for r in rs]
                 else:
                     pool = by_point.get((task, p, budget), [])
-                mean, se, n = mean_se([r["total_reward"] for r in pool])
+                mean, se, n = mean_se([r[score] for r in pool])
                 cells.append(f"{_fmt(mean, se)} (n={n})" if n else "–")
             calls = "–" if budget is None else budget
             lines.append(f"| {_task_label(task)} | {calls} | " + " | ".join(cells) + " |")
@@ -174,23 +188,81 @@ def timing_table(records: list[dict]) -> str:
     return _task_by_planner_table(records, cell)
 
 
+def depth_measures_table(records: list[dict]) -> str:
+    """The depth measures of ``run_depth`` records: rows task point x planner x budget;
+    mean ± SE of the true depth, of the levels and of the authors' height over the trees
+    where it returns, and how many trees it fails on (never returns / BoundsError)."""
+    pool = [r for r in records if "depth" in r]
+    groups = _group(pool, lambda r: (_task_key(r), _planner(r), int(r["budget"])))
+    order = {p: i for i, p in enumerate(_planners_present(pool))}
+    lines = ["| Task | Planner | Calls | True depth | Levels | Authors' height | Authors' fails (cycle / bounds) |",
+             "|---|---|---|---|---|---|---|"]
+    tasks = _task_order(_task_key(r) for r in pool)
+    for task, planner, budget in sorted(groups, key=lambda k: (tasks.index(k[0]), order[k[1]], k[2])):
+        rs = groups[(task, planner, budget)]
+        cells = []
+        for field in ("true_depth", "levels", "authors_height"):
+            values = [r["depth"][field] for r in rs if r["depth"][field] is not None]
+            mean, se, n = mean_se(values)
+            cells.append(f"{_fmt(mean, se)} (n={n})" if n else "–")
+        cycles = sum(r["depth"]["authors_error"] == "cycle" for r in rs)
+        bounds = sum(r["depth"]["authors_error"] == "bounds" for r in rs)
+        cells.append(f"{cycles} / {bounds} of {len(rs)}")
+        label = PLANNER_LABEL.get(planner, planner)
+        lines.append(f"| {_task_label(task)} | {label} | {budget} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def agreement_table(records: list[dict]) -> str:
+    """The agreement of repeated searches (``run_agreement`` records): rows task point x
+    planner x budget; the rate at which the searches chose the same action, the mean
+    Spearman rho of their root Q ± SE (over the seeds where it is defined: n), the mean
+    number of shared root actions and the mean root visit entropy (nats)."""
+    pool = [r for r in records if r.get("scope") == "agreement"]
+    groups = _group(pool, lambda r: (_task_key(r), _planner(r), int(r["budget"])))
+    order = {p: i for i, p in enumerate(_planners_present(pool))}
+    lines = ["| Task | Planner | Calls | Agreement | Rank correlation | Shared actions | Root entropy |",
+             "|---|---|---|---|---|---|---|"]
+    tasks = _task_order(_task_key(r) for r in pool)
+    for task, planner, budget in sorted(groups, key=lambda k: (tasks.index(k[0]), order[k[1]], k[2])):
+        rs = groups[(task, planner, budget)]
+        agree = sum(bool(r["agree"]) for r in rs) / len(rs)
+        rho, rho_se, n_rho = mean_se([r["rank_correlation"] for r in rs if r["rank_correlation"] is not None])
+        shared, _, _ = mean_se([r["shared_actions"] for r in rs])
+        entropy, _, _ = mean_se([h for r in rs for h in r["root_entropy"] if h is not None])
+        label = PLANNER_LABEL.get(planner, planner)
+        lines.append(f"| {_task_label(task)} | {label} | {budget} | {agree:.2f} (n={len(rs)}) | "
+                     f"{_fmt(rho, rho_se)} (n={n_rho}) | {_fmt(shared, math.nan, 1)} | {_fmt(entropy, math.nan)} |")
+    return "\n".join(lines)
+
+
 def split_scope(records: list[dict]) -> tuple[list[dict], list[dict]]:
-    """(whole-episode records, first-step-only records of ``run_first_step``)."""
+    """(whole-episode records, first-step-only records of ``run_first_step`` /
+    ``run_depth``); agreement records are in neither."""
     first = [r for r in records if r.get("scope") == "first_step"]
-    return [r for r in records if r.get("scope") != "first_step"], first
+    return [r for r in records if r.get("scope") not in ("first_step", "agreement")], first
 
 
-def full_report(records: list[dict]) -> str:
-    """Scores and timing from whole episodes; the depth table from first-step-only records
-    where there are any, else from the whole episodes' first steps."""
+def full_report(records: list[dict], score: str = "total_reward") -> str:
+    """Scores (of ``score``) and timing from whole episodes; the depth table from
+    first-step-only records where there are any, else from the whole episodes' first
+    steps; the depth measures and the agreement tables where records carry them."""
+    _check_score(score)
     episodes, first_steps = split_scope(records)
     parts = []
     if episodes:
-        parts += ["## Scores (total reward, mean ± SE)", score_table(episodes)]
+        title = "total reward" if score == "total_reward" else "discounted return"
+        parts += [f"## Scores ({title}, `{score}`, mean ± SE)", score_table(episodes, score)]
     depth_pool = first_steps or episodes
     if any("first_step" in r and int(r["budget"]) == 500 for r in depth_pool):
         parts += ["", "## Max tree depth of the first planning step (500 simulations)",
                   depth_table(depth_pool)]
+    if any("depth" in r for r in first_steps):
+        parts += ["", "## Depth measures of the first search tree (true depth: deepest observation node, "
+                  "root 0; levels: action + observation nodes on the longest path; the authors' max_height)",
+                  depth_measures_table(first_steps)]
+    if any(r.get("scope") == "agreement" for r in records):
+        parts += ["", "## Agreement of two searches from the same belief (first step)", agreement_table(records)]
     if any(not _is_policy(r) for r in episodes):
         parts += ["", "## Planning time per simulation (ms, per episode, lockstep batches)",
                   timing_table(episodes)]
@@ -201,8 +273,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("jsonl", nargs="+")
     parser.add_argument("--out", help="also write the markdown here")
+    parser.add_argument("--score", default="total_reward", choices=SCORES,
+                        help="the record field of the score table (default total_reward)")
     args = parser.parse_args(argv)
-    text = full_report(load_records(args.jsonl))
+    text = full_report(load_records(args.jsonl), score=args.score)
     print(text)
     if args.out:
         with open(args.out, "w") as f:

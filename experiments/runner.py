@@ -4,22 +4,28 @@
 record per seed (the figures :mod:`experiments.report` reads). ``run_first_step`` plans
 only the first step of each episode (the paper's tree-depth measurement: the initial tree
 over many realizations); its records carry ``"scope": "first_step"`` and equal the first
-step of ``run``'s episodes for the same seeds. ``validate`` checks a point before a sweep
-runs anything. Task and planner dicts name a registered task and planner
+step of ``run``'s episodes for the same seeds. ``run_depth`` is ``run_first_step`` whose
+records also carry the three depth measures of :mod:`experiments.depth` (``"depth"``);
+``run_agreement`` plans each seed's first step twice from the same belief
+(:mod:`experiments.diagnostics`, ``"scope": "agreement"``). ``validate`` checks a point
+before a sweep runs anything. Task and planner dicts name a registered task and planner
 (:mod:`experiments.registry`) and hold overrides of their defaults.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Any
 
 import numpy as np
 
+from experiments import depth, diagnostics
 from experiments.registry import build
 from pajax.episodes import run_episodes
+from pajax.search import POMCPConfig
 from pajax.search.driver import check_depth
 
-__all__ = ["make_record", "run", "run_first_step", "validate"]
+__all__ = ["make_record", "run", "run_agreement", "run_depth", "run_first_step", "validate"]
 
 
 def _build(task: dict, planner: dict, budget: int):
@@ -79,3 +85,34 @@ def run_first_step(task: dict, planner: dict, budget: int, seeds: list[int]) -> 
     _, problem, config = _build(task, planner, budget)
     episodes = run_episodes(problem, config, list(seeds), max_steps=1)
     return [{"scope": "first_step", **make_record(e)} for e in episodes]
+
+
+def _searching(name: str, config) -> None:
+    if not hasattr(config, "parts"):
+        raise ValueError(f"planner: {name} does not search; this runner needs a planner")
+
+
+def run_depth(task: dict, planner: dict, budget: int, seeds: list[int]) -> list[dict]:
+    """:func:`run_first_step`'s records (the same keys, the same figures) with the first
+    search tree's depth measures under ``"depth"`` (:func:`experiments.depth.depth_measures`:
+    true depth, levels, the authors' ``max_height`` and whether it fails); POMCP trees are
+    laid out as BasicPOMCP's, the others as POMCPOW's."""
+    _, problem, config = _build(task, planner, budget)
+    _searching(planner.get("name"), config)
+    layout = "basicpomcp" if isinstance(config, POMCPConfig) else "pomcpow"
+    episodes = run_episodes(problem, config, list(seeds), max_steps=1, keep_tree=True)
+    records = []
+    for e in episodes:
+        tree = e.stats[0].tree
+        e.stats[0] = dataclasses.replace(e.stats[0], tree=None)
+        records.append({"scope": "first_step", **make_record(e), "depth": depth.depth_measures(tree, layout)})
+    return records
+
+
+def run_agreement(task: dict, planner: dict, budget: int, seeds: list[int]) -> list[dict]:
+    """Two searches of each seed's first step from the same belief with independent keys
+    (:func:`experiments.diagnostics.plan_agreement`); one record per seed with
+    ``"scope": "agreement"``. The first search is the seed's first step in :func:`run`."""
+    _, problem, config = _build(task, planner, budget)
+    _searching(planner.get("name"), config)
+    return [{"scope": "agreement", **r} for r in diagnostics.plan_agreement(problem, config, list(seeds))]

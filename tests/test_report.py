@@ -1,6 +1,7 @@
 """experiments.report against NumPy means and standard errors of synthetic records."""
 
 import numpy as np
+import pytest
 
 from experiments import report
 
@@ -58,3 +59,56 @@ def test_planner_overrides_are_separate_columns():
     assert "pomcp (c=2.0)" in table.splitlines()[0]
     values = np.array([r["total_reward"] for r in tuned])
     assert f"{values.mean():.2f} ± {values.std(ddof=1) / np.sqrt(len(values)):.2f}" in table
+
+
+def test_score_option_reads_the_named_field():
+    records = _records(np.random.default_rng(4))
+    for i, r in enumerate(records):
+        r["discounted_return"] = 0.5 * r["total_reward"] - i
+    values = np.array([r["discounted_return"] for r in records if r["planner"]["name"] == "pomcp"])
+    expected = f"{values.mean():.2f} ± {values.std(ddof=1) / np.sqrt(len(values)):.2f} (n=7)"
+    text = report.full_report(records, score="discounted_return")
+    assert "discounted_return" in text.splitlines()[0] and expected in text
+    assert expected not in report.full_report(records)
+    assert "total_reward" in report.full_report(records).splitlines()[0]
+    with pytest.raises(ValueError, match="score"):
+        report.score_table(records, score="reward")
+
+
+def test_depth_measures_and_agreement_tables():
+    rng = np.random.default_rng(5)
+    task = {"name": "sensor_placement", "grid": 50, "preset": "authors_trees"}
+    depth_records, agree_records = [], []
+    for planner in ("pa_pomcpow", "pomcp"):
+        for seed in range(6):
+            failed = planner == "pomcp" and seed % 2 == 0
+            depth_records.append({
+                "scope": "first_step", "task": task, "planner": {"name": planner}, "budget": 500, "seed": seed,
+                "first_step": {"max_depth": 2}, "total_reward": 0.0,
+                "depth": {"true_depth": int(rng.integers(1, 4)), "levels": int(rng.integers(3, 9)),
+                          "authors_height": None if failed else int(rng.integers(2, 9)),
+                          "authors_error": ("cycle" if seed == 0 else "bounds") if failed else None},
+            })
+            agree_records.append({
+                "scope": "agreement", "task": task, "planner": {"name": planner}, "budget": 100, "seed": seed,
+                "agree": bool(seed % 3 == 0), "rank_correlation": None if seed == 5 else float(rng.normal()),
+                "shared_actions": float(rng.integers(0, 10)), "root_entropy": [float(rng.random()), None],
+            })
+    text = report.full_report(depth_records + agree_records)
+    assert "Scores" not in text  # neither kind is a whole episode
+    headings = [line for line in text.splitlines() if line.startswith("## ")]
+    assert [h.split(" (")[0].split(" of")[0] for h in headings] == ["## Max tree depth", "## Depth measures",
+                                                                     "## Agreement"]
+    table = report.depth_measures_table(depth_records)
+    pomcp = [line for line in table.splitlines() if "| POMCP |" in line][0]
+    heights = [r["depth"]["authors_height"] for r in depth_records
+               if r["planner"]["name"] == "pomcp" and r["depth"]["authors_height"] is not None]
+    mean, se = np.mean(heights), np.std(heights, ddof=1) / np.sqrt(len(heights))
+    assert f"{mean:.2f} ± {se:.2f} (n=3)" in pomcp and "1 / 2 of 6" in pomcp
+    agreement = report.agreement_table(agree_records)
+    pa = [line for line in agreement.splitlines() if "PA-POMCPOW" in line][0]
+    rhos = [r["rank_correlation"] for r in agree_records if r["planner"]["name"] == "pa_pomcpow"][:5]
+    assert "0.33 (n=6)" in pa
+    assert f"{np.mean(rhos):.2f} ± {np.std(rhos, ddof=1) / np.sqrt(5):.2f} (n=5)" in pa
+    entropy = np.mean([r["root_entropy"][0] for r in agree_records if r["planner"]["name"] == "pa_pomcpow"])
+    assert f"{entropy:.2f}" in pa.split("|")[-2]

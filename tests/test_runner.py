@@ -26,3 +26,87 @@ def test_first_step_records_equal_the_episodes_first_step():
 def test_validate_names_the_field(task, planner, budget, field):
     with pytest.raises(ValueError, match=field):
         sensor_runner.validate(task, planner, budget)
+
+
+# ---------------------------------------------------------------------- the authors' presets
+def test_authors_preset_is_the_scripts_settings():
+    """The values as sisl/PA-POMCPOW.jl 67c56f1's scripts wrote them (see sensor_config)."""
+    import math
+
+    from experiments.registry import build
+    from pajax.search import ActionSet, next_uniform
+
+    _, problem, pa = build({"name": "sensor_placement", "grid": 50, "preset": "authors"}, {"name": "pa_pomcpow"}, 7)
+    assert (problem.height, problem.kernel, problem.delta, problem.num_initial, problem.horizon) == (
+        50, "authors", 3, 2, 10)
+    assert problem.length_scale == math.exp(4.0)  # LEIso(l = 4.0 * 50/50): ℓ = e^l
+    assert (problem.place_cost, problem.score_form, problem.rollout_actions, problem.gamma) == (
+        0.0, "authors", "all", 0.9)
+    assert pa.lambdas == tuple(i / 100 for i in range(101)) and pa.k_observation == 10.0
+    assert (pa.normalize, pa.next, pa.untried_value_2020, pa.max_depth) == (False, next_uniform, True, 25)
+    assert pa.below_root_actions is ActionSet.VALID and pa.tree_queries == 7
+    _, _, pomcpow = build({"name": "sensor_placement", "grid": 50, "preset": "authors"}, {"name": "pomcpow"}, 7)
+    assert pomcpow.below_root_actions is ActionSet.ALL and pomcpow.untried_value_2020 and pomcpow.max_depth == 25
+    _, _, pomcp = build({"name": "sensor_placement", "grid": 50, "preset": "authors"}, {"name": "pomcp"}, 7)
+    assert pomcp.below_root_actions is ActionSet.ALL and pomcp.max_depth == 25 and not pomcp.untried_first
+    task = {"name": "sensor_placement", "grid": 25, "preset": "authors_trees"}
+    _, problem, pa = build(task, {"name": "pa_pomcpow"}, 500)
+    assert problem.length_scale == math.exp(2.0)
+    assert pa.lambdas == tuple(i / 10 for i in range(21)) and pa.k_observation == 5.0 and pa.max_depth == 25
+    _, _, pomcp = build(task, {"name": "pomcp"}, 500)
+    assert pomcp.max_depth == 20  # POMCPSolver(tree_queries=500): BasicPOMCP's default
+    _, _, tuned = build(task, {"name": "pomcpow", "k_observation": 2.0}, 500)  # a spec still overrides
+    assert tuned.k_observation == 2.0 and tuned.below_root_actions is ActionSet.ALL
+
+
+def test_paper_preset_is_the_default():
+    from experiments.registry import build
+
+    plain = build({"name": "sensor_placement", "grid": 25}, {"name": "pa_pomcpow"}, 10)
+    paper = build({"name": "sensor_placement", "grid": 25, "preset": "paper"}, {"name": "pa_pomcpow"}, 10)
+    assert plain[1] == paper[1] and plain[2] == paper[2]
+    assert plain[1].length_scale == 2.5 and plain[1].place_cost == 1.0 and plain[1].rollout_actions == "valid"
+    assert not plain[2].untried_value_2020 and plain[2].normalize and len(plain[2].lambdas) == 20
+
+
+@pytest.mark.parametrize("task, field", [
+    ({"name": "sensor_placement", "grid": 25, "preset": "julia"}, "task.preset"),
+    ({"name": "sensor_placement", "grid": 25, "preset": "authors", "length_scale_fraction": 0.2},
+     "task.length_scale_fraction"),
+])
+def test_bad_preset_names_the_field(task, field):
+    with pytest.raises(ValueError, match=field):
+        sensor_runner.validate(task, {"name": "pomcp"}, 10)
+
+
+@pytest.mark.parametrize("spec", ["table1_authors", "table1_authors_greedy", "table1_authors_lambda21",
+                                  "depth_authors", "agreement"])
+def test_new_specs_validate(spec):
+    import json
+    import pathlib
+
+    from pajax.sweep import check_points, grid_points, parse_spec
+
+    path = pathlib.Path(__file__).resolve().parents[1] / "experiments" / "specs" / f"{spec}.json"
+    parsed = parse_spec(json.loads(path.read_text()))
+    points = grid_points(parsed)
+    check_points(parsed, points)
+    assert parsed.seeds == tuple(range(100))
+    assert all(p.task.get("preset") == {"agreement": None, "depth_authors": "authors_trees"}.get(spec, "authors")
+               for p in points)
+
+
+def test_depth_and_agreement_records_match_the_first_step():
+    task = {"name": "sensor_placement", "grid": 10, "preset": "authors_trees"}
+    for planner in ("pa_pomcpow", "pomcp"):
+        first = sensor_runner.run_first_step(task, {"name": planner}, 30, [2, 3])
+        measured = sensor_runner.run_depth(task, {"name": planner}, 30, [2, 3])
+        agreement = sensor_runner.run_agreement(task, {"name": planner}, 30, [3])
+        for f, m in zip(first, measured):
+            assert {k: v for k, v in m.items() if k not in ("depth", "planning_time_s")} == {
+                k: v for k, v in f.items() if k != "planning_time_s"}
+            assert m["depth"]["true_depth"] == f["first_step"]["max_depth"]
+            assert m["depth"]["layout"] == ("basicpomcp" if planner == "pomcp" else "pomcpow")
+        assert agreement[0]["scope"] == "agreement" and agreement[0]["chosen"][0] == first[1]["actions"][0]
+    with pytest.raises(ValueError, match="planner"):
+        sensor_runner.run_depth(task, {"name": "greedy"}, 1, [0])
