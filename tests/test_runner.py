@@ -96,17 +96,18 @@ def test_new_specs_validate(spec):
                for p in points)
 
 
-def test_depth_and_agreement_records_match_the_first_step():
+# The two layouts (PA-POMCPOW's tree is POMCPOW's); the second compiles another planner.
+@pytest.mark.parametrize("planner", ["pomcp", pytest.param("pomcpow", marks=pytest.mark.slow)])
+def test_depth_and_agreement_records_match_the_first_step(planner):
     task = {"name": "sensor_placement", "grid": 10, "preset": "authors_trees"}
-    for planner in ("pa_pomcpow", "pomcp"):
-        first = sensor_runner.run_first_step(task, {"name": planner}, 30, [2, 3])
-        measured = sensor_runner.run_depth(task, {"name": planner}, 30, [2, 3])
-        agreement = sensor_runner.run_agreement(task, {"name": planner}, 30, [3])
-        for f, m in zip(first, measured):
-            assert {k: v for k, v in m.items() if k not in ("depth", "planning_time_s")} == {
-                k: v for k, v in f.items() if k != "planning_time_s"}
-            assert m["depth"]["true_depth"] == f["first_step"]["max_depth"]
-            assert m["depth"]["layout"] == ("basicpomcp" if planner == "pomcp" else "pomcpow")
-        assert agreement[0]["scope"] == "agreement" and agreement[0]["chosen"][0] == first[1]["actions"][0]
+    first = sensor_runner.run_first_step(task, {"name": planner}, 30, [2, 3])
+    measured = sensor_runner.run_depth(task, {"name": planner}, 30, [2, 3])
+    agreement = sensor_runner.run_agreement(task, {"name": planner}, 30, [3])
+    for f, m in zip(first, measured):
+        assert {k: v for k, v in m.items() if k not in ("depth", "planning_time_s")} == {
+            k: v for k, v in f.items() if k != "planning_time_s"}
+        assert m["depth"]["true_depth"] == f["first_step"]["max_depth"]
+        assert m["depth"]["layout"] == ("basicpomcp" if planner == "pomcp" else "pomcpow")
+    assert agreement[0]["scope"] == "agreement" and agreement[0]["chosen"][0] == first[1]["actions"][0]
     with pytest.raises(ValueError, match="planner"):
         sensor_runner.run_depth(task, {"name": "greedy"}, 1, [0])

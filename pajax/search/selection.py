@@ -62,8 +62,11 @@ class TieBreak(enum.Enum):
 
     ``RANDOM``: by a per-node random relabelling of the action ids (chosen because with GP
     score terms thousands of actions tie exactly, and the lowest id then picks cells in
-    raster order from the grid's corner). ``INDEX``: the lowest action id (Julia's
-    ``argmax``).
+    raster order from the grid's corner). ``INDEX``: the lowest action id (``argmax`` over
+    the actions in id order). Neither is the authors' order: their ``argmax`` ran over
+    ``collect()`` of a Julia ``Set`` of actions (sisl/PA-POMCPOW.jl 67c56f1,
+    ``src/pomdps/gaussianpomdp.jl``), so their ties fell in the Set's hash order, an
+    arbitrary order closer in effect to ``RANDOM`` than to raster order.
     """
 
     RANDOM = "random"
