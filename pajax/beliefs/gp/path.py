@@ -1,0 +1,176 @@
+"""Path conditioning: the belief plus K more points of one tree path, without storing them.
+
+A tree node's belief is the root posterior plus the points of its path; a simulation's
+state is the cells it has drawn. :func:`condition_path` gives the mean and variance at
+every cell in one rank-K block update (scoring a node); :func:`path_conditional` and
+:func:`sample_path_at` the conditional at one cell (a simulation's next draw);
+:class:`PathFactor` with :func:`path_factor`, :func:`path_predict` and
+:func:`path_factor_extend` the same conditional for a path that grows one point at a
+time (a rollout), O(C K + K^2) per point.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from pajax.beliefs.gp.posterior import (
+    GPBelief,
+    _check_cells,
+    _check_mask,
+    _check_values,
+    _innovation_cholesky,
+    _noisy_draw,
+    _solve_lower,
+)
+from pajax.beliefs.gp.prior import JITTER, _masked_gram
+from pajax.kernels import kernel_row
+from pajax.types import Array, PRNGKey
+
+__all__ = [
+    "PathFactor",
+    "condition_path",
+    "path_conditional",
+    "path_factor",
+    "sample_path_at",
+]
+
+
+def _check_path(belief: GPBelief, cells, values, mask) -> tuple[Array, Array, Array]:
+    """Validates a path of K points; returns (cells int32, values, mask bool)."""
+    _check_cells("cells", cells, belief.var.shape[-1], ndim=1)
+    k = jnp.shape(cells)[0]
+    _check_values("values", values, (k,))
+    mask = _check_mask(mask, (k,))
+    return jnp.asarray(cells, jnp.int32), jnp.asarray(values, belief.mean.dtype), mask
+
+
+def _path_system(
+    belief: GPBelief, cells: Array, values: Array, mask: Array, proj: Array
+):
+    """Cholesky of the path's innovation covariance and its whitened residual.
+
+    Args:
+      proj: [C, K] factors at the path cells, ``F[:, cells]``.
+
+    Returns:
+      (chol [K, K], whitened residual [K]) of ``Sigma_b(Z, Z) + noise I``, masked.
+    """
+    prior_cov = _masked_gram(belief.table, cells, mask, belief.width)
+    cov = jnp.where(mask[:, None] & mask[None, :], prior_cov - proj.T @ proj, 0.0)
+    noise = belief.noise_var + JITTER * belief.prior_var
+    chol = _innovation_cholesky(cov, mask, noise)
+    residual = jnp.where(mask, values - belief.mean[cells], 0.0)
+    return chol, jax.scipy.linalg.solve_triangular(chol, residual, lower=True)
+
+
+def condition_path(
+    belief: GPBelief, cells: Array, values: Array, mask: Array
+) -> tuple[Array, Array]:
+    """Mean and variance at every cell given the belief and K more points, one block.
+
+    A rank-K update that stores no factors: what a tree node needs for scoring
+    (node belief = root belief + the points of its path). O(N * C * K + N * K^2).
+
+    Args:
+      belief: the root posterior.
+      cells: [K] int path cells (repeats allowed).
+      values: [K] path observations.
+      mask: [K] bool, False entries are ignored.
+
+    Returns:
+      ([N], [N]) latent posterior mean and variance.
+    """
+    cells, values, mask = _check_path(belief, cells, values, mask)
+    rows = jax.vmap(kernel_row, in_axes=(None, 0, None, None))(
+        belief.table, cells, belief.height, belief.width
+    )
+    proj = belief.factors[:, cells]
+    cross = jnp.where(mask[:, None], rows - proj.T @ belief.factors, 0.0)  # [K, N]
+    chol, residual = _path_system(belief, cells, values, mask, proj)
+    gain = _solve_lower(chol, cross)  # [K, N]
+    mean = belief.mean + residual @ gain
+    var = jnp.maximum(belief.var - jnp.sum(gain * gain, axis=0), 0.0)
+    return mean, var
+
+
+class PathFactor(NamedTuple):
+    """A path's innovation factor, for extending the path one point at a time.
+
+    Attributes:
+      inv_chol: [K, K] inverse of the Cholesky factor of ``Sigma_b(Z, Z) + noise I``
+        (identity rows/columns at masked entries).
+      whitened: [K] ``inv_chol @ (z - mean_b(Z))`` (0 at masked entries).
+      proj: [C, K] the belief's factors at the path cells, ``F[:, Z]``.
+    """
+
+    inv_chol: Array
+    whitened: Array
+    proj: Array
+
+
+def path_factor(belief: GPBelief, cells: Array, values: Array, mask: Array) -> PathFactor:
+    """The factor of K path points given the belief (see :class:`PathFactor`).
+
+    With it, the conditional at a new cell ``c`` is ``g = inv_chol @ Sigma_b(Z, c)``,
+    mean ``mean_b(c) + g @ whitened``, variance ``var_b(c) - g @ g``, in O(C K + K^2),
+    and appending the point to the path is one new row of ``inv_chol``.
+    """
+    cells, values, mask = _check_path(belief, cells, values, mask)
+    proj = belief.factors[:, cells]
+    chol, whitened = _path_system(belief, cells, values, mask, proj)
+    inv_chol = _solve_lower(chol, jnp.eye(chol.shape[0], dtype=chol.dtype))
+    return PathFactor(inv_chol, whitened, jnp.where(mask[None, :], proj, 0.0))
+
+
+def path_conditional(
+    belief: GPBelief, cells: Array, values: Array, mask: Array, cell: Array
+) -> tuple[Array, Array]:
+    """Latent mean and variance at ONE cell given the belief and K path points.
+
+    O(C * K^2 + K^3), never touching all N cells: the lazy conditional of a simulation
+    that holds only the cells it has drawn.
+
+    Args:
+      belief: the root posterior.
+      cells: [K] int path cells.
+      values: [K] path observations.
+      mask: [K] bool, False entries are ignored.
+      cell: [] int query cell.
+
+    Returns:
+      ([], []) latent conditional mean and variance at ``cell``.
+    """
+    cells, values, mask = _check_path(belief, cells, values, mask)
+    _check_cells("cell", cell, belief.var.shape[-1], ndim=0)
+    cell = jnp.asarray(cell, jnp.int32)
+    proj = belief.factors[:, cells]
+    query_proj = belief.factors[:, cell]
+    prior_cross = _masked_gram(
+        belief.table, jnp.append(cell, cells), jnp.append(True, mask), belief.width
+    )[0, 1:]
+    cross = jnp.where(mask, prior_cross - query_proj @ proj, 0.0)  # [K]
+    chol, residual = _path_system(belief, cells, values, mask, proj)
+    gain = jax.scipy.linalg.solve_triangular(chol, cross, lower=True)  # [K]
+    mean = belief.mean[cell] + residual @ gain
+    var = jnp.maximum(belief.var[cell] - gain @ gain, 0.0)
+    return mean, var
+
+
+def sample_path_at(
+    key: PRNGKey,
+    belief: GPBelief,
+    cells: Array,
+    values: Array,
+    mask: Array,
+    cell: Array,
+) -> Array:
+    """A noisy observation at ``cell`` given the belief and the K path points: [].
+
+    Drawing cells one after another, each appended to the path, has the same joint
+    distribution as observing them under one draw of the field.
+    """
+    mean, var = path_conditional(belief, cells, values, mask, cell)
+    return _noisy_draw(key, belief, mean, var)
