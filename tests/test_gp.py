@@ -156,6 +156,41 @@ def test_path_factor_gives_the_path_conditional(gp):
         np.testing.assert_allclose([mean, var], [want_mean[cell], want_cov[cell, cell]], atol=3e-5)
 
 
+def test_path_predict_and_extend_grow_the_factor(gp):
+    """Predicting a cell and appending it point by point = the float64 posterior, and the
+    grown factor equals the factor of the longer path; inactive or full: unchanged."""
+    cells, values = random_data(7, gp.num_cells, 14)
+    root = gpm.condition_many(gpm.init_belief(gp, 8), cells[:8], values[:8])
+    path_cells, path_values = cells[8:], values[8:]
+    noise = gpm.path_noise_var(root)
+    factor = gpm.path_factor(root, path_cells, path_values, np.zeros(6, bool))
+    for count in range(6):
+        mask = np.arange(6) < count
+        keep = np.concatenate([np.ones(8, bool), mask])
+        want_mean, want_cov = numpy_posterior(gp, cells[keep], values[keep])
+        cell = int(path_cells[count])
+        point = gpm.path_predict(root, factor, path_cells, mask, jnp.int32(cell), noise)
+        np.testing.assert_allclose(
+            [point.mean, point.var], [want_mean[cell], want_cov[cell, cell]], atol=3e-5
+        )
+        np.testing.assert_allclose(point.std, np.sqrt(point.var + noise), rtol=1e-6)
+        unchanged = gpm.path_factor_extend(
+            factor, point, path_values[count], count=jnp.int32(count), mask=mask,
+            active=jnp.bool_(False),
+        )
+        chex.assert_trees_all_equal(unchanged, factor)
+        factor = gpm.path_factor_extend(
+            factor, point, path_values[count], count=jnp.int32(count), mask=mask,
+            active=jnp.bool_(True),
+        )
+        want = gpm.path_factor(root, path_cells, path_values, np.arange(6) <= count)
+        chex.assert_trees_all_close(factor, want, atol=2e-4)
+    full = gpm.path_factor_extend(
+        factor, point, 0.0, count=jnp.int32(6), mask=np.ones(6, bool), active=jnp.bool_(True)
+    )
+    chex.assert_trees_all_equal(full, factor)
+
+
 def test_lazy_draws_match_the_joint_gaussian():
     """Drawing cells one by one, each given the earlier draws, = one joint draw."""
     gp = gpm.grid_gp(

@@ -371,55 +371,37 @@ class SensorPlacement(Problem):
 
         The same process as repeating ``rollout_action`` and ``step`` (the base class's
         rollout), but instead of re-factorising the path's K x K innovation covariance
-        at every step it carries the inverse of its Cholesky factor and extends it by one
-        row per draw (and the root factors at the path cells, [C, K]).
+        at every step it carries the path's :class:`pajax.beliefs.gp.PathFactor` and
+        extends it by one point per draw (:func:`pajax.beliefs.gp.path_factor_extend`).
         """
         gp = ctx.gp
-        inv_chol, whitened, proj = gpb.path_factor(
-            gp, state.cells, self._path_values(state), state.mask
-        )
-        noise = gp.noise_var + gpb.JITTER * gp.prior_var
+        factor = gpb.path_factor(gp, state.cells, self._path_values(state), state.mask)
+        noise = gpb.path_noise_var(gp)
 
         def body(carry, xs):
-            path, inv_chol, whitened, proj, ret, disc, alive = carry
+            path, factor, ret, disc, alive = carry
             key_t, live_t = xs
             act_key, draw_key = jax.random.split(key_t)
             alive = alive & live_t & ~self.is_terminal(ctx, path)
             action = self.rollout_action(act_key, ctx, path)
             cell, place = self.split_action(action)
-            query = gp.factors[:, cell]  # [C]
-            rows, cols = jnp.divmod(path.cells, self.width)
-            r, c = jnp.divmod(cell, self.width)
-            prior = gp.table[rows - r + self.height - 1, cols - c + self.width - 1]
-            cross = jnp.where(path.mask, prior - query @ proj, 0.0)  # [K]
-            gain = inv_chol @ cross  # [K] = L^{-1} Sigma(Z, c)
-            mean = gp.mean[cell] + gain @ whitened
-            var = jnp.maximum(gp.var[cell] - gain @ gain, 0.0)
-            std = jnp.sqrt(var + noise)
-            value = mean + jnp.sqrt(var + gp.noise_var) * jax.random.normal(draw_key, ())
-            code = self._code(value)
+            point = gpb.path_predict(gp, factor, path.cells, path.mask, cell, noise)
+            code = self._code(gpb.sample_point(draw_key, gp, point))
             reward = jnp.where(place, self._value(code) - self.place_cost, 0.0)
             ret = ret + jnp.where(alive, disc * reward, 0.0)
-            # Extend the factor by the new point: row [gain, std], inverse row below.
-            slot = jnp.minimum(path.count, self.path_capacity - 1)
-            new_inv = jnp.where(jnp.arange(self.path_capacity) == slot, 1.0 / std,
-                                -(gain @ inv_chol) / std)
-            new_inv = jnp.where(path.mask, new_inv, 0.0).at[slot].set(1.0 / std)
-            grow = alive & (path.count < self.path_capacity)
-            inv_chol = jnp.where(grow, inv_chol.at[slot].set(new_inv), inv_chol)
-            whitened = jnp.where(grow, whitened.at[slot].set((self._value(code) - mean) / std),
-                                 whitened)
-            proj = jnp.where(grow, proj.at[:, slot].set(query), proj)
+            factor = gpb.path_factor_extend(
+                factor, point, self._value(code), count=path.count, mask=path.mask, active=alive
+            )
             path = jax.tree_util.tree_map(
                 lambda new, old: jnp.where(alive, new, old),
                 self._append(path, cell, code, place), path,
             )
-            return (path, inv_chol, whitened, proj, ret, disc * self.discount, alive), None
+            return (path, factor, ret, disc * self.discount, alive), None
 
         live = jnp.arange(max_steps) < steps
-        init = (state, inv_chol, whitened, proj, jnp.float32(0.0), jnp.float32(1.0), True)
+        init = (state, factor, jnp.float32(0.0), jnp.float32(1.0), True)
         carry, _ = jax.lax.scan(body, init, (jax.random.split(key, max_steps), live))
-        return carry[4]
+        return carry[2]
 
     # ------------------------------------------------------------------ PA-POMCPOW
     def root_node_belief(self, ctx: SensorBelief) -> SensorPath:

@@ -7,8 +7,9 @@ By concept:
 * :mod:`~pajax.beliefs.gp.posterior`: :class:`GPBelief` with rank-one conditioning
   (:func:`condition`, :func:`condition_many`), mean/variance, the direct solve;
 * :mod:`~pajax.beliefs.gp.path`: the belief plus the K points of one tree path
-  (:func:`condition_path`, :func:`path_conditional`, :func:`sample_path_at`,
-  :class:`PathFactor`);
+  (:func:`condition_path`, :func:`path_conditional`, :func:`sample_path_at`), and a
+  path grown one point at a time (:class:`PathFactor`, :func:`path_factor`,
+  :func:`path_predict`, :func:`path_factor_extend`);
 * :mod:`~pajax.beliefs.gp.field`: one draw of the whole field (:func:`sample_field`);
 * :mod:`~pajax.beliefs.gp.fit`: hyperparameters by marginal likelihood (optax).
 
@@ -19,10 +20,15 @@ from pajax.beliefs.gp.field import FieldEmbedding, field_embedding, sample_field
 from pajax.beliefs.gp.fit import HyperparameterFit, fit_hyperparameters, log_marginal_likelihood
 from pajax.beliefs.gp.path import (
     PathFactor,
+    PathPoint,
     condition_path,
     path_conditional,
     path_factor,
+    path_factor_extend,
+    path_noise_var,
+    path_predict,
     sample_path_at,
+    sample_point,
 )
 from pajax.beliefs.gp.posterior import (
     GPBelief,
@@ -42,6 +48,7 @@ __all__ = [
     "GridGP",
     "HyperparameterFit",
     "PathFactor",
+    "PathPoint",
     "condition",
     "condition_many",
     "condition_path",
@@ -52,9 +59,13 @@ __all__ = [
     "log_marginal_likelihood",
     "path_conditional",
     "path_factor",
+    "path_factor_extend",
+    "path_noise_var",
+    "path_predict",
     "posterior_mean_var",
     "predict",
     "sample_at",
     "sample_field",
     "sample_path_at",
+    "sample_point",
 ]

@@ -25,16 +25,21 @@ from pajax.beliefs.gp.posterior import (
     _noisy_draw,
     _solve_lower,
 )
-from pajax.beliefs.gp.prior import JITTER, _masked_gram
+from pajax.beliefs.gp.prior import JITTER, _masked_gram, _prior_cross
 from pajax.kernels import kernel_row
 from pajax.types import Array, PRNGKey
 
 __all__ = [
     "PathFactor",
+    "PathPoint",
     "condition_path",
     "path_conditional",
     "path_factor",
+    "path_factor_extend",
+    "path_noise_var",
+    "path_predict",
     "sample_path_at",
+    "sample_point",
 ]
 
 
@@ -45,6 +50,11 @@ def _check_path(belief: GPBelief, cells, values, mask) -> tuple[Array, Array, Ar
     _check_values("values", values, (k,))
     mask = _check_mask(mask, (k,))
     return jnp.asarray(cells, jnp.int32), jnp.asarray(values, belief.mean.dtype), mask
+
+
+def path_noise_var(belief: GPBelief) -> Array:
+    """[] the noise variance of a path point's innovation, ``sigma_n^2 + JITTER k(0)``."""
+    return belief.noise_var + JITTER * belief.prior_var
 
 
 def _path_system(
@@ -60,7 +70,7 @@ def _path_system(
     """
     prior_cov = _masked_gram(belief.table, cells, mask, belief.width)
     cov = jnp.where(mask[:, None] & mask[None, :], prior_cov - proj.T @ proj, 0.0)
-    noise = belief.noise_var + JITTER * belief.prior_var
+    noise = path_noise_var(belief)
     chol = _innovation_cholesky(cov, mask, noise)
     residual = jnp.where(mask, values - belief.mean[cells], 0.0)
     return chol, jax.scipy.linalg.solve_triangular(chol, residual, lower=True)
@@ -99,6 +109,8 @@ def condition_path(
 class PathFactor(NamedTuple):
     """A path's innovation factor, for extending the path one point at a time.
 
+    In the shape descriptions, ``C`` is the belief's capacity and ``K`` the path's.
+
     Attributes:
       inv_chol: [K, K] inverse of the Cholesky factor of ``Sigma_b(Z, Z) + noise I``
         (identity rows/columns at masked entries).
@@ -111,18 +123,112 @@ class PathFactor(NamedTuple):
     proj: Array
 
 
+class PathPoint(NamedTuple):
+    """The conditional at one cell ``c`` given the belief and a path (:func:`path_predict`).
+
+    Attributes:
+      mean: [] latent conditional mean.
+      var: [] latent conditional variance.
+      std: [] ``sqrt(var + noise_var)``, the innovation std of an observation at ``c``.
+      gain: [K] ``inv_chol @ Sigma_b(Z, c)`` (0 at masked path entries).
+      query: [C] the belief's factors at the cell, ``F[:, c]``.
+    """
+
+    mean: Array
+    var: Array
+    std: Array
+    gain: Array
+    query: Array
+
+
 def path_factor(belief: GPBelief, cells: Array, values: Array, mask: Array) -> PathFactor:
     """The factor of K path points given the belief (see :class:`PathFactor`).
 
-    With it, the conditional at a new cell ``c`` is ``g = inv_chol @ Sigma_b(Z, c)``,
-    mean ``mean_b(c) + g @ whitened``, variance ``var_b(c) - g @ g``, in O(C K + K^2),
-    and appending the point to the path is one new row of ``inv_chol``.
+    With it, the conditional at a new cell is :func:`path_predict`, in O(C K + K^2), and
+    appending the point to the path is one new row of ``inv_chol``
+    (:func:`path_factor_extend`).
+
+    Args:
+      belief: the root posterior.
+      cells: [K] int path cells.
+      values: [K] path observations.
+      mask: [K] bool, False entries are ignored.
     """
     cells, values, mask = _check_path(belief, cells, values, mask)
     proj = belief.factors[:, cells]
     chol, whitened = _path_system(belief, cells, values, mask, proj)
     inv_chol = _solve_lower(chol, jnp.eye(chol.shape[0], dtype=chol.dtype))
     return PathFactor(inv_chol, whitened, jnp.where(mask[None, :], proj, 0.0))
+
+
+def path_predict(
+    belief: GPBelief, factor: PathFactor, cells: Array, mask: Array, cell: Array, noise_var: Array
+) -> PathPoint:
+    """The latent conditional at ``cell`` given the belief and the path of ``factor``.
+
+    ``g = inv_chol @ Sigma_b(Z, c)``, mean ``mean_b(c) + g @ whitened``, variance
+    ``max(var_b(c) - g @ g, 0)``, in O(C K + K^2); the prior covariance of the path
+    cells with the cell is gathered from the offset table.
+
+    Args:
+      belief: the root posterior.
+      factor: the path's :class:`PathFactor` (K slots).
+      cells: [K] int32 path cells.
+      mask: [K] bool, the path's used slots.
+      cell: [] int32 query cell.
+      noise_var: [] :func:`path_noise_var` of the belief (computed once, outside loops).
+
+    Returns:
+      A :class:`PathPoint`; pass it to :func:`path_factor_extend` to append the cell.
+    """
+    _check_cells("cells", cells, belief.var.shape[-1], ndim=1)
+    _check_cells("cell", cell, belief.var.shape[-1], ndim=0)
+    mask = _check_mask(mask, jnp.shape(cells))
+    if jnp.shape(factor.whitened) != jnp.shape(cells):
+        raise ValueError(f"factor: expected {jnp.shape(cells)[0]} path slots, got {jnp.shape(factor.whitened)}")
+    query = belief.factors[:, cell]  # [C]
+    prior = _prior_cross(belief.table, cells, cell, belief.height, belief.width)
+    cross = jnp.where(mask, prior - query @ factor.proj, 0.0)  # [K]
+    gain = factor.inv_chol @ cross  # [K] = L^{-1} Sigma(Z, c)
+    mean = belief.mean[cell] + gain @ factor.whitened
+    var = jnp.maximum(belief.var[cell] - gain @ gain, 0.0)
+    return PathPoint(mean, var, jnp.sqrt(var + noise_var), gain, query)
+
+
+def path_factor_extend(
+    factor: PathFactor, point: PathPoint, value: Array, *, count: Array, mask: Array, active: Array
+) -> PathFactor:
+    """The factor with the predicted point appended at slot ``min(count, K - 1)``.
+
+    The Cholesky factor gains the row ``[gain, std]``, so its inverse gains the row
+    ``[-(gain @ inv_chol) / std, 1 / std]``; ``whitened`` gains ``(value - mean) / std``
+    and ``proj`` the column ``query``. O(K^2 + C K).
+
+    Args:
+      factor: the path's factor, K slots.
+      point: the new point's :func:`path_predict`.
+      value: [] the value observed (or drawn) at the point.
+      count: [] int32 used path slots before the point.
+      mask: [K] bool, the path's used slots before the point.
+      active: [] bool; the factor is returned unchanged unless ``active`` and
+        ``count < K``.
+
+    Returns:
+      The extended :class:`PathFactor`.
+    """
+    capacity = factor.inv_chol.shape[0]
+    mask = _check_mask(mask, (capacity,))
+    std = point.std
+    slot = jnp.minimum(count, capacity - 1)
+    new_inv = jnp.where(jnp.arange(capacity) == slot, 1.0 / std,
+                        -(point.gain @ factor.inv_chol) / std)
+    new_inv = jnp.where(mask, new_inv, 0.0).at[slot].set(1.0 / std)
+    grow = active & (count < capacity)
+    inv_chol = jnp.where(grow, factor.inv_chol.at[slot].set(new_inv), factor.inv_chol)
+    whitened = jnp.where(grow, factor.whitened.at[slot].set((value - point.mean) / std),
+                         factor.whitened)
+    proj = jnp.where(grow, factor.proj.at[:, slot].set(point.query), factor.proj)
+    return PathFactor(inv_chol, whitened, proj)
 
 
 def path_conditional(
@@ -174,3 +280,8 @@ def sample_path_at(
     """
     mean, var = path_conditional(belief, cells, values, mask, cell)
     return _noisy_draw(key, belief, mean, var)
+
+
+def sample_point(key: PRNGKey, belief: GPBelief, point: PathPoint) -> Array:
+    """A noisy observation ``y = f + eps`` from a :class:`PathPoint`'s conditional: []."""
+    return _noisy_draw(key, belief, point.mean, point.var)

@@ -126,3 +126,10 @@ def _masked_gram(table: Array, cells: Array, mask: Array, width: int) -> Array:
     dj = cols[None, :] - cols[:, None] + (table.shape[1] - 1) // 2
     both = mask[:, None] & mask[None, :]
     return jnp.where(both, table[di, dj], 0.0)
+
+
+def _prior_cross(table: Array, cells: Array, cell: Array, height: int, width: int) -> Array:
+    """[K] prior covariance ``k(cells[k], cell)`` of K cells with one cell, gathered."""
+    rows, cols = jnp.divmod(cells, width)
+    r, c = jnp.divmod(cell, width)
+    return table[rows - r + height - 1, cols - c + width - 1]
