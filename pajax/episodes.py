@@ -15,6 +15,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from pajax.checks import check
 from pajax.policies import Policy
 from pajax.search.batched import env_calls, fold_keys, plan
 from pajax.search.stats import SearchStats
@@ -66,8 +67,7 @@ def run_episodes(problem, config, keys_or_seeds, max_steps: int, *, keep_tree: b
     Returns:
         B :class:`EpisodeRecord` in the order of the keys.
     """
-    if int(max_steps) < 1:
-        raise ValueError(f"max_steps must be >= 1, got {max_steps}")
+    check(int(max_steps) >= 1, "max_steps", f"must be >= 1, got {max_steps}")
     keys = episode_keys(keys_or_seeds)
     batch = len(keys)
     reset, env_step, update_belief = env_calls(problem)

@@ -22,6 +22,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
+from pajax.checks import check_positive_int
 from pajax.types import Array
 
 __all__ = [
@@ -123,9 +124,8 @@ def gram(kernel_fn: KernelFn, params: KernelParams, x1: Array, x2: Array) -> Arr
 
 
 def _check_grid_size(height: int, width: int) -> None:
-    for name, size in (("height", height), ("width", width)):
-        if int(size) != size or size < 1:
-            raise ValueError(f"{name}: expected a positive integer, got {size!r}")
+    check_positive_int(height, "height")
+    check_positive_int(width, "width")
 
 
 def grid_coords(height: int, width: int) -> Array:

@@ -10,11 +10,10 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
-import jax
 import jax.numpy as jnp
-import numpy as np
 from jax.scipy.linalg import cho_factor, cho_solve
 
+from pajax.checks import check_finite
 from pajax.types import Array
 
 __all__ = ["GaussianBelief", "expected_posterior_cov", "kalman_update"]
@@ -45,8 +44,7 @@ def _check_model(belief: GaussianBelief, obs_matrix, obs_cov) -> None:
         raise ValueError(f"obs_cov must be [M, M] = {(obs_dim, obs_dim)}, got {jnp.shape(obs_cov)}")
     for name, value in (("belief.mean", mean), ("belief.cov", cov), ("obs_matrix", obs_matrix),
                         ("obs_cov", obs_cov)):
-        if not isinstance(value, jax.core.Tracer) and not np.all(np.isfinite(np.asarray(value))):
-            raise ValueError(f"{name} contains NaN or inf")
+        check_finite(value, name)
 
 
 def _gain_and_cov(cov: Array, obs_matrix: Array, obs_cov: Array) -> tuple[Array, Array]:
@@ -80,8 +78,7 @@ def kalman_update(
         raise ValueError(f"obs must be [M], got {jnp.shape(obs)}")
     if obs_offset is not None and jnp.shape(obs_offset) != jnp.shape(obs):
         raise ValueError(f"obs_offset must be [M], got {jnp.shape(obs_offset)}")
-    if not isinstance(obs, jax.core.Tracer) and not np.all(np.isfinite(np.asarray(obs))):
-        raise ValueError("obs contains NaN or inf")
+    check_finite(obs, "obs")
     mean, cov = belief
     gain, post_cov = _gain_and_cov(cov, obs_matrix, obs_cov)
     predicted = obs_matrix @ mean if obs_offset is None else obs_matrix @ mean + obs_offset

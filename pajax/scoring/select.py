@@ -25,7 +25,8 @@ import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
-from pajax.scoring.terms import ScoreTerms, _check_lambda, _check_terms, _is_concrete
+from pajax.checks import check, check_positive_int, is_concrete
+from pajax.scoring.terms import ScoreTerms, _check_lambda, _check_terms
 from pajax.types import Array
 
 __all__ = [
@@ -47,13 +48,8 @@ _SLACK = 1e-5  # relative float slack of the pruning test (float32 eps is 1.2e-7
 # --------------------------------------------------------------------------- validation
 def _check_some_valid(terms: ScoreTerms, name: str = "terms") -> None:
     """Raises if every action is masked (only detectable outside jit)."""
-    if _is_concrete(terms.valid) and not np.any(np.asarray(terms.valid)):
-        raise ValueError(f"{name}.valid: every action is masked")
-
-
-def _check_count(k, name: str) -> None:
-    if not isinstance(k, (int, np.integer)) or k < 1:
-        raise ValueError(f"{name} must be a positive Python int, got {k!r}")
+    if is_concrete(terms.valid):
+        check(np.any(np.asarray(terms.valid)), f"{name}.valid", "has every action masked")
 
 
 # ----------------------------------------------------------------- selection scores
@@ -397,7 +393,7 @@ def select_subset(
         ("rounds", rounds),
         ("max_rounds", max_rounds),
     ):
-        _check_count(value, name)
+        check_positive_int(value, name, strict=True)
     reward, info, valid = terms
     num_actions = reward.shape[0]
     lambdas = jnp.asarray(lambdas, reward.dtype)
@@ -469,13 +465,13 @@ def select_priority(
     """
     _check_terms(terms)
     _check_lambda(lam, "lam", vector=False)
-    _check_count(k, "k")
-    _check_count(block_size, "block_size")
+    check_positive_int(k, "k", strict=True)
+    check_positive_int(block_size, "block_size", strict=True)
     if exclude is not None and jnp.shape(exclude) != jnp.shape(terms.valid):
         raise ValueError(f"exclude must be [A] like terms.valid, got {jnp.shape(exclude)}")
     available = terms.valid if exclude is None else terms.valid & ~exclude
-    if _is_concrete(available) and not np.any(np.asarray(available)):
-        raise ValueError("terms.valid (minus exclude): every action is masked")
+    if is_concrete(available):
+        check(np.any(np.asarray(available)), "terms.valid (minus exclude)", "has every action masked")
     lam = jnp.asarray(lam, terms.reward.dtype)
     scores = jnp.where(available, _selection_scores(terms.reward, terms.info, lam), -jnp.inf)
     num_actions = scores.shape[0]
@@ -532,8 +528,8 @@ def soft_select(terms: ScoreTerms, lambdas: Array, temperature) -> Array:
     _check_some_valid(terms)
     if jnp.ndim(temperature) != 0:
         raise ValueError(f"temperature must be a scalar, got shape {jnp.shape(temperature)}")
-    if _is_concrete(temperature) and not float(temperature) > 0:
-        raise ValueError(f"temperature must be > 0, got {temperature}")
+    if is_concrete(temperature):
+        check(float(temperature) > 0, "temperature", f"must be > 0, got {temperature}")
     reward, info, valid = terms
 
     def step(keep, lam):

@@ -27,6 +27,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from pajax.checks import check, check_finite, is_concrete
 from pajax.types import Array
 
 __all__ = [
@@ -57,57 +58,41 @@ class ScoreTerms(NamedTuple):
 
 
 # --------------------------------------------------------------------------- validation
-def _is_concrete(*xs) -> bool:
-    """True when none of ``xs`` is a tracer, i.e. values can be checked eagerly."""
-    return not any(isinstance(x, jax.core.Tracer) for x in xs)
-
-
-def _check_finite(x, name: str, where=None) -> None:
-    """Raises if the concrete ``x`` (optionally only at ``where``) has NaN or inf."""
-    if not _is_concrete(x, where):
-        return
-    values = np.asarray(x)
-    if where is not None:
-        values = values[np.asarray(where, bool)]
-    if not np.all(np.isfinite(values)):
-        raise ValueError(f"{name} contains NaN or inf")
-
-
 def _check_probs(probs, name: str, axis: int = -1) -> None:
     """Raises unless the concrete ``probs`` are non-negative and sum to one on ``axis``."""
-    _check_finite(probs, name)
-    if not _is_concrete(probs):
+    check_finite(probs, name)
+    if not is_concrete(probs):
         return
     values = np.asarray(probs, np.float64)
-    if np.any(values < 0) or not np.allclose(values.sum(axis), 1.0, atol=1e-3):
-        raise ValueError(f"{name} must be non-negative and sum to 1 along axis {axis}")
+    ok = not np.any(values < 0) and np.allclose(values.sum(axis), 1.0, atol=1e-3)
+    check(ok, name, f"must be non-negative and sum to 1 along axis {axis}")
 
 
 def _check_terms(terms: ScoreTerms, name: str = "terms") -> None:
     """Shape checks always; NaN/inf at valid actions when concrete."""
     reward, info, valid = terms
-    if jnp.ndim(reward) != 1 or jnp.shape(reward)[0] == 0:
-        raise ValueError(f"{name}.reward must be a non-empty [A] vector, got {jnp.shape(reward)}")
-    if jnp.shape(info) != jnp.shape(reward) or jnp.shape(valid) != jnp.shape(reward):
-        raise ValueError(
-            f"{name}: reward, info and valid must have the same shape [A], got "
-            f"{jnp.shape(reward)}, {jnp.shape(info)}, {jnp.shape(valid)}"
-        )
-    if jnp.result_type(valid) != jnp.bool_:
-        raise ValueError(f"{name}.valid must be boolean, got {jnp.result_type(valid)}")
-    _check_finite(reward, f"{name}.reward", where=valid)
-    _check_finite(info, f"{name}.info", where=valid)
+    shape = jnp.shape(reward)
+    check(len(shape) == 1 and shape[0] > 0, f"{name}.reward", f"must be a non-empty [A] vector, got {shape}")
+    check(
+        jnp.shape(info) == shape and jnp.shape(valid) == shape,
+        f"{name}.reward, {name}.info and {name}.valid",
+        f"must have the same shape [A], got {shape}, {jnp.shape(info)}, {jnp.shape(valid)}",
+    )
+    check(jnp.result_type(valid) == jnp.bool_, f"{name}.valid", f"must be boolean, got {jnp.result_type(valid)}")
+    check_finite(reward, f"{name}.reward", where=valid)
+    check_finite(info, f"{name}.info", where=valid)
 
 
 def _check_lambda(lam, name: str, vector: bool) -> None:
     """``lam`` must be a non-empty [L] vector (or a scalar), finite and non-negative."""
-    if vector and (jnp.ndim(lam) != 1 or jnp.shape(lam)[0] == 0):
-        raise ValueError(f"{name} must be a non-empty [L] vector, got shape {jnp.shape(lam)}")
-    if not vector and jnp.ndim(lam) != 0:
-        raise ValueError(f"{name} must be a scalar, got shape {jnp.shape(lam)}")
-    _check_finite(lam, name)
-    if _is_concrete(lam) and np.any(np.asarray(lam) < 0):
-        raise ValueError(f"{name} must be non-negative (the paper's Lambda is non-negative)")
+    shape = jnp.shape(lam)
+    if vector:
+        check(len(shape) == 1 and shape[0] > 0, name, f"must be a non-empty [L] vector, got shape {shape}")
+    else:
+        check(len(shape) == 0, name, f"must be a scalar, got shape {shape}")
+    check_finite(lam, name)
+    if is_concrete(lam):
+        check(not np.any(np.asarray(lam) < 0), name, "must be non-negative (the paper's Lambda is non-negative)")
 
 
 # --------------------------------------------------------------------------- reward terms
@@ -128,7 +113,7 @@ def expected_reward_finite(probs: Array, reward_table: Array) -> Array:
             f"reward_table has {jnp.shape(reward_table)[0]} states, probs {jnp.shape(probs)[0]}"
         )
     _check_probs(probs, "probs")
-    _check_finite(reward_table, "reward_table")
+    check_finite(reward_table, "reward_table")
     return jnp.asarray(probs) @ jnp.asarray(reward_table)
 
 
@@ -149,7 +134,7 @@ def expected_reward_linear(mean: Array, a_matrix: Array, offset: Array) -> Array
         raise ValueError(f"a_matrix is {jnp.shape(a_matrix)}, mean {jnp.shape(mean)}")
     if jnp.shape(offset)[0] != jnp.shape(a_matrix)[0]:
         raise ValueError(f"offset is {jnp.shape(offset)}, a_matrix {jnp.shape(a_matrix)}")
-    _check_finite(mean, "mean")
+    check_finite(mean, "mean")
     return jnp.asarray(a_matrix) @ jnp.asarray(mean) + offset
 
 
@@ -176,10 +161,10 @@ def expected_reward_gp(
         raise ValueError(f"action_offset is {jnp.shape(action_offset)}, expected [A]")
     if action_weight is not None and jnp.shape(action_weight) != jnp.shape(action_cells):
         raise ValueError(f"action_weight is {jnp.shape(action_weight)}, expected [A]")
-    if _is_concrete(action_cells):
+    if is_concrete(action_cells):
         cells = np.asarray(action_cells)
-        if cells.size and (cells.min() < 0 or cells.max() >= jnp.shape(mean)[0]):
-            raise ValueError(f"action_cells must lie in [0, {jnp.shape(mean)[0]})")
+        inside = not cells.size or (cells.min() >= 0 and cells.max() < jnp.shape(mean)[0])
+        check(inside, "action_cells", f"must lie in [0, {jnp.shape(mean)[0]})")
     at_cells = jnp.asarray(mean)[action_cells]
     if action_weight is not None:
         at_cells = action_weight * at_cells
@@ -246,8 +231,8 @@ def info_gain_linear_gaussian(cov: Array, obs_matrix: Array, obs_cov: Array) -> 
         raise ValueError(f"cov is {jnp.shape(cov)}, obs_matrix {jnp.shape(obs_matrix)}")
     if jnp.shape(obs_cov) != (num_actions, obs_dim, obs_dim):
         raise ValueError(f"obs_cov is {jnp.shape(obs_cov)}, expected [A, M, M]")
-    _check_finite(cov, "cov")
-    _check_finite(obs_cov, "obs_cov")
+    check_finite(cov, "cov")
+    check_finite(obs_cov, "obs_cov")
     innovation_cov = jnp.einsum("amd,de,ane->amn", obs_matrix, cov, obs_matrix) + obs_cov
     return _logdet_pd(innovation_cov) - _logdet_pd(obs_cov)
 
@@ -268,7 +253,7 @@ def info_gain_gp(var_at_action: Array, noise_std) -> Array:
         jnp.ndim(noise_std) == 1 and jnp.shape(noise_std) != jnp.shape(var_at_action)
     ):
         raise ValueError(f"noise_std must be [] or [A], got {jnp.shape(noise_std)}")
-    _check_finite(noise_std, "noise_std")
+    check_finite(noise_std, "noise_std")
     return var_at_action - noise_std
 
 

@@ -36,6 +36,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from pajax.beliefs import gp as gpb
+from pajax.checks import check, check_positive_int
 from pajax.problems.base import EnvStep, Problem, Step
 from pajax.scoring import ScoreTerms, info_gain_gp
 from pajax.types import Array, PRNGKey
@@ -154,25 +155,17 @@ class SensorPlacement(Problem):
     def __post_init__(self):
         for name in ("height", "width", "horizon", "max_observations", "path_capacity",
                      "node_capacity"):
-            value = getattr(self, name)
-            if int(value) != value or value < 1:
-                raise ValueError(f"{name}: expected a positive integer, got {value!r}")
+            check_positive_int(getattr(self, name), name)
         for name in ("num_initial", "delta"):
-            value = getattr(self, name)
-            if int(value) != value or value < 0:
-                raise ValueError(f"{name}: expected a non-negative integer, got {value!r}")
-        if self.num_initial >= self.max_observations:
-            raise ValueError(
-                f"num_initial: must be below max_observations={self.max_observations}, "
-                f"got {self.num_initial}"
-            )
-        if not 0.0 < self.gamma <= 1.0:
-            raise ValueError(f"gamma: expected a value in (0, 1], got {self.gamma!r}")
+            check_positive_int(getattr(self, name), name, minimum=0)
+        check(self.num_initial < self.max_observations, "num_initial",
+              f"must be below max_observations={self.max_observations}, got {self.num_initial}")
+        check(0.0 < self.gamma <= 1.0, "gamma", f"must be a value in (0, 1], got {self.gamma!r}")
         for name in ("obs_resolution", "obs_clip", "length_scale", "variance"):
-            if not getattr(self, name) > 0.0:
-                raise ValueError(f"{name}: expected a positive value, got {getattr(self, name)!r}")
-        if self.score_form not in SCORE_FORMS:
-            raise ValueError(f"score_form: expected one of {SCORE_FORMS}, got {self.score_form!r}")
+            value = getattr(self, name)
+            check(value > 0.0, name, f"must be a positive value, got {value!r}")
+        check(self.score_form in SCORE_FORMS, "score_form",
+              f"must be one of {SCORE_FORMS}, got {self.score_form!r}")
         self.prior  # validates kernel, noise_std
 
     # ------------------------------------------------------------------ static facts

@@ -9,7 +9,8 @@ import jax.numpy as jnp
 import optax
 
 from pajax.beliefs.gp.posterior import _check_mask, _check_values, _innovation_cholesky
-from pajax.beliefs.gp.prior import JITTER, _positive_float
+from pajax.beliefs.gp.prior import JITTER
+from pajax.checks import check_positive_float, check_positive_int
 from pajax.kernels import KernelParams, get_kernel, gram
 from pajax.types import Array
 
@@ -97,11 +98,10 @@ def fit_hyperparameters(
       The fitted hyperparameters and the likelihood trace.
     """
     get_kernel(kernel)
-    _positive_float("init_params.variance", init_params.variance)
-    _positive_float("init_params.length_scale", init_params.length_scale)
-    _positive_float("noise_std", noise_std, allow_zero=not fit_noise)
-    if int(num_steps) != num_steps or num_steps < 1:
-        raise ValueError(f"num_steps: expected a positive integer, got {num_steps!r}")
+    check_positive_float(init_params.variance, "init_params.variance")
+    check_positive_float(init_params.length_scale, "init_params.length_scale")
+    check_positive_float(noise_std, "noise_std", allow_zero=not fit_noise)
+    check_positive_int(num_steps, "num_steps")
     coords = jnp.asarray(coords, jnp.float32)
     values = jnp.asarray(values, jnp.float32)
     log_noise_fixed = jnp.log(jnp.float32(max(noise_std, 1e-30)))

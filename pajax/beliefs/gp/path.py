@@ -26,6 +26,7 @@ from pajax.beliefs.gp.posterior import (
     _solve_lower,
 )
 from pajax.beliefs.gp.prior import JITTER, _masked_gram, _prior_cross
+from pajax.checks import check
 from pajax.kernels import kernel_row
 from pajax.types import Array, PRNGKey
 
@@ -184,8 +185,8 @@ def path_predict(
     _check_cells("cells", cells, belief.var.shape[-1], ndim=1)
     _check_cells("cell", cell, belief.var.shape[-1], ndim=0)
     mask = _check_mask(mask, jnp.shape(cells))
-    if jnp.shape(factor.whitened) != jnp.shape(cells):
-        raise ValueError(f"factor: expected {jnp.shape(cells)[0]} path slots, got {jnp.shape(factor.whitened)}")
+    slots = jnp.shape(factor.whitened)
+    check(slots == jnp.shape(cells), "factor", f"must have {jnp.shape(cells)[0]} path slots, got {slots}")
     query = belief.factors[:, cell]  # [C]
     prior = _prior_cross(belief.table, cells, cell, belief.height, belief.width)
     cross = jnp.where(mask, prior - query @ factor.proj, 0.0)  # [K]

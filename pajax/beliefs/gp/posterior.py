@@ -16,6 +16,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from pajax.beliefs.gp.prior import JITTER, GridGP, _masked_gram
+from pajax.checks import check, check_finite, check_positive_int, is_concrete
 from pajax.kernels import kernel_row
 from pajax.types import Array, PRNGKey
 
@@ -92,8 +93,7 @@ def init_belief(gp: GridGP, capacity: int) -> GPBelief:
     Returns:
       Mean 0, variance k(0) at every cell, zero factors, empty buffers.
     """
-    if int(capacity) != capacity or capacity < 1:
-        raise ValueError(f"capacity: expected a positive integer, got {capacity!r}")
+    check_positive_int(capacity, "capacity")
     n = gp.num_cells
     return GPBelief(
         table=jnp.copy(
@@ -114,39 +114,27 @@ def init_belief(gp: GridGP, capacity: int) -> GPBelief:
 # ------------------------------------------------------------------- input checks
 
 
-def _is_concrete(x) -> bool:
-    return not isinstance(x, jax.core.Tracer)
-
-
 def _check_cells(name: str, cells, num_cells: int, ndim: int) -> None:
     """Shape (always) and range (when concrete) of cell indices."""
     shape = jnp.shape(cells)
-    if len(shape) != ndim:
-        raise ValueError(f"{name}: expected {ndim} dimension(s), got shape {shape}")
-    if not jnp.issubdtype(jnp.result_type(cells), jnp.integer):
-        raise ValueError(
-            f"{name}: expected integer cell indices, got {jnp.result_type(cells)}"
-        )
-    if _is_concrete(cells):
+    check(len(shape) == ndim, name, f"must have {ndim} dimension(s), got shape {shape}")
+    dtype = jnp.result_type(cells)
+    check(jnp.issubdtype(dtype, jnp.integer), name, f"must be integer cell indices, got {dtype}")
+    if is_concrete(cells):
         arr = np.asarray(cells)
-        if arr.size and (arr.min() < 0 or arr.max() >= num_cells):
-            raise ValueError(
-                f"{name}: cell indices must lie in [0, {num_cells}), got {arr}"
-            )
+        inside = not arr.size or (arr.min() >= 0 and arr.max() < num_cells)
+        check(inside, name, f"must lie in [0, {num_cells}), got {arr}")
 
 
 def _check_values(name: str, values, shape: tuple[int, ...]) -> None:
     """Shape (always) and finiteness (when concrete) of observed values."""
-    if jnp.shape(values) != shape:
-        raise ValueError(f"{name}: expected shape {shape}, got {jnp.shape(values)}")
-    if _is_concrete(values) and not np.all(np.isfinite(np.asarray(values))):
-        raise ValueError(f"{name}: values must be finite (no NaN or inf)")
+    check(jnp.shape(values) == shape, name, f"must have shape {shape}, got {jnp.shape(values)}")
+    check_finite(values, name)
 
 
 def _check_mask(mask, shape: tuple[int, ...]) -> Array:
     """Checks the shape of a mask; returns it as a bool array."""
-    if jnp.shape(mask) != shape:
-        raise ValueError(f"mask: expected shape {shape}, got {jnp.shape(mask)}")
+    check(jnp.shape(mask) == shape, "mask", f"must have shape {shape}, got {jnp.shape(mask)}")
     return jnp.asarray(mask, bool)
 
 
@@ -156,7 +144,7 @@ def _check_room(belief: GPBelief, extra: int) -> None:
         raise ValueError(
             "belief: expected one (unbatched) belief; vmap the call instead"
         )
-    if _is_concrete(belief.count) and int(belief.count) + extra > belief.capacity:
+    if is_concrete(belief.count) and int(belief.count) + extra > belief.capacity:
         raise ValueError(
             f"belief: observation buffer full ({int(belief.count)} of capacity "
             f"{belief.capacity}, {extra} more requested); use a larger capacity"
@@ -243,7 +231,7 @@ def condition_many(
     k = jnp.shape(cells)[0]
     _check_values("values", values, (k,))
     mask = _check_mask(jnp.ones(k, bool) if mask is None else mask, (k,))
-    extra = int(np.sum(np.asarray(mask))) if _is_concrete(mask) else 0
+    extra = int(np.sum(np.asarray(mask))) if is_concrete(mask) else 0
     _check_room(belief, extra)
 
     def step(carry, inputs):

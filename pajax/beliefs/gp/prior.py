@@ -14,11 +14,11 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-import math
 
 import jax
 import jax.numpy as jnp
 
+from pajax.checks import check_positive_float
 from pajax.kernels import KernelParams, get_kernel, offset_table
 from pajax.types import Array
 
@@ -77,14 +77,6 @@ class GridGP:
         return self.noise_std**2
 
 
-def _positive_float(name: str, value: float, *, allow_zero: bool = False) -> float:
-    value = float(value)
-    if not math.isfinite(value) or value < 0.0 or (value == 0.0 and not allow_zero):
-        bound = ">= 0" if allow_zero else "> 0"
-        raise ValueError(f"{name}: expected a finite value {bound}, got {value!r}")
-    return value
-
-
 def grid_gp(
     kernel: str,
     *,
@@ -108,9 +100,9 @@ def grid_gp(
       The prior, with its [2H-1, 2W-1] offset table.
     """
     kernel_fn = get_kernel(kernel)
-    length_scale = _positive_float("length_scale", length_scale)
-    variance = _positive_float("variance", variance)
-    noise_std = _positive_float("noise_std", noise_std, allow_zero=True)
+    length_scale = check_positive_float(length_scale, "length_scale")
+    variance = check_positive_float(variance, "variance")
+    noise_std = check_positive_float(noise_std, "noise_std", allow_zero=True)
     params = KernelParams(jnp.float32(variance), jnp.float32(length_scale))
     table = offset_table(kernel_fn, params, height, width)
     return GridGP(table, kernel, length_scale, variance, noise_std)
