@@ -23,8 +23,8 @@ import pytest
 
 import pajax
 from pajax import sweep
-from pajax.sweep_backends import RunnerError
-from pajax.sweep_store import OutputLockedError, open_output, read_records
+from pajax.sweep.backends import RunnerError
+from pajax.sweep.store import OutputLockedError, open_output, read_records
 
 TOY_MODULE = "sweep_toy"
 TOY_SOURCE = '''
@@ -613,3 +613,12 @@ def test_missing_ray_gives_an_install_hint_before_anything_runs(
     with pytest.raises(sweep.SpecError, match=r"pip install -e '\.\[ray\]'"):
         sweep.run_sweep(spec, backend="ray", progress=False)
     assert not calls_file.exists() and not os.path.exists(spec.output)
+
+
+def test_import_pajax_sweep_imports_no_jax():
+    """The sweep driver is JAX-free (``pajax/__init__`` resolves its names lazily)."""
+    code = "import pajax.sweep, sys; assert 'jax' not in sys.modules"
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, [root, os.environ.get("PYTHONPATH")]))}
+    done = subprocess.run([sys.executable, "-c", code], cwd=root, env=env, capture_output=True)
+    assert done.returncode == 0, done.stderr.decode()

@@ -29,7 +29,7 @@ from test_sweep import (  # noqa: E402
     write_spec,
 )
 
-from pajax.sweep_store import read_records  # noqa: E402
+from pajax.sweep.store import read_records  # noqa: E402
 
 pytestmark = pytest.mark.ray
 toy_dir, toy = test_sweep.toy_dir, test_sweep.toy  # the toy runner's fixtures

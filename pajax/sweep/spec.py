@@ -1,4 +1,4 @@
-"""Resumable seed sweeps: a grid of (task, planner, budget) x seeds -> JSONL.
+"""The sweep spec: a grid of (task, planner, budget) x seeds, and its validation.
 
 A sweep spec (JSON or TOML) names a *runner* by import path and the grid to run::
 
@@ -14,70 +14,36 @@ A sweep spec (JSON or TOML) names a *runner* by import path and the grid to run:
 
 The runner is ``runner(task, planner, budget, seeds) -> list[dict]``, one record per
 seed, in order. Before anything runs, the sweep checks the spec and calls a
-``validate(task, planner, budget)`` on every point, so a malformed config fails up
-front. The validator is the spec's ``validate`` path, else the runner's ``validate``
-attribute, else a ``validate`` function in the runner's module; it raises
-``ValueError`` for a bad point.
-
-Each record is the runner's figures plus: sweep, point (a stable hash of the
-canonical JSON of task, planner and budget), runner, task, planner, budget, seed,
-pajax_version, timestamp and host. The unit of work is (point, seed): killed at any
-moment and restarted, a sweep reads its output, repairs a partial last line, and
-runs only the missing episodes (see :mod:`pajax.sweep_store`). Batches are ordered
-seed-chunk first, so a stopped sweep has about as many seeds at every point.
-
-Command line (also the ``pajax-sweep`` script)::
-
-    python -m pajax.sweep run SPEC [--output PATH] [--backend local|ray]
-        [--address ADDR] [--batch-size B] [--only FIELD=VALUE ...]
-        [--max-points N] [--no-progress]
-    python -m pajax.sweep status SPEC [--output PATH] [--only ...] [--max-points N]
-
-Exit codes: 0 done, 1 a runner failed, 2 bad spec or arguments (nothing ran),
-3 the output is locked by another running sweep, 130 interrupted.
+``validate(task, planner, budget)`` on every point (:func:`check_points`), so a
+malformed config fails up front. The validator is the spec's ``validate`` path, else the
+runner's ``validate`` attribute, else a ``validate`` function in the runner's module; it
+raises ``ValueError`` for a bad point.
 """
 
 from __future__ import annotations
 
-import argparse
 import copy
 import dataclasses
 import hashlib
 import json
 import math
 import os
-import sys
 import tomllib
 from collections.abc import Mapping, Sequence
-from typing import Any, NamedTuple
+from typing import Any
 
-from tqdm import tqdm
-
-from pajax.sweep_backends import (
-    BACKENDS,
-    Batch,
-    SweepPoint,
-    import_callable,
-    make_backend,
-)
-from pajax.sweep_store import OutputLockedError, open_output, read_records
+from pajax.sweep.backends import SweepPoint, import_callable
 
 __all__ = [
     "MAX_SEED",
-    "PointStatus",
     "SpecError",
     "SweepSpec",
-    "SweepSummary",
     "check_points",
     "grid_points",
     "load_spec",
-    "main",
     "parse_spec",
-    "plan_batches",
     "point_id",
-    "run_sweep",
     "select_points",
-    "sweep_status",
 ]
 
 MAX_SEED = 2**32 - 1  # jax.random.key(seed) wraps larger seeds onto smaller ones
@@ -116,30 +82,6 @@ class SweepSpec:
     output: str
     batch_size: int = 1
     validate: str | None = None
-
-
-class PointStatus(NamedTuple):
-    """How many of a point's episodes the output holds."""
-
-    point: SweepPoint
-    done: int
-    total: int
-
-
-class SweepSummary(NamedTuple):
-    """What :func:`run_sweep` did.
-
-    Attributes:
-        total: episodes in the selected grid.
-        done_before: of those, already in the output when the sweep started.
-        ran: episodes run and written by this call.
-        output: the JSONL file.
-    """
-
-    total: int
-    done_before: int
-    ran: int
-    output: str
 
 
 def _canonical_json(value: Any) -> str:
@@ -441,205 +383,3 @@ def check_points(spec: SweepSpec, points: Sequence[SweepPoint]) -> None:
             )
         except (ValueError, TypeError, KeyError) as err:
             raise SpecError(f"{_describe(point)}: {err}") from err
-
-
-def _done_keys(records: Sequence[Mapping[str, Any]], spec: SweepSpec) -> set:
-    """(point id, seed) of the records already written; refuses another sweep's."""
-    keys = set()
-    for number, record in enumerate(records, start=1):
-        if not isinstance(record.get("point"), str) or not _is_int(record.get("seed")):
-            raise SpecError(
-                f"output {spec.output!r}: record {number} has no "
-                f"point/seed; it is not a sweep output"
-            )
-        if record.get("sweep") != spec.name:
-            raise SpecError(
-                f"output {spec.output!r} holds records of sweep "
-                f"{record.get('sweep')!r}, not {spec.name!r}; use another output"
-            )
-        keys.add((record["point"], record["seed"]))
-    return keys
-
-
-def plan_batches(
-    spec: SweepSpec, points: Sequence[SweepPoint], done: set
-) -> list[Batch]:
-    """The missing episodes, in batches of at most B seeds of one point.
-
-    Batches are ordered by seed chunk, then point: every point gets its first B
-    missing seeds before any point gets more.
-
-    Args:
-        spec: the sweep (seeds in order, batch size B).
-        points: the selected grid points.
-        done: (point id, seed) pairs already in the output.
-    """
-    chunked = []
-    for point in points:
-        missing = [s for s in spec.seeds if (point.point_id, s) not in done]
-        chunks = [
-            missing[i : i + spec.batch_size]
-            for i in range(0, len(missing), spec.batch_size)
-        ]
-        chunked.append([Batch(spec.name, spec.runner, point, tuple(c)) for c in chunks])
-    depth = max((len(c) for c in chunked), default=0)
-    return [c[i] for i in range(depth) for c in chunked if i < len(c)]
-
-
-def run_sweep(
-    spec: SweepSpec,
-    *,
-    backend: str | Any = "local",
-    address: str | None = None,
-    only: Sequence[str] = (),
-    max_points: int | None = None,
-    progress: bool = True,
-) -> SweepSummary:
-    """Runs the missing episodes of a sweep and appends their records to its output.
-
-    Everything is checked (spec, filters, runner, every point's validation, the
-    existing output) before the first episode runs.
-
-    Args:
-        spec: the sweep.
-        backend: ``"local"`` (default), ``"ray"``, or an object with
-            ``run(batches) -> iterator of (batch, records)``.
-        address: the Ray cluster's address (ray backend; None: a local instance).
-        only: point filters, see :func:`select_points`.
-        max_points: run at most this many points.
-        progress: show a progress bar on stderr.
-
-    Returns:
-        A :class:`SweepSummary`.
-
-    Raises:
-        SpecError: anything found malformed before running.
-        OutputLockedError: another sweep is writing to the output.
-    """
-    grid = grid_points(spec)
-    points = select_points(grid, only, max_points)
-    check_points(spec, grid)
-    if isinstance(backend, str):
-        try:
-            backend = make_backend(backend, address)
-        except (ValueError, ImportError) as err:
-            raise SpecError(f"backend: {err}") from err
-    total = len(points) * len(spec.seeds)
-    try:
-        output = open_output(spec.output)
-    except ValueError as err:
-        raise SpecError(str(err)) from err
-    with output:
-        done = _done_keys(output.records, spec)
-        batches = plan_batches(spec, points, done)
-        done_before = total - sum(len(b.seeds) for b in batches)
-        with tqdm(
-            total=total,
-            initial=done_before,
-            desc=spec.name,
-            unit="ep",
-            disable=not progress,
-            file=sys.stderr,
-            dynamic_ncols=True,
-        ) as bar:
-            for _, records in backend.run(batches):
-                output.append(records)
-                bar.update(len(records))
-    return SweepSummary(total, done_before, total - done_before, spec.output)
-
-
-def sweep_status(
-    spec: SweepSpec, only: Sequence[str] = (), max_points: int | None = None
-) -> list[PointStatus]:
-    """Done/total episodes per selected point, read from the output (not locked)."""
-    points = select_points(grid_points(spec), only, max_points)
-    done = _done_keys(read_records(spec.output), spec)
-    return [
-        PointStatus(
-            p, sum((p.point_id, s) in done for s in spec.seeds), len(spec.seeds)
-        )
-        for p in points
-    ]
-
-
-def _parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
-        prog="pajax-sweep", description=__doc__.split("\n")[0]
-    )
-    commands = parser.add_subparsers(dest="command", required=True)
-    run = commands.add_parser("run", help="run the missing episodes of a sweep")
-    status = commands.add_parser("status", help="done/total episodes per point")
-    for sub in (run, status):
-        sub.add_argument("spec", help="sweep spec, .json or .toml")
-        sub.add_argument("--output", help="JSONL output (overrides the spec)")
-        sub.add_argument(
-            "--only",
-            action="append",
-            default=[],
-            metavar="FIELD=VALUE",
-            help="keep matching points (task=, planner=, budget=, "
-            "point=, task.KEY=, planner.KEY=); repeatable",
-        )
-        sub.add_argument("--max-points", type=int, help="at most this many points")
-    run.add_argument("--backend", choices=BACKENDS, default="local")
-    run.add_argument("--address", help="Ray cluster address (ray backend)")
-    run.add_argument("--batch-size", type=int, help="episodes per runner call (B)")
-    run.add_argument("--no-progress", action="store_true", help="no progress bar")
-    return parser
-
-
-def _spec_from_args(args: argparse.Namespace) -> SweepSpec:
-    overrides = {"output": args.output, "batch_size": getattr(args, "batch_size", None)}
-    return load_spec(args.spec, {k: v for k, v in overrides.items() if v is not None})
-
-
-def _print_status(statuses: Sequence[PointStatus]) -> None:
-    print(f"{'point':16}  {'task':20}  {'planner':20}  {'budget':>8}  done/total")
-    for point, done, total in statuses:
-        print(
-            f"{point.point_id:16}  {point.task['name']:20}  "
-            f"{point.planner['name']:20}  {point.budget:>8}  {done}/{total}"
-        )
-    print(f"total {sum(s.done for s in statuses)}/{sum(s.total for s in statuses)}")
-
-
-def _command(args: argparse.Namespace) -> None:
-    spec = _spec_from_args(args)
-    if args.command == "status":
-        _print_status(sweep_status(spec, args.only, args.max_points))
-        return
-    if args.address is not None and args.backend != "ray":
-        raise SpecError("--address needs --backend ray")
-    summary = run_sweep(
-        spec,
-        backend=args.backend,
-        address=args.address,
-        only=args.only,
-        max_points=args.max_points,
-        progress=not args.no_progress,
-    )
-    print(
-        f"sweep {spec.name!r}: ran {summary.ran} episodes, {summary.done_before} "
-        f"were done, {summary.total} in all -> {summary.output}"
-    )
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    """The command line; returns the exit status (see the module docstring)."""
-    args = _parser().parse_args(argv)
-    try:
-        _command(args)
-    except SpecError as err:
-        print(f"pajax-sweep: error: {err}", file=sys.stderr)
-        return 2
-    except OutputLockedError as err:
-        print(f"pajax-sweep: error: {err}", file=sys.stderr)
-        return 3
-    except KeyboardInterrupt:
-        print("pajax-sweep: interrupted; run again to resume", file=sys.stderr)
-        return 130
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -1,0 +1,69 @@
+"""Resumable seed sweeps: a grid of (task, planner, budget) x seeds -> JSONL.
+
+* :mod:`~pajax.sweep.spec`: the spec (JSON or TOML), its grid points, filters and the
+  up-front validation of every point;
+* :mod:`~pajax.sweep.run`: :func:`run_sweep` runs the missing (point, seed) episodes
+  and appends their records; :func:`sweep_status` counts them;
+* :mod:`~pajax.sweep.backends`: where batches run, in this process or on Ray;
+* :mod:`~pajax.sweep.store`: the append-only JSONL output, safe against a kill;
+* :mod:`~pajax.sweep.cli`: ``python -m pajax.sweep`` / ``pajax-sweep`` (:func:`main`).
+
+The subpackage imports no JAX: the runner a spec names does, where its batches run.
+"""
+
+from pajax.sweep.backends import (
+    BACKENDS,
+    Batch,
+    LocalBackend,
+    RayBackend,
+    RunnerError,
+    SweepPoint,
+    execute_batch,
+    import_callable,
+    make_backend,
+)
+from pajax.sweep.cli import main
+from pajax.sweep.run import PointStatus, SweepSummary, plan_batches, run_sweep, sweep_status
+from pajax.sweep.spec import (
+    MAX_SEED,
+    SpecError,
+    SweepSpec,
+    check_points,
+    grid_points,
+    load_spec,
+    parse_spec,
+    point_id,
+    select_points,
+)
+from pajax.sweep.store import OutputLockedError, SweepOutput, open_output, read_records
+
+__all__ = [
+    "BACKENDS",
+    "MAX_SEED",
+    "Batch",
+    "LocalBackend",
+    "OutputLockedError",
+    "PointStatus",
+    "RayBackend",
+    "RunnerError",
+    "SpecError",
+    "SweepOutput",
+    "SweepPoint",
+    "SweepSpec",
+    "SweepSummary",
+    "check_points",
+    "execute_batch",
+    "grid_points",
+    "import_callable",
+    "load_spec",
+    "main",
+    "make_backend",
+    "open_output",
+    "parse_spec",
+    "plan_batches",
+    "point_id",
+    "read_records",
+    "run_sweep",
+    "select_points",
+    "sweep_status",
+]
