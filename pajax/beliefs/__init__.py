@@ -1,5 +1,5 @@
-"""pajax.beliefs: GP (grid), Gaussian (Kalman) and weighted-particle beliefs."""
+"""pajax.beliefs: GP (grid) and Gaussian (Kalman) beliefs."""
 
-from pajax.beliefs import gaussian, gp, particles
+from pajax.beliefs import gaussian, gp
 
-__all__ = ["gaussian", "gp", "particles"]
+__all__ = ["gaussian", "gp"]
