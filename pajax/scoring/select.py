@@ -487,8 +487,8 @@ def select_priority(
 def priority_order(terms: ScoreTerms, lam) -> Array:
     """The prioritisation method's full order of actions (Algorithm 2, ``|Lambda| = 1``).
 
-    A stable sort of all ``A`` scores: O(A log A), ~ms for 20k actions on CPU. Prefer
-    :func:`select_priority` in the search.
+    A stable sort of all ``A`` scores: O(A log A), slow for many actions on the CPU.
+    Prefer :func:`select_priority` in the search.
 
     Args:
       terms: [A] terms.

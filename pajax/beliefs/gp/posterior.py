@@ -265,7 +265,7 @@ def _solve_lower(chol: Array, rhs: Array) -> Array:
     """``chol^-1 rhs`` for a small [K, K] lower factor and a wide [K, N] right side.
 
     Inverts the factor and multiplies: XLA's CPU triangular solve with a wide right side
-    is ~100x slower than this matmul (15 ms vs 0.1 ms at K = 8, N = 10,000).
+    is far slower than this matmul.
     """
     eye = jnp.eye(chol.shape[0], dtype=chol.dtype)
     return jax.scipy.linalg.solve_triangular(chol, eye, lower=True) @ rhs
