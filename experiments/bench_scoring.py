@@ -2,7 +2,8 @@
 
 (a) ``pajax.beliefs.gp.condition`` at N = 625, 2,500, 10,000 cells after n = 10 and 60
     observations, jitted with the belief donated (its buffers are updated in place; each
-    repeat gets a fresh copy, made outside the timed region); (b) the sensor task's scoring of all 2N actions (place: reward mu - 1,
+    repeat gets a fresh copy, made outside the timed region); (b) the sensor task's
+    scoring of all 2N actions (place: reward mu - 1,
     observe: reward 0; info var - sigma_o; normalised) plus ``select_subset`` with
     Lambda = 0, 0.1, ..., 1.9, and the naive direct formulation (an [L, A] score matrix and
     an argmax loop with removal) for comparison. Each for one belief and per belief under
@@ -29,15 +30,15 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from experiments.sensor_config import PLANNER_DEFAULTS, TASK_DEFAULTS, make_problem
+from experiments.sensor_config import make_planner, make_problem
 from pajax import scoring
 from pajax.beliefs import gp as gpb
 
 __all__ = ["main", "naive_subset", "score_and_select"]
 
 # The sensor experiments' settings (experiments/sensor_config.py).
-LAMBDAS = np.asarray(PLANNER_DEFAULTS["pa_pomcpow"]["lambdas"], np.float32)
-NOISE_STD = float(TASK_DEFAULTS["noise_std"])
+LAMBDAS = np.asarray(make_planner("pa_pomcpow", 1).lambdas, np.float32)
+NOISE_STD = float(make_problem().noise_std)
 BATCH = 32
 
 

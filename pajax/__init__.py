@@ -23,7 +23,10 @@ _EXPORTS = {  # public name -> the module that defines it
     "PAPOMCPOWConfig": "pajax.search",
     "POMCPConfig": "pajax.search",
     "POMCPOWConfig": "pajax.search",
-    "Planner": "pajax.search",
+    "PAParams": "pajax.search",
+    "PrioritySelection": "pajax.search",
+    "SubsetSelection": "pajax.search",
+    "TieBreak": "pajax.search",
     "Policy": "pajax.policies",
     "Problem": "pajax.problems",
     "ScoreTerms": "pajax.scoring",
@@ -47,7 +50,10 @@ __all__ = (
     "PAPOMCPOWConfig",
     "POMCPConfig",
     "POMCPOWConfig",
-    "Planner",
+    "PAParams",
+    "PrioritySelection",
+    "SubsetSelection",
+    "TieBreak",
     "Policy",
     "Problem",
     "ScoreTerms",
@@ -84,4 +90,14 @@ if TYPE_CHECKING:  # the same names, for type checkers and IDEs
     from pajax.policies import FunctionPolicy, Policy
     from pajax.problems import EnvStep, LightDark, Problem, Step, Tiger
     from pajax.scoring import ScoreTerms, action_scores, normalize_terms, select_priority, select_subset, soft_select
-    from pajax.search import PAPOMCPOWConfig, Planner, POMCPConfig, POMCPOWConfig, SearchStats, plan
+    from pajax.search import (
+        PAParams,
+        PAPOMCPOWConfig,
+        POMCPConfig,
+        POMCPOWConfig,
+        PrioritySelection,
+        SearchStats,
+        SubsetSelection,
+        TieBreak,
+        plan,
+    )

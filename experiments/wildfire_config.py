@@ -1,0 +1,94 @@
+"""THE config of the wildfire-containment experiments (paper Table 2).
+
+The task's settings live in one place, the defaults of :class:`pajax.tasks.wildfire.Wildfire`,
+each with a comment naming its source (the paper's "Wildfire Containment" section, the
+authors' code sisl/PA-POMCPOW.jl at commit 67c56f1, or "chosen because ..."). This module
+holds what the experiments change on top of them (:data:`TASK_OVERRIDES`), the planners'
+overrides of their dataclass defaults and the budgets, and the registry entry
+(:data:`TASK`): experiments build problems and planners only through
+:mod:`experiments.registry`, so a sweep's records hold the exact overrides.
+
+Table 2 reports the mean **loss** of an episode: minus its undiscounted total reward
+(:func:`pajax.tasks.wildfire.episode_loss`), i.e. ten times the counters of the zones the
+fire breached.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from experiments.registry import TaskEntry, describe_task
+from experiments.registry import make_planner as _registry_planner
+from pajax.tasks.wildfire import Wildfire, expert_action
+
+__all__ = ["BUDGETS", "MAX_STEPS", "PLANNER_OVERRIDES", "TASK", "TASK_OVERRIDES", "make_planner", "make_problem"]
+
+# Settings of the experiments that differ from the Wildfire dataclass defaults. None do:
+# the defaults are the paper's 40 x 40 task with the authors' constants, the full
+# 24-neighbour stencil (their 16-neighbour set is a parse bug; stencil="authors"
+# reproduces it) and the paper's noise direction (sigma grows with the distance to the
+# fire; noise_direction="authors" is their code's reverse). On seeds 0..127 of one batch
+# (a check of the task, not a tuning choice) the Expert lost 1192 +- 34 with the full
+# stencil and 636 +- 28 with stencil="authors"; uniformly random actions 1792 +- 28 and
+# 1086 +- 21. Table 2 reports Expert 722 +- 18 and POMCP ~1000-1021, the scale of the
+# authors' stencil: its slower fire is most likely what Table 2 measured.
+TASK_OVERRIDES: dict[str, Any] = {}
+
+# Simulator calls (tree queries) per planning step: paper, "Wildfire Containment" and
+# Table 2 (100, 250, 500 for a 40 x 40 grid).
+BUDGETS = (100, 250, 500)
+
+# Every episode ends by itself after ceil(counter_init / substeps) = ceil(100 / 5) = 20
+# steps (all counters at 0); the authors' RolloutSimulator cap of 50 never binds.
+MAX_STEPS = 20
+
+MAX_DEPTH = 20  # authors' run_wildfire_experiment.jl: max_depth = 20 for every solver
+
+# The planners' settings that differ from their dataclass defaults. The rest are the
+# reference solvers' defaults, as the authors' wildfire scripts kept them: c = 1
+# (MaxUCB(1.0)), k_a = k_o = 10, alpha_a = alpha_o = 0.5, eps = 0.01 (depth
+# min(20, ceil(log 0.01 / log 0.99)) = 20); for PA-POMCPOW the subset method (paper: a
+# Lambda set of several values, Algorithm 2's subset branch), Next = the best remaining
+# (paper Algorithm 1; authors: uniform), normalised terms (paper) and the random
+# tie-break (chosen because the shaped reward ties exactly across many cells: integer
+# grid distances, e.g. every cell of a ring around the fire).
+PLANNER_OVERRIDES: dict[str, dict[str, Any]] = {
+    "pa_pomcpow": {
+        "max_depth": MAX_DEPTH,
+        # Paper: "linearly spaced values between 0.5 and 1.5 with a step size of 0.1 for
+        # a total of 16 values"; that range holds 11 values, 0.5, 0.6, ..., 1.5, which is
+        # what the authors' run_wildfire_experiment.jl used (C = 0.5:0.1:1.5).
+        "lambdas": tuple(round(0.5 + 0.1 * i, 1) for i in range(11)),
+    },
+    "pomcpow": {"max_depth": MAX_DEPTH},  # paper: the same budgets and belief
+    "pomcp": {"max_depth": MAX_DEPTH},  # authors: POMCPSolver(tree_queries, max_depth)
+}
+
+# Leaf estimate: a random rollout (uniformly random valid action) to the depth limit, the
+# default of both reference solvers and of the authors' scripts.
+
+
+def make_problem(**overrides: Any) -> Wildfire:
+    """The wildfire task: the dataclass defaults, :data:`TASK_OVERRIDES`, then ``overrides``."""
+    unknown = set(overrides) - set(Wildfire.__dataclass_fields__)
+    if unknown:
+        raise ValueError(f"task: unknown setting(s) {sorted(unknown)}")
+    return Wildfire(**{**TASK_OVERRIDES, **overrides})
+
+
+def make_planner(name: str, budget: int, **overrides: Any):
+    """The planner ``name`` with ``budget`` tree queries, as the wildfire experiments run it
+    (a :class:`pajax.policies.FunctionPolicy` for "expert")."""
+    return _registry_planner("wildfire", name, budget, **overrides)
+
+
+TASK = TaskEntry(
+    name="wildfire",
+    make_problem=make_problem,
+    planner_overrides=PLANNER_OVERRIDES,
+    # Paper: the myopic Expert that rings the keep-out zone nearest the fire, then the next.
+    policies={"expert": expert_action},
+    max_steps=lambda problem: MAX_STEPS,
+    label=lambda task: describe_task(task, ("height", "width"),
+                                     f"{task.get('height', 40)}×{task.get('width', 40)} wildfire"),
+)
