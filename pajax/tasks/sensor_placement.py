@@ -36,6 +36,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from pajax.beliefs import gp as gpb
+from pajax.checks import check, check_positive_int
 from pajax.problems.base import EnvStep, Problem, Step
 from pajax.scoring import ScoreTerms, info_gain_gp
 from pajax.types import Array, PRNGKey
@@ -172,27 +173,19 @@ class SensorPlacement(Problem):
     def __post_init__(self):
         for name in ("height", "width", "horizon", "max_observations", "path_capacity",
                      "node_capacity"):
-            value = getattr(self, name)
-            if int(value) != value or value < 1:
-                raise ValueError(f"{name}: expected a positive integer, got {value!r}")
+            check_positive_int(getattr(self, name), name)
         for name in ("num_initial", "delta"):
-            value = getattr(self, name)
-            if int(value) != value or value < 0:
-                raise ValueError(f"{name}: expected a non-negative integer, got {value!r}")
-        if self.num_initial >= self.max_observations:
-            raise ValueError(
-                f"num_initial: must be below max_observations={self.max_observations}, "
-                f"got {self.num_initial}"
-            )
-        if not 0.0 < self.gamma <= 1.0:
-            raise ValueError(f"gamma: expected a value in (0, 1], got {self.gamma!r}")
+            check_positive_int(getattr(self, name), name, minimum=0)
+        check(self.num_initial < self.max_observations, "num_initial",
+              f"must be below max_observations={self.max_observations}, got {self.num_initial}")
+        check(0.0 < self.gamma <= 1.0, "gamma", f"must be a value in (0, 1], got {self.gamma!r}")
         for name in ("obs_resolution", "obs_clip", "length_scale", "variance"):
-            if not getattr(self, name) > 0.0:
-                raise ValueError(f"{name}: expected a positive value, got {getattr(self, name)!r}")
-        if self.score_form not in SCORE_FORMS:
-            raise ValueError(f"score_form: expected one of {SCORE_FORMS}, got {self.score_form!r}")
-        if self.rollout_actions not in ROLLOUT_ACTIONS:
-            raise ValueError(f"rollout_actions: expected one of {ROLLOUT_ACTIONS}, got {self.rollout_actions!r}")
+            value = getattr(self, name)
+            check(value > 0.0, name, f"must be a positive value, got {value!r}")
+        check(self.score_form in SCORE_FORMS, "score_form",
+              f"must be one of {SCORE_FORMS}, got {self.score_form!r}")
+        check(self.rollout_actions in ROLLOUT_ACTIONS, "rollout_actions",
+              f"must be one of {ROLLOUT_ACTIONS}, got {self.rollout_actions!r}")
         self.prior  # validates kernel, noise_std
 
     # ------------------------------------------------------------------ static facts
@@ -399,55 +392,37 @@ class SensorPlacement(Problem):
 
         The same process as repeating ``rollout_action`` and ``step`` (the base class's
         rollout), but instead of re-factorising the path's K x K innovation covariance
-        at every step it carries the inverse of its Cholesky factor and extends it by one
-        row per draw (and the root factors at the path cells, [C, K]).
+        at every step it carries the path's :class:`pajax.beliefs.gp.PathFactor` and
+        extends it by one point per draw (:func:`pajax.beliefs.gp.path_factor_extend`).
         """
         gp = ctx.gp
-        inv_chol, whitened, proj = gpb.path_factor(
-            gp, state.cells, self._path_values(state), state.mask
-        )
-        noise = gp.noise_var + gpb.JITTER * gp.prior_var
+        factor = gpb.path_factor(gp, state.cells, self._path_values(state), state.mask)
+        noise = gpb.path_noise_var(gp)
 
         def body(carry, xs):
-            path, inv_chol, whitened, proj, ret, disc, alive = carry
+            path, factor, ret, disc, alive = carry
             key_t, live_t = xs
             act_key, draw_key = jax.random.split(key_t)
             alive = alive & live_t & ~self.is_terminal(ctx, path)
             action = self.rollout_action(act_key, ctx, path)
             cell, place = self.split_action(action)
-            query = gp.factors[:, cell]  # [C]
-            rows, cols = jnp.divmod(path.cells, self.width)
-            r, c = jnp.divmod(cell, self.width)
-            prior = gp.table[rows - r + self.height - 1, cols - c + self.width - 1]
-            cross = jnp.where(path.mask, prior - query @ proj, 0.0)  # [K]
-            gain = inv_chol @ cross  # [K] = L^{-1} Sigma(Z, c)
-            mean = gp.mean[cell] + gain @ whitened
-            var = jnp.maximum(gp.var[cell] - gain @ gain, 0.0)
-            std = jnp.sqrt(var + noise)
-            value = mean + jnp.sqrt(var + gp.noise_var) * jax.random.normal(draw_key, ())
-            code = self._code(value)
+            point = gpb.path_predict(gp, factor, path.cells, path.mask, cell, noise)
+            code = self._code(gpb.sample_point(draw_key, gp, point))
             reward = jnp.where(place, self._value(code) - self.place_cost, 0.0)
             ret = ret + jnp.where(alive, disc * reward, 0.0)
-            # Extend the factor by the new point: row [gain, std], inverse row below.
-            slot = jnp.minimum(path.count, self.path_capacity - 1)
-            new_inv = jnp.where(jnp.arange(self.path_capacity) == slot, 1.0 / std,
-                                -(gain @ inv_chol) / std)
-            new_inv = jnp.where(path.mask, new_inv, 0.0).at[slot].set(1.0 / std)
-            grow = alive & (path.count < self.path_capacity)
-            inv_chol = jnp.where(grow, inv_chol.at[slot].set(new_inv), inv_chol)
-            whitened = jnp.where(grow, whitened.at[slot].set((self._value(code) - mean) / std),
-                                 whitened)
-            proj = jnp.where(grow, proj.at[:, slot].set(query), proj)
+            factor = gpb.path_factor_extend(
+                factor, point, self._value(code), count=path.count, mask=path.mask, active=alive
+            )
             path = jax.tree_util.tree_map(
                 lambda new, old: jnp.where(alive, new, old),
                 self._append(path, cell, code, place), path,
             )
-            return (path, inv_chol, whitened, proj, ret, disc * self.discount, alive), None
+            return (path, factor, ret, disc * self.discount, alive), None
 
         live = jnp.arange(max_steps) < steps
-        init = (state, inv_chol, whitened, proj, jnp.float32(0.0), jnp.float32(1.0), True)
+        init = (state, factor, jnp.float32(0.0), jnp.float32(1.0), True)
         carry, _ = jax.lax.scan(body, init, (jax.random.split(key, max_steps), live))
-        return carry[4]
+        return carry[2]
 
     # ------------------------------------------------------------------ PA-POMCPOW
     def root_node_belief(self, ctx: SensorBelief) -> SensorPath:
