@@ -8,9 +8,10 @@ construction and a bad value raises ``ValueError`` naming the field.
 from __future__ import annotations
 
 import enum
-import math
 
 import numpy as np
+
+from pajax.checks import check, check_positive_float
 
 __all__ = ["ActionSet", "action_set", "check", "check_finite_nonneg", "check_tree_queries", "search_depth"]
 
@@ -44,13 +45,9 @@ def action_set(value, name: str) -> ActionSet:
                          f"got {value!r}") from None
 
 
-def check(condition: bool, name: str, message: str) -> None:
-    if not condition:
-        raise ValueError(f"{name} {message}")
-
-
 def check_finite_nonneg(value: float, name: str) -> None:
-    check(math.isfinite(value) and value >= 0.0, name, f"must be finite and >= 0, got {value}")
+    """``name`` must be a finite number >= 0."""
+    check_positive_float(value, name, allow_zero=True)
 
 
 def check_tree_queries(value) -> None:

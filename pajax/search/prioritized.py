@@ -41,6 +41,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from pajax import scoring
+from pajax.checks import is_concrete
 from pajax.search import device
 from pajax.search.config import ActionSet, check
 from pajax.search.parts import PlannerParts, SearchView, StepNeeds
@@ -153,7 +154,7 @@ class PAPOMCPOWConfig(POMCPOWConfig):
                 out[name] = None
                 continue
             check(np.shape(value) == shape, f"params.{name}", f"must have shape {shape}, got {np.shape(value)}")
-            if not isinstance(value, jax.core.Tracer):
+            if is_concrete(value):
                 values = np.asarray(value, np.float64)
                 check(bool(np.all(np.isfinite(values))), f"params.{name}", f"must be finite, got {values}")
                 if name == "lambdas":
