@@ -78,13 +78,29 @@ def _np_weight(burning, wind, stencil):
     return out
 
 
-def _np_fire_step(fuel, burning, wind, uniforms, stencil, threshold, rate):
-    """(fuel, burning, ambiguous) after one sub-step; ambiguous: |W - U thr| < 1e-4."""
+def _np_fire_step(fuel, burning, wind, uniforms, survival, stencil, threshold, rate):
+    """(fuel, burning, survival, ambiguous) after one sub-step of the survival scheme: a
+    fuelled cell burns once U >= S, S *= max(0, 1 - W / thr); ambiguous: |U - S| < 1e-5."""
     weight = _np_weight(burning, wind, stencil)
+    survival = survival * np.maximum(1.0 - weight / threshold, 0.0)
     fuel = np.where(burning, np.maximum(fuel.astype(np.int64) - rate, 0), fuel)
-    test = weight - uniforms.astype(np.float64) * threshold
-    new_burning = (burning | (test > 0)) & (fuel > 0)
-    return fuel, new_burning, np.abs(test) < 1e-4
+    test = uniforms.astype(np.float64) - survival
+    new_burning = (burning | (test >= 0)) & (fuel > 0)
+    return fuel, new_burning, survival, (np.abs(test) < 1e-5) & ~burning & (fuel > 0)
+
+
+def _np_weights_batch(burning, wind, stencil):
+    """[n, H, W] ignition weights of [n, H, W] maps, by shifted sums (vectorised, float64)."""
+    n, h, w = burning.shape
+    padded = np.zeros((n, h + 4, w + 4))
+    padded[:, 2:-2, 2:-2] = burning
+    out = np.zeros((n, h, w))
+    for di in range(-2, 3):
+        for dj in range(-2, 3):
+            if _np_uses(stencil, di, dj):
+                factor = max(0.0, 1.0 - np.sign(di) * float(wind[0]) - np.sign(dj) * float(wind[1]))
+                out += factor / (di * di + dj * dj) * padded[:, 2 + di:2 + di + h, 2 + dj:2 + dj + w]
+    return out
 
 
 def _np_fire_distance(burning):
@@ -139,16 +155,22 @@ def test_fire_step_matches_numpy_loop(stencil):
     step = jax.jit(problem.fire_step)
     rng = np.random.default_rng(0 if stencil == "full" else 1)
     ambiguous = 0
-    for _ in range(4):
+    for trial in range(4):
         fuel, burning = _random_maps(rng, 16, 16)
         wind = rng.uniform(-1.5, 1.5, 2).astype(np.float32)
-        uniforms = rng.random((16, 16)).astype(np.float32) * 0.6  # many ignitions
-        got_fuel, got_burning = step(jnp.asarray(fuel), jnp.asarray(burning), jnp.asarray(wind),
-                                     jnp.asarray(uniforms))
-        ref_fuel, ref_burning, amb = _np_fire_step(fuel, burning, wind, uniforms, stencil,
-                                                   problem.burn_threshold, problem.burn_rate)
-        np.testing.assert_array_equal(np.asarray(got_fuel), ref_fuel)
-        np.testing.assert_array_equal(np.asarray(got_burning)[~amb], ref_burning[~amb])
+        # Mid-step survivals (1 at a step's start) and uniforms below them, as in a step.
+        survival = np.ones((16, 16), np.float32) if trial == 0 else rng.uniform(0.2, 1.0, (16, 16)).astype(np.float32)
+        uniforms = (rng.random((16, 16)) * survival).astype(np.float32)
+        got = step(jnp.asarray(fuel), jnp.asarray(burning), jnp.asarray(wind), jnp.asarray(uniforms),
+                   jnp.asarray(survival))
+        ref_fuel, ref_burning, ref_survival, amb = _np_fire_step(
+            fuel, burning, wind, uniforms, survival.astype(np.float64), stencil, problem.burn_threshold,
+            problem.burn_rate)
+        np.testing.assert_array_equal(np.asarray(got[0]), ref_fuel)
+        np.testing.assert_array_equal(np.asarray(got[1])[~amb], ref_burning[~amb])
+        candidate = ~burning & (fuel > 0)
+        np.testing.assert_allclose(np.asarray(got[2])[candidate], ref_survival[candidate], rtol=1e-5, atol=1e-6)
+        assert ref_burning[candidate].any() and not ref_burning[candidate].all()
         np.testing.assert_allclose(np.asarray(problem.ignition_weight(jnp.asarray(burning), jnp.asarray(wind))),
                                    _np_weight(burning, wind, stencil), rtol=1e-5, atol=1e-5)
         ambiguous += amb.sum()
@@ -168,53 +190,106 @@ def test_fire_dynamics_matches_iterated_numpy(small):
     rng = np.random.default_rng(2)
     fuel, burning = _random_maps(rng, 16, 16, p_burn=0.1)
     wind = np.array([0.3, -0.6], np.float32)
-    uniforms = rng.random((5, 16, 16)).astype(np.float32)
+    uniforms = rng.random((16, 16)).astype(np.float32)
     wind_steps = rng.uniform(-0.025, 0.025, (5, 2)).astype(np.float32)
     got = jax.jit(small.fire_dynamics)(jnp.asarray(fuel), jnp.asarray(burning), jnp.asarray(wind),
                                        jnp.asarray(uniforms), jnp.asarray(wind_steps))
-    ref_fuel, ref_burning, ref_wind = fuel, burning, wind.astype(np.float64)
+    ref_fuel, ref_burning, ref_wind, survival = fuel, burning, wind.astype(np.float64), np.ones((16, 16))
     for t in range(5):
-        ref_fuel, ref_burning, amb = _np_fire_step(ref_fuel, ref_burning, ref_wind.astype(np.float32),
-                                                   uniforms[t], "full", 15.0, 1)
+        ref_fuel, ref_burning, survival, amb = _np_fire_step(
+            ref_fuel, ref_burning, ref_wind.astype(np.float32), uniforms, survival, "full", 15.0, 1)
         assert not amb.any()
         ref_wind = ref_wind + wind_steps[t]
+    assert ref_burning.sum() > burning.sum() + 10  # the fire spread
     np.testing.assert_array_equal(np.asarray(got[0]), ref_fuel)
     np.testing.assert_array_equal(np.asarray(got[1]), ref_burning)
     np.testing.assert_allclose(np.asarray(got[2]), ref_wind, atol=1e-6)
 
 
 @pytest.mark.parametrize("stencil", ["full", "authors"])
-def test_ignition_frequencies_match_the_stated_probabilities(stencil):
-    """P(ignite) = min(1, W / burn_threshold) for a fuelled non-burning cell, per sub-step,
-    with the task's own uniforms (every sub-step's slice); binomial z-scores."""
+def test_ignition_in_each_sub_step_has_the_stated_probability(stencil):
+    """Given no ignition earlier in the step, a fuelled non-burning cell ignites in each
+    sub-step with probability min(1, W / burn_threshold), with the task's own uniforms
+    (one per cell and step) and sub-steps. The candidate cells are 4 apart, and every
+    other cell burns throughout or has no fuel, so each candidate's W stays fixed."""
     problem = Wildfire(**SMALL, stencil=stencil)
     rng = np.random.default_rng(3)
-    fuel, burning = _random_maps(rng, 16, 16, p_burn=0.3)
+    candidate = np.zeros((16, 16), bool)
+    candidate[1::4, 1::4] = True
+    burning = (rng.random((16, 16)) < 0.3) & ~candidate
+    burning[11:16, 0:4] = False  # candidate (13, 1): no burning neighbour, W = 0
+    burning[candidate] = False
+    fuel = np.where(burning | candidate, 20, 0).astype(np.uint8)
     wind = np.array([0.4, -0.7], np.float32)
-    n = 3000
+    n = 4000
     uniforms = jax.jit(jax.vmap(problem.fire_uniforms))(jax.random.split(jax.random.key(0), n))
-    assert float(uniforms.min()) > 0.0 and float(uniforms.max()) < 1.0
+    assert float(uniforms.min()) >= 0.0 and float(uniforms.max()) < 1.0
 
-    def ignitions(u):
-        return problem.fire_step(jnp.asarray(fuel), jnp.asarray(burning), jnp.asarray(wind), u)[1]
+    def substeps(u):
+        f, b, s = jnp.asarray(fuel), jnp.asarray(burning), jnp.ones((16, 16), jnp.float32)
+        out = []
+        for _ in range(problem.substeps):
+            f, b, s = problem.fire_step(f, b, jnp.asarray(wind), u, s)
+            out.append(b)
+        return jnp.stack(out)
 
-    lit = jax.jit(jax.vmap(jax.vmap(ignitions)))(uniforms)  # [n, S, H, W]
-    freq = np.asarray(lit, np.float64).mean(axis=0)  # [S, H, W]
-    p = np.minimum(1.0, _np_weight(burning, wind, stencil) / problem.burn_threshold)
-    candidate = ~burning & (fuel > 0)
+    lit = np.asarray(jax.jit(jax.vmap(substeps))(uniforms))  # [n, S, H, W]
+    assert np.all(lit[:, :, burning]) and not np.any(lit[:, :, ~burning & ~candidate])
+    p = np.minimum(1.0, _np_weight(burning, wind, stencil) / problem.burn_threshold)[candidate]
+    assert (p == 0).sum() >= 1 and ((p > 0.05) & (p < 0.95)).sum() >= 10
+    before = np.zeros((n, candidate.sum()), bool)
     for t in range(problem.substeps):
-        f = freq[t]
-        assert np.all(f[candidate & (p == 0)] == 0) and np.all(f[candidate & (p == 1)] == 1)
-        assert np.all(f[fuel == 0] == 0)
-        assert np.all(f[burning & (fuel > 1)] == 1)  # burning cells keep burning while fuelled
-        mid = candidate & (p > 0) & (p < 1)
-        assert mid.sum() > 50
-        z = (f[mid] - p[mid]) / np.sqrt(p[mid] * (1 - p[mid]) / n)
-        assert np.abs(z).max() < 5.5
-    # Sub-steps draw independent uniforms: correlation of two slices ~ 0.
-    u = np.asarray(uniforms[:, :2], np.float64).reshape(n, 2, -1)
-    corr = np.corrcoef(u[:, 0].ravel(), u[:, 1].ravel())[0, 1]
-    assert abs(corr) < 0.01
+        now = lit[:, t][:, candidate]
+        assert np.all(now >= before)  # a burning candidate keeps burning
+        at_risk = (~before).sum(axis=0)
+        freq = (now & ~before).sum(axis=0) / np.maximum(at_risk, 1)
+        assert np.all(freq[p == 0] == 0) and np.all(freq[(p == 1) & (at_risk > 0)] == 1)
+        mid = (p > 0) & (p < 1) & (at_risk > 200)
+        z = (freq[mid] - p[mid]) / np.sqrt(p[mid] * (1 - p[mid]) / at_risk[mid])
+        assert np.abs(z).max() < 5.0
+        before = now
+    # The step's uniforms are independent across cells: correlation of two cells ~ 0.
+    u = np.asarray(uniforms, np.float64).reshape(n, -1)
+    assert abs(np.corrcoef(u[:, 0], u[:, 1])[0, 1]) < 0.07
+    assert abs(u.mean() - 0.5) < 0.002 and abs(u.var() - 1 / 12) < 0.001
+
+
+@pytest.mark.parametrize("stencil", ["full", pytest.param("authors", marks=pytest.mark.slow)])
+def test_one_step_of_spread_has_the_law_of_fresh_uniforms_per_sub_step(stencil):
+    """One step (five sub-steps, the fire spreading within it) with one uniform per cell
+    against a NumPy simulation with a fresh uniform per cell and sub-step: the burning
+    frequency of every cell agrees (two-sample z-scores)."""
+    problem = Wildfire(**SMALL, stencil=stencil)
+    rng = np.random.default_rng(4)
+    fuel, burning = _random_maps(rng, 16, 16, p_burn=0.0, p_empty=0.1)
+    burning[6:9, 6:9] = fuel[6:9, 6:9] > 0
+    wind = np.array([0.5, 0.3], np.float32)
+    wind_steps = rng.uniform(-0.025, 0.025, (problem.substeps, 2)).astype(np.float32)
+    n = 3000
+
+    def one_step(key):
+        return problem.fire_dynamics(jnp.asarray(fuel), jnp.asarray(burning), jnp.asarray(wind),
+                                     problem.fire_uniforms(key), jnp.asarray(wind_steps))[1]
+
+    got = np.asarray(jax.jit(jax.vmap(one_step))(jax.random.split(jax.random.key(1), n)), np.float64).mean(0)
+    # Reference: the model as stated, a fresh uniform per cell and sub-step (float64).
+    assert np.allclose(_np_weights_batch(burning[None], wind, stencil)[0], _np_weight(burning, wind, stencil))
+    ref_fuel = np.broadcast_to(fuel.astype(np.int64), (n, 16, 16)).copy()
+    ref_burning = np.broadcast_to(burning, (n, 16, 16)).copy()
+    ref_wind = wind.astype(np.float64)
+    for t in range(problem.substeps):
+        weight = _np_weights_batch(ref_burning, ref_wind, stencil)
+        ref_fuel = np.where(ref_burning, np.maximum(ref_fuel - 1, 0), ref_fuel)
+        ignite = rng.random((n, 16, 16)) * problem.burn_threshold < weight
+        ref_burning = (ref_burning | ignite) & (ref_fuel > 0)
+        ref_wind = ref_wind + wind_steps[t]
+    ref = ref_burning.mean(0)
+    pooled = (got + ref) / 2
+    mid = (pooled > 0.02) & (pooled < 0.98)
+    assert mid.sum() >= 30
+    z = (got - ref)[mid] / np.sqrt(pooled[mid] * (1 - pooled[mid]) * 2 / n)
+    assert np.abs(z).max() < 5.0
+    np.testing.assert_array_equal(got[~mid & (pooled <= 0.02)] < 0.02, True)
 
 
 def test_clearing_skips_keepout_and_burning_cells(small):
@@ -427,15 +502,87 @@ def test_sample_state_draws_the_wind_from_the_belief(small):
     assert np.all(np.asarray(states.cells) == np.asarray(belief.cells)[None])
 
 
-def test_rollout_override_equals_the_generic_rollout(small):
+def _np_rollout(problem, state, noise, steps):
+    """(return, ambiguous) of a rollout given its draws (float64 NumPy, written from the
+    docstring of Wildfire.rollout_given): step t clears around the (bits[t] mod n)-th of
+    the n valid cells, each cell keeps its uniform and survival across steps."""
+    h, w = problem.height, problem.width
+    zones = _np_corner_zones(h, w, problem.zone_size)
+    keepout = zones.any(0)
+    fuel, burning = (np.asarray(x) for x in decode_cells(state.cells))
+    fuel = fuel.astype(np.int64)
+    wind = np.asarray(state.wind, np.float64)
+    counters = np.asarray(state.counters, np.int64).copy()
+    bits, wind_steps = np.asarray(noise.action_bits), np.asarray(noise.wind_steps, np.float64)
+    uniforms, survival = np.asarray(noise.uniforms, np.float64), np.ones((h, w))
+    rows, cols = np.meshgrid(np.arange(h), np.arange(w), indexing="ij")
+    ret, disc, ambiguous = 0.0, 1.0, False
+    for t in range(min(steps, len(bits))):
+        if not counters.any():
+            break
+        valid = np.flatnonzero(~burning & ~keepout)
+        r, c = divmod(int(valid[int(bits[t]) % len(valid)]), w)
+        window = (np.abs(rows - r) <= problem.clear_radius) & (np.abs(cols - c) <= problem.clear_radius)
+        if problem.clear_timing == "before":
+            fuel[window & ~keepout & ~burning] = 0
+        for sub in range(problem.substeps):
+            weight = _np_weights_batch(burning[None], wind, problem.stencil)[0]
+            survival = survival * np.maximum(1.0 - weight / problem.burn_threshold, 0.0)
+            fuel = np.where(burning, np.maximum(fuel - problem.burn_rate, 0), fuel)
+            candidate = ~burning & (fuel > 0)
+            ambiguous |= bool(np.any(candidate & (np.abs(uniforms - survival) < 1e-5)))
+            burning = (burning | (uniforms >= survival)) & (fuel > 0)
+            wind = wind + wind_steps[t, sub]
+        if problem.clear_timing == "after":
+            fuel[window & ~keepout & ~burning] = 0
+        counters = np.maximum(counters - problem.substeps, 0)
+        hit = (zones & burning[None]).any(axis=(1, 2)) & (counters > 0)
+        ret += disc * -problem.breach_cost * counters[hit].sum()
+        counters[hit] = 0
+        disc *= problem.gamma
+    return ret, ambiguous
+
+
+@pytest.mark.parametrize("timing", ["after", pytest.param("before", marks=pytest.mark.slow)])
+def test_rollout_given_its_draws_matches_a_numpy_rollout(timing):
+    problem = Wildfire(**SMALL, clear_timing=timing)
+    env, belief = _jit(problem, "reset")(jax.random.key(9))
+    state = _jit(problem, "step")(jax.random.key(1), belief, env, jnp.int32(40)).state
+    late = state.replace(counters=jnp.asarray([100, 0, 35, 5], jnp.int32))
+    noise_of = jax.jit(problem.rollout_noise, static_argnums=1)
+    given = jax.jit(problem.rollout_given)
+    checked = 0
+    for i, (start, steps) in enumerate([(state, 19), (state, 19), (state, 3), (state, 0), (late, 7), (late, 19),
+                                        (state, 19), (late, 19)]):
+        noise = noise_of(jax.random.key(100 + i), 19)
+        got = float(given(noise, start, jnp.int32(steps)))
+        ref, ambiguous = _np_rollout(problem, start, noise, steps)
+        if ambiguous:
+            continue
+        checked += 1
+        assert got == pytest.approx(ref, rel=1e-5, abs=1e-3), (i, got, ref)
+        if steps == 0:
+            assert got == 0.0
+    assert checked >= 6
+    # The rollout ends at a terminal state: zero counters give 0 whatever the steps.
+    noise = noise_of(jax.random.key(0), 19)
+    assert float(given(noise, state.replace(counters=jnp.zeros(4, jnp.int32)), jnp.int32(19))) == 0.0
+
+
+def test_rollout_has_the_law_of_the_generic_rollout(small):
+    """The override's return against Problem.rollout's (a scan of ``step``, a fresh
+    uniform per cell and sub-step): the same mean and spread (Monte Carlo)."""
     env, belief = _jit(small, "reset")(jax.random.key(9))
     state = _jit(small, "step")(jax.random.key(1), belief, env, jnp.int32(40)).state
-    keys = jax.random.split(jax.random.key(2), 6)
-    steps = jnp.asarray([19, 19, 3, 0, 7, 19], jnp.int32)
-    fast = jax.jit(jax.vmap(lambda k, n: small.rollout(k, belief, state, n, 19)))(keys, steps)
-    slow = jax.jit(jax.vmap(lambda k, n: Problem.rollout(small, k, belief, state, n, 19)))(keys, steps)
-    np.testing.assert_allclose(np.asarray(fast), np.asarray(slow), rtol=1e-6, atol=1e-3)
-    assert float(fast[3]) == 0.0 and float(np.min(fast)) < 0.0
+    n = 1500
+    fast = np.asarray(jax.jit(jax.vmap(lambda k: small.rollout(k, belief, state, 19, 19)))(
+        jax.random.split(jax.random.key(2), n)), np.float64)
+    slow = np.asarray(jax.jit(jax.vmap(lambda k: Problem.rollout(small, k, belief, state, 19, 19)))(
+        jax.random.split(jax.random.key(3), n)), np.float64)
+    assert fast.std() > 100 and slow.std() > 100  # the returns vary: the test has power
+    z = (fast.mean() - slow.mean()) / np.sqrt(fast.var() / n + slow.var() / n)
+    assert abs(z) < 4.5
+    assert abs(np.log(fast.std() / slow.std())) < 0.15
 
 
 def test_rollout_action_is_uniform_over_valid_actions(small):

@@ -9,9 +9,11 @@ integer amount of fuel and a burning flag. One **sub-step** of the fire (:meth:`
    as not burning), with the wind ``w = (w_0, w_1)`` (row, column components; a positive
    component pushes the fire towards larger indices);
 2. burning cells lose ``burn_rate`` fuel (never below 0);
-3. a cell burns next if it burned or ``W > U * burn_threshold`` (``U ~ U[0, 1)`` per cell,
-   so a fuelled non-burning cell ignites with probability ``min(1, W / burn_threshold)``),
-   and only while it has fuel left;
+3. a cell burns next if it burned or it ignites, and only while it has fuel left: a
+   fuelled non-burning cell ignites with probability ``min(1, W / burn_threshold)``,
+   independently of the other cells and sub-steps (the model's ``W > U * burn_threshold``
+   with a fresh ``U ~ U[0, 1)``; we draw one uniform per cell and step and carry the cell's
+   survival through the sub-steps, which has the same law: :meth:`Wildfire.fire_uniforms`);
 4. the wind moves by ``U(-wind_step, wind_step)`` per component (a random walk, no clamp).
 
 ``S`` is the full 24-neighbour stencil (``stencil="full"``, the model as intended) or the
@@ -92,7 +94,6 @@ import chex
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jax.extend.random import threefry_2x32
 
 from pajax.beliefs.gaussian import GaussianBelief, kalman_update
 from pajax.problems.base import EnvStep, Problem, Step
@@ -102,6 +103,7 @@ from pajax.types import Array, PRNGKey
 __all__ = [
     "CLEAR_TIMINGS",
     "NOISE_DIRECTIONS",
+    "RolloutNoise",
     "STENCILS",
     "Wildfire",
     "WildfireBelief",
@@ -197,6 +199,20 @@ class WildfireObs(NamedTuple):
     noise_std: Array
     counters: Array
     cells: Array
+
+
+class RolloutNoise(NamedTuple):
+    """Every random draw of one rollout (:meth:`Wildfire.rollout_noise`).
+
+    Attributes:
+      action_bits: [T] uint32, step t's action index among the valid cells (mod their number).
+      wind_steps: [T, S, 2] float32 wind change after each sub-step of step t.
+      uniforms: [H, W] float32 in [0, 1), one per cell for the whole rollout.
+    """
+
+    action_bits: Array
+    wind_steps: Array
+    uniforms: Array
 
 
 # ----------------------------------------------------------------------------- problem
@@ -401,60 +417,71 @@ class Wildfire(Problem):
                     total = total + kernel[r, c] * padded[r : r + h, c : c + w]
         return total
 
-    def fire_step(self, fuel: Array, burning: Array, wind: Array, uniforms: Array) -> tuple[Array, Array]:
-        """One sub-step of the fire, given the per-cell uniforms (the wind is not moved).
+    def fire_step(self, fuel: Array, burning: Array, wind: Array, uniforms: Array,
+                  survival: Array) -> tuple[Array, Array, Array]:
+        """One sub-step of the fire, given the step's uniforms (the wind is not moved).
+
+        A fuelled non-burning cell ignites in this sub-step with probability
+        ``p = min(1, W / burn_threshold)`` given that it has not ignited earlier in the
+        step: its survival ``S <- S (1 - p)``, and it burns from now on once ``U >= S``
+        (``U`` is the cell's uniform of the whole step, see :meth:`fire_uniforms`).
 
         Args:
           fuel: [H, W] uint8 fuel.
           burning: [H, W] bool.
           wind: [2] the wind of this sub-step.
-          uniforms: [H, W] float32 in [0, 1).
+          uniforms: [H, W] float32 in [0, 1), one per cell for the whole step.
+          survival: [H, W] float32, 1 at the step's start.
 
         Returns:
-          ``(fuel, burning)`` after the sub-step.
+          ``(fuel, burning, survival)`` after the sub-step.
         """
         weight = self.ignition_weight(burning, wind)
+        survival = survival * jnp.maximum(1.0 - weight * jnp.float32(1.0 / self.burn_threshold), 0.0)
         rate = jnp.uint8(self.burn_rate)
         fuel = jnp.where(burning, fuel - jnp.minimum(fuel, rate), fuel)
-        burning = (burning | (weight > uniforms * jnp.float32(self.burn_threshold))) & (fuel > 0)
-        return fuel, burning
+        burning = (burning | (uniforms >= survival)) & (fuel > 0)
+        return fuel, burning, survival
 
     def fire_uniforms(self, key: PRNGKey) -> Array:
-        """[S, H, W] float32 uniforms ``(k + 0.5) / 2^16`` of the sub-steps' ignition tests.
+        """[H, W] float32 uniforms in [0, 1) of one step's ignitions, one per cell.
 
-        Four 16-bit uniforms per Threefry-2x32 call (a counter stream under two words drawn
-        from ``key``), against one per call for ``jax.random.uniform``: drawing them was
-        most of the step's cost. The 16-bit grid moves an ignition probability by at most
-        ``2^-17`` (7.6e-6), and ``U > 0`` keeps ``W = 0`` from ever igniting.
+        One uniform per cell and step, not one per sub-step: a cell ignites at the first
+        sub-step ``t`` with ``U >= S_t``, ``S_t = prod_{s <= t} (1 - p_s)`` its survival.
+        Given that it has not ignited by ``t - 1`` (``U < S_{t-1}``), ``U`` is uniform on
+        ``[0, S_{t-1})``, so it ignites at ``t`` with probability ``1 - S_t / S_{t-1} =
+        p_t``: the law of a fresh uniform per sub-step, with a fifth of the random bits
+        (drawing them was most of a step's cost).
         """
-        count = self.substeps * self.num_cells
-        words = -(-count // 4)
-        seed = jax.random.bits(key, (2,), jnp.uint32)
-        bits = threefry_2x32(seed, jnp.arange(2 * words, dtype=jnp.uint32))  # [2 words]
-        halves = jnp.concatenate([bits & jnp.uint32(0xFFFF), bits >> 16])[:count]
-        uniforms = (halves.astype(jnp.float32) + 0.5) * jnp.float32(2.0**-16)
-        return uniforms.reshape(self.substeps, self.height, self.width)
+        return jax.random.uniform(key, (self.height, self.width), jnp.float32)
 
     def fire_dynamics(self, fuel: Array, burning: Array, wind: Array, uniforms: Array,
                       wind_steps: Array) -> tuple[Array, Array, Array]:
-        """``substeps`` sub-steps (a ``fori_loop``) given their uniforms.
+        """``substeps`` sub-steps (a ``fori_loop``) given the step's uniforms.
 
         Args:
           fuel, burning: [H, W] maps.
           wind: [2] wind before the first sub-step.
-          uniforms: [S, H, W] per-cell uniforms of each sub-step.
+          uniforms: [H, W] per-cell uniforms of the step (:meth:`fire_uniforms`).
           wind_steps: [S, 2] wind change after each sub-step.
 
         Returns:
           ``(fuel, burning, wind)`` after ``S`` sub-steps.
         """
+        fuel, burning, wind, _ = self._substeps(fuel, burning, wind, uniforms,
+                                                jnp.ones(uniforms.shape, jnp.float32), wind_steps)
+        return fuel, burning, wind
+
+    def _substeps(self, fuel, burning, wind, uniforms, survival, wind_steps):
+        """:meth:`fire_dynamics` from a given survival map: ``(fuel, burning, wind, survival)``."""
 
         def body(t, carry):
-            fuel, burning, wind = carry
-            fuel, burning = self.fire_step(fuel, burning, wind, uniforms[t])
-            return fuel, burning, wind + wind_steps[t]
+            fuel, burning, wind, survival = carry
+            fuel, burning, survival = self.fire_step(fuel, burning, wind, uniforms, survival)
+            return fuel, burning, wind + wind_steps[t], survival
 
-        return jax.lax.fori_loop(0, uniforms.shape[0], body, (fuel, burning, wind.astype(jnp.float32)))
+        init = (fuel, burning, jnp.asarray(wind, jnp.float32), survival)
+        return jax.lax.fori_loop(0, wind_steps.shape[0], body, init)
 
     def clear_window(self, action: Array) -> Array:
         """[H, W] bool cells within ``clear_radius`` (Chebyshev) of the action's cell."""
@@ -470,7 +497,8 @@ class Wildfire(Problem):
 
     def _breach(self, burning: Array, counters: Array) -> tuple[Array, Array]:
         """``(reward, counters)`` after charging every live zone that holds fire."""
-        hit = jnp.any(jnp.asarray(self.zone_masks) & burning[None], axis=(1, 2)) & (counters > 0)
+        held = jnp.stack([jnp.any(burning[r0 : r1 + 1, c0 : c1 + 1]) for r0, r1, c0, c1 in self.zone_bounds.tolist()])
+        hit = held & (counters > 0)
         reward = -jnp.float32(self.breach_cost) * jnp.sum(jnp.where(hit, counters, 0)).astype(jnp.float32)
         return reward, jnp.where(hit, 0, counters)
 
@@ -627,43 +655,94 @@ class Wildfire(Problem):
         header = np.frombuffer(np.ascontiguousarray(np.asarray(obs, np.uint8)[:8]).tobytes(), np.int32)
         return int(header[0]), int(header[1])
 
-    def rollout_action(self, key: PRNGKey, ctx, state: WildfireState) -> Array:
-        """A uniformly random valid action: the k-th valid cell, k uniform (one cumsum).
+    def _kth_valid(self, burning: Array, k: Array) -> Array:
+        """The ``k``-th valid cell in row-major order (``k`` below the number of valid cells).
 
-        Exact like the base class's Gumbel draw, without [H W] random numbers. With no
-        valid cell (never in practice) it returns 0, a keep-out cell: a no-op.
+        Two short prefix sums (over the H row counts, then over the W cells of the chosen
+        row) instead of one over all H W cells (XLA's CPU cumsum is quadratic in its
+        length). With no valid cell (never in practice) it returns 0, a keep-out cell.
         """
-        valid = self.valid_actions(ctx, state)
-        count = jnp.sum(valid.astype(jnp.int32))
-        k = jax.random.randint(key, (), 0, jnp.maximum(count, 1), jnp.int32)
-        return jnp.argmax(jnp.cumsum(valid.astype(jnp.int32)) > k).astype(jnp.int32)
+        valid = (~burning & ~jnp.asarray(self.keepout)).astype(jnp.int32)  # [H, W]
+        per_row = jnp.sum(valid, axis=1)
+        below = jnp.cumsum(per_row)  # valid cells in rows 0..i
+        row = jnp.argmax(below > k)
+        col = jnp.argmax(jnp.cumsum(valid[row]) > k - (below[row] - per_row[row]))
+        return (row * self.width + col).astype(jnp.int32)
+
+    def _count_valid(self, burning: Array) -> Array:
+        return jnp.sum((~burning & ~jnp.asarray(self.keepout)).astype(jnp.int32))
+
+    def rollout_action(self, key: PRNGKey, ctx, state: WildfireState) -> Array:
+        """A uniformly random valid action: the k-th valid cell, k uniform.
+
+        Exact like the base class's Gumbel draw, without [H W] random numbers.
+        """
+        burning = decode_cells(state.cells)[1]
+        k = jax.random.randint(key, (), 0, jnp.maximum(self._count_valid(burning), 1), jnp.int32)
+        return self._kth_valid(burning, k)
 
     # ------------------------------------------------------------------ leaf estimate
-    def rollout(self, key: PRNGKey, ctx, state: WildfireState, steps: Array, max_steps: int) -> Array:
-        """The base class's rollout as a ``while_loop`` that stops at a terminal state.
+    def rollout_noise(self, key: PRNGKey, max_steps: int) -> RolloutNoise:
+        """Every random draw of a rollout of at most ``max_steps`` steps, drawn at once."""
+        act_key, wind_key, fire_key = jax.random.split(key, 3)
+        return RolloutNoise(
+            action_bits=jax.random.bits(act_key, (max_steps,), jnp.uint32),
+            wind_steps=jax.random.uniform(wind_key, (max_steps, self.substeps, 2), jnp.float32,
+                                          -self.wind_step, self.wind_step),
+            uniforms=self.fire_uniforms(fire_key),
+        )
 
-        Same keys, actions and steps as :meth:`Problem.rollout` (same return), but it
-        stops as soon as the state is terminal instead of masking the rest of a fixed
-        ``max_steps`` scan; every episode is terminal after at most
-        ``ceil(max(counters) / substeps)`` steps. It skips the measurement (only the
-        dynamics' key of each step is used), which the return does not depend on.
+    def rollout_given(self, noise: RolloutNoise, state: WildfireState, steps: Array) -> Array:
+        """The discounted return of uniformly random valid actions from ``state`` for at most
+        ``steps`` steps (fewer if it turns terminal), given the rollout's draws ``noise``.
+
+        Step ``t``'s action is the ``(action_bits[t] mod n)``-th of the ``n`` valid cells
+        (row-major; the modulo's bias is below ``n / 2^32``, 4e-7 at 40 x 40), its wind
+        walk ``wind_steps[t]``. Each cell keeps one uniform for the whole rollout and
+        carries its survival from step to step: :meth:`fire_uniforms` explains why that is
+        the law of a fresh uniform per sub-step, and the argument does not care where a
+        step ends (a cell that is cleared or burns out has no fuel and never ignites).
         """
-        keys = jax.random.split(key, max_steps)
+        max_steps = noise.action_bits.shape[0]
         limit = jnp.minimum(jnp.asarray(steps, jnp.int32), max_steps)
+        uniforms = noise.uniforms
 
         def cond(carry):
-            t, state, _, _ = carry
-            return (t < limit) & ~self.is_terminal(ctx, state)
+            t, counters = carry[0], carry[4]
+            return (t < limit) & jnp.any(counters > 0)
 
         def body(carry):
-            t, state, ret, disc = carry
-            act_key, step_key = jax.random.split(keys[t])
-            action = self.rollout_action(act_key, ctx, state)
-            next_state, reward = self._advance(self._step_keys(step_key)[0], state, action)
-            return t + 1, next_state, ret + disc * reward, disc * jnp.float32(self.discount)
+            t, fuel, burning, wind, counters, survival, ret, disc = carry
+            count = jnp.maximum(self._count_valid(burning), 1).astype(jnp.uint32)
+            action = self._kth_valid(burning, (noise.action_bits[t] % count).astype(jnp.int32))
+            if self.clear_timing == "before":
+                fuel = self.clear(fuel, burning, action)
+            fuel, burning, wind, survival = self._substeps(fuel, burning, wind, uniforms, survival,
+                                                           noise.wind_steps[t])
+            if self.clear_timing == "after":
+                fuel = self.clear(fuel, burning, action)
+            reward, counters = self._breach(burning, jnp.maximum(counters - self.substeps, 0))
+            return (t + 1, fuel, burning, wind, counters, survival, ret + disc * reward,
+                    disc * jnp.float32(self.discount))
 
-        init = (jnp.int32(0), state, jnp.float32(0.0), jnp.float32(1.0))
-        return jax.lax.while_loop(cond, body, init)[2]
+        fuel, burning = decode_cells(state.cells)
+        init = (jnp.int32(0), fuel, burning, jnp.asarray(state.wind, jnp.float32), state.counters,
+                jnp.ones(uniforms.shape, jnp.float32), jnp.float32(0.0), jnp.float32(1.0))
+        return jax.lax.while_loop(cond, body, init)[6]
+
+    def rollout(self, key: PRNGKey, ctx, state: WildfireState, steps: Array, max_steps: int) -> Array:
+        """:meth:`Problem.rollout`'s return, in law: :meth:`rollout_given` of
+        :meth:`rollout_noise`.
+
+        Cheaper than the base class's scan of :meth:`step`: a ``while_loop`` that stops as
+        soon as the state is terminal (every episode is after at most
+        ``ceil(max(counters) / substeps)`` steps) instead of masking the rest of a fixed
+        ``max_steps`` scan, every random number drawn before the loop, no measurement
+        (the return does not depend on it), the maps carried decoded, and one uniform
+        per cell for the whole rollout.
+        """
+        del ctx
+        return self.rollout_given(self.rollout_noise(key, max_steps), state, steps)
 
     # ------------------------------------------------------------------ PA-POMCPOW
     def fire_distances(self, cells: Array) -> tuple[Array, Array]:
