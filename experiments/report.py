@@ -1,9 +1,11 @@
 """Turns sweep JSONL records into the paper's tables (markdown).
 
     python -m experiments.report results/table1/table1.jsonl [--out results/table1/table1.md]
+    python -m experiments.report results/table2/*.jsonl --score loss   # Table 2
 
 Tables: scores (Table 1: mean +- standard error of the total reward per task point x
-budget x planner), the tree depth of the first planning step (paper: "initial tree from
+budget x planner; ``--score loss``: of the loss, minus the undiscounted total reward, as
+the paper's Table 2 reports the wildfire task), the tree depth of the first planning step (paper: "initial tree from
 500 simulations over 100 realizations"), and the planning time per simulation. Rows are
 the records' task points (labelled by the task's registry entry, e.g. "25×25"), columns
 their planners with any overrides; a task's policies (Greedy, Expert) do not search, so
@@ -22,12 +24,18 @@ from collections.abc import Iterable, Sequence
 
 from experiments import registry
 
-__all__ = ["depth_table", "full_report", "load_records", "mean_se", "score_table", "split_scope",
+__all__ = ["SCORES", "depth_table", "full_report", "load_records", "mean_se", "score_table", "split_scope",
            "timing_table"]
 
 PLANNER_ORDER = ("pa_pomcpow", "pomcpow", "pomcp", "greedy", "expert")
 PLANNER_LABEL = {"pa_pomcpow": "PA-POMCPOW", "pomcpow": "POMCPOW", "pomcp": "POMCP",
                  "greedy": "Greedy", "expert": "Expert"}
+
+# The score a table reports: its title (what it measures) and its value of one record.
+SCORES = {
+    "total_reward": ("total reward", lambda record: record["total_reward"]),  # Table 1
+    "loss": ("loss = −total reward", lambda record: -record["total_reward"]),  # Table 2 (wildfire)
+}
 
 
 def load_records(paths: Iterable[str]) -> list[dict]:
@@ -111,11 +119,19 @@ def _planners_present(records) -> list[str]:
     return [p for p in PLANNER_ORDER if p in names] + sorted(names - set(PLANNER_ORDER))
 
 
-def score_table(records: list[dict]) -> str:
-    """Table 1: total reward, mean ± SE (n), rows task point x budget, columns planners.
+def _score_of(score: str):
+    if score not in SCORES:
+        raise ValueError(f"score: expected one of {sorted(SCORES)}, got {score!r}")
+    return SCORES[score][1]
+
+
+def score_table(records: list[dict], score: str = "total_reward") -> str:
+    """Table 1: total reward, mean ± SE (n), rows task point x budget, columns planners
+    (``score="loss"``: the loss, minus the total reward, Table 2's figure).
 
     A policy does not search, so its figure is the same for every budget of a task point.
     """
+    value = _score_of(score)
     planners = _planners_present(records)
     policies = {_planner(r) for r in records if _is_policy(r)}
     by_point = _group(records, lambda r: (_task_key(r), _planner(r), int(r["budget"])))
@@ -131,7 +147,7 @@ def score_table(records: list[dict]) -> str:
                     pool = [r for (t, q, _), rs in by_point.items() if t == task and q == p for r in rs]
                 else:
                     pool = by_point.get((task, p, budget), [])
-                mean, se, n = mean_se([r["total_reward"] for r in pool])
+                mean, se, n = mean_se([value(r) for r in pool])
                 cells.append(f"{_fmt(mean, se)} (n={n})" if n else "–")
             calls = "–" if budget is None else budget
             lines.append(f"| {_task_label(task)} | {calls} | " + " | ".join(cells) + " |")
@@ -180,13 +196,15 @@ def split_scope(records: list[dict]) -> tuple[list[dict], list[dict]]:
     return [r for r in records if r.get("scope") != "first_step"], first
 
 
-def full_report(records: list[dict]) -> str:
-    """Scores and timing from whole episodes; the depth table from first-step-only records
-    where there are any, else from the whole episodes' first steps."""
+def full_report(records: list[dict], score: str = "total_reward") -> str:
+    """Scores (``score``, see :data:`SCORES`) and timing from whole episodes; the depth
+    table from first-step-only records where there are any, else from the whole
+    episodes' first steps."""
+    _score_of(score)
     episodes, first_steps = split_scope(records)
     parts = []
     if episodes:
-        parts += ["## Scores (total reward, mean ± SE)", score_table(episodes)]
+        parts += [f"## Scores ({SCORES[score][0]}, mean ± SE)", score_table(episodes, score)]
     depth_pool = first_steps or episodes
     if any("first_step" in r and int(r["budget"]) == 500 for r in depth_pool):
         parts += ["", "## Max tree depth of the first planning step (500 simulations)",
@@ -201,8 +219,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("jsonl", nargs="+")
     parser.add_argument("--out", help="also write the markdown here")
+    parser.add_argument("--score", choices=sorted(SCORES), default="total_reward",
+                        help="the score table's figure: total_reward (Table 1) or loss = -total reward "
+                             "(Table 2)")
     args = parser.parse_args(argv)
-    text = full_report(load_records(args.jsonl))
+    text = full_report(load_records(args.jsonl), args.score)
     print(text)
     if args.out:
         with open(args.out, "w") as f:

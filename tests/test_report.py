@@ -1,6 +1,7 @@
 """experiments.report against NumPy means and standard errors of synthetic records."""
 
 import numpy as np
+import pytest
 
 from experiments import report
 
@@ -58,3 +59,29 @@ def test_planner_overrides_are_separate_columns():
     assert "pomcp (c=2.0)" in table.splitlines()[0]
     values = np.array([r["total_reward"] for r in tuned])
     assert f"{values.mean():.2f} ± {values.std(ddof=1) / np.sqrt(len(values)):.2f}" in table
+
+
+def test_loss_table_negates_the_total_reward_and_names_it():
+    records = _records(np.random.default_rng(4))
+    default = report.full_report(records)
+    assert default.startswith("## Scores (total reward, mean ± SE)")
+    assert report.full_report(records, "total_reward") == default
+    loss = report.full_report(records, "loss")
+    assert loss.startswith("## Scores (loss = −total reward, mean ± SE)")
+    for planner in ("pa_pomcpow", "pomcp", "greedy"):
+        values = -np.array([r["total_reward"] for r in records if r["planner"]["name"] == planner])
+        assert f"{values.mean():.2f} ± {values.std(ddof=1) / np.sqrt(len(values)):.2f} (n=7)" in loss
+    assert loss.split("Planning time")[1] == default.split("Planning time")[1]
+    with pytest.raises(ValueError, match="^score"):
+        report.score_table(records, "regret")
+
+
+def test_report_command_line_score_option(tmp_path, capsys):
+    import json
+
+    path = tmp_path / "records.jsonl"
+    records = _records(np.random.default_rng(5))
+    path.write_text("".join(json.dumps(r) + "\n" for r in records))
+    assert report.main([str(path), "--score", "loss", "--out", str(tmp_path / "t.md")]) == 0
+    printed = capsys.readouterr().out
+    assert "loss = −total reward" in printed and (tmp_path / "t.md").read_text().strip() == printed.strip()
