@@ -30,9 +30,9 @@ import jax.numpy as jnp
 import numpy as np
 
 from experiments.wildfire_config import make_problem
-from pajax.tasks.wildfire import decode_cells, expert_action
+from pajax.tasks.wildfire import decode_cells, episode_loss, expert_action
 
-__all__ = ["Config", "Snapshot", "draw_figure", "main", "run_episode"]
+__all__ = ["Config", "Snapshot", "draw_figure", "draw_panels", "draw_wind", "draw_zones", "main", "run_episode"]
 
 POLICIES = ("expert", "random")
 
@@ -118,7 +118,8 @@ def run_episode(problem, cfg: Config) -> Snapshot:
 
 
 # ------------------------------------------------------------------------- plotting
-def _zones(ax, problem, counters) -> None:
+def draw_zones(ax, problem, counters) -> None:
+    """The keep-out zones outlined, each with its counter."""
     from matplotlib.patches import Rectangle
 
     for k, (r0, r1, c0, c1) in enumerate(problem.zone_bounds.tolist()):
@@ -128,15 +129,36 @@ def _zones(ax, problem, counters) -> None:
                 ha="center", va="center", fontsize=8, fontweight="bold")
 
 
-def _wind_arrow(ax, wind, size: int) -> None:
-    """The wind from the grid's centre, ``size / 4`` cells per unit of wind."""
+def draw_wind(ax, wind, size: int, color: str = "tab:red", label: str = "wind", line: int = 0,
+              left: float = 0.02) -> None:
+    """The wind as an arrow from the grid's centre, ``size / 4`` cells per unit of wind
+    (row component down the image, column component right), and its value as text at the
+    bottom, ``left`` of the axes' width from the left edge (``line``: 0 the lowest)."""
     scale = size / 4.0
     centre = (size - 1) / 2.0
     dx, dy = float(wind[1]) * scale, float(wind[0]) * scale
     ax.annotate("", xy=(centre + dx, centre + dy), xytext=(centre, centre),
-                arrowprops={"arrowstyle": "-|>", "color": "tab:red", "linewidth": 2.0})
-    ax.text(0.02, 0.02, f"wind ({wind[0]:+.2f}, {wind[1]:+.2f})", transform=ax.transAxes,
-            color="tab:red", fontsize=8, va="bottom")
+                arrowprops={"arrowstyle": "-|>", "color": color, "linewidth": 2.0})
+    ax.text(left, 0.02 + 0.07 * line, f"{label} ({wind[0]:+.2f}, {wind[1]:+.2f})", transform=ax.transAxes,
+            color=color, fontsize=8, va="bottom")
+
+
+def draw_panels(burn_ax, fuel_ax, problem, snap: Snapshot):
+    """Draws the burn map on ``burn_ax`` and the fuel map on ``fuel_ax`` (zones with their
+    counters, the wind arrow on both); returns the fuel map's image (for a colorbar)."""
+    burnt_out = (snap.fuel == 0) & ~snap.burning
+    burn = np.where(snap.burning, 1.0, np.where(burnt_out, 0.5, 0.0))
+    burn_ax.imshow(burn, cmap="Greys", vmin=0.0, vmax=1.0, origin="upper", interpolation="nearest")
+    burn_ax.set_title(f"burn map ({int(snap.burning.sum())} cells burning)", fontsize=10)
+    image = fuel_ax.imshow(snap.fuel, cmap="Greys_r", vmin=0, vmax=problem.fuel_max, origin="upper",
+                           interpolation="nearest")
+    fuel_ax.set_title("fuel map", fontsize=10)
+    for ax in (burn_ax, fuel_ax):
+        draw_zones(ax, problem, snap.counters)
+        draw_wind(ax, snap.wind, problem.height, left=problem.zone_size / problem.width + 0.02)
+        ax.set_xticks([])
+        ax.set_yticks([])
+    return image
 
 
 def draw_figure(problem, snap: Snapshot, path: str, title: str = "") -> None:
@@ -147,19 +169,8 @@ def draw_figure(problem, snap: Snapshot, path: str, title: str = "") -> None:
     import matplotlib.pyplot as plt
 
     fig, (burn_ax, fuel_ax) = plt.subplots(1, 2, figsize=(9.0, 4.6), constrained_layout=True)
-    burnt_out = (snap.fuel == 0) & ~snap.burning
-    burn = np.where(snap.burning, 1.0, np.where(burnt_out, 0.5, 0.0))
-    burn_ax.imshow(burn, cmap="Greys", vmin=0.0, vmax=1.0, origin="upper", interpolation="nearest")
-    burn_ax.set_title(f"burn map ({int(snap.burning.sum())} cells burning)", fontsize=10)
-    image = fuel_ax.imshow(snap.fuel, cmap="Greys_r", vmin=0, vmax=problem.fuel_max, origin="upper",
-                           interpolation="nearest")
-    fuel_ax.set_title("fuel map", fontsize=10)
+    image = draw_panels(burn_ax, fuel_ax, problem, snap)
     fig.colorbar(image, ax=fuel_ax, shrink=0.8, label="fuel")
-    for ax in (burn_ax, fuel_ax):
-        _zones(ax, problem, snap.counters)
-        _wind_arrow(ax, snap.wind, problem.height)
-        ax.set_xticks([])
-        ax.set_yticks([])
     if title:
         fig.suptitle(title, fontsize=11)
     fig.savefig(path, dpi=130, bbox_inches="tight", facecolor="white")
@@ -183,7 +194,7 @@ def main(cfg: Config, argv=()) -> dict[str, Any]:
         "counters": [int(c) for c in snap.counters],
         "burning_cells": int(snap.burning.sum()),
         "episode": {"actions": snap.actions, "rewards": snap.rewards,
-                    "loss": -float(sum(snap.rewards))},
+                    "loss": episode_loss(snap.rewards)},
         "png": cfg.out,
         "json": os.path.splitext(cfg.out)[0] + ".json",
     }

@@ -2,8 +2,9 @@
 
 The notebooks check their own numbers against independent references (Bayes' rule by
 hand, a direct GP solve, the subset method recomputed from the score terms, central
-finite differences, a grid search); a failed check is a cell error here. The committed
-notebooks carry no outputs.
+finite differences, a grid search, a float64 Kalman filter and a wildfire loss recomputed
+from the counters); a failed check is a cell error here. The committed notebooks carry no
+outputs.
 """
 
 from __future__ import annotations
@@ -40,6 +41,7 @@ def test_the_notebooks_exist():
         "01_tiger_and_planners.ipynb",
         "02_sensor_placement.ipynb",
         "03_differentiable_scores.ipynb",
+        "04_wildfire.ipynb",
     ]
 
 

@@ -149,7 +149,7 @@ def stencil_mask(stencil: str) -> np.ndarray:
 
 def episode_loss(rewards) -> float:
     """The paper's loss of an episode: minus its undiscounted total reward (>= 0)."""
-    return -float(np.sum(np.asarray(rewards, np.float64)))
+    return 0.0 - float(np.sum(np.asarray(rewards, np.float64)))  # 0.0, not -0.0, without breaches
 
 
 # ----------------------------------------------------------------------------- pytrees
