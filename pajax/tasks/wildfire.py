@@ -659,8 +659,9 @@ class Wildfire(Problem):
         """The ``k``-th valid cell in row-major order (``k`` below the number of valid cells).
 
         Two short prefix sums (over the H row counts, then over the W cells of the chosen
-        row) instead of one over all H W cells (XLA's CPU cumsum is quadratic in its
-        length). With no valid cell (never in practice) it returns 0, a keep-out cell.
+        row) instead of one over all H W cells, which took a third of a rollout step at
+        40 x 40 on the CPU. With no valid cell (never in practice) it returns 0, a
+        keep-out cell.
         """
         valid = (~burning & ~jnp.asarray(self.keepout)).astype(jnp.int32)  # [H, W]
         per_row = jnp.sum(valid, axis=1)
