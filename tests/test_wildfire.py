@@ -742,6 +742,26 @@ def test_config_defaults_and_planners():
     assert pa.depth(Wildfire().discount) == 20
 
 
+def test_table2_specs_are_the_papers_grid():
+    """The committed Table 2 specs: the paper's planners and budgets on the default task,
+    seeds 0-99, through the generic runner; every point passes the runner's validation."""
+    import pathlib
+
+    from pajax import sweep
+
+    root = pathlib.Path(__file__).resolve().parents[1] / "experiments" / "specs"
+    main = sweep.load_spec(root / "table2.json")
+    expert = sweep.load_spec(root / "table2_expert.json")
+    for spec in (main, expert):
+        assert spec.runner == "experiments.runner:run" and spec.tasks == ({"name": "wildfire"},)
+        assert spec.seeds == tuple(range(100))
+        sweep.check_points(spec, sweep.grid_points(spec))
+    assert [p["name"] for p in main.planners] == ["pa_pomcpow", "pomcpow", "pomcp"]
+    assert main.budgets == BUDGETS and main.batch_size == 32 and main.output == "results/table2/table2.jsonl"
+    assert [p["name"] for p in expert.planners] == ["expert"] and expert.budgets == (1,)
+    assert expert.output.startswith("results/table2/")
+
+
 # --------------------------------------------------------------------------- smoke
 TINY = {"height": 12, "width": 12, "zone_size": 2, "fire_size": 2, "counter_init": 15, "noise_range": 6.0}
 
