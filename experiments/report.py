@@ -1,12 +1,14 @@
 """Turns sweep JSONL records into the paper's tables (markdown).
 
     python -m experiments.report results/table1/table1.jsonl [--out results/table1/table1.md]
-        [--score total_reward | discounted_return]
+        [--score total_reward | discounted_return | loss]
+    python -m experiments.report results/table2/*.jsonl --score loss   # Table 2
 
 Tables: scores (Table 1: mean +- standard error of the episode score per task point x
-budget x planner; ``--score`` picks the record field: ``total_reward``, the default, or
-``discounted_return``, what the authors' ``RolloutSimulator`` summed; the table title
-names it), the tree depth of the first planning step (paper: "initial tree from 500
+budget x planner; ``--score`` picks it (:data:`SCORES`): ``total_reward``, the default,
+``discounted_return``, what the authors' ``RolloutSimulator`` summed, or ``loss``, minus
+the undiscounted total reward, as the paper's Table 2 reports the wildfire task; the table
+title names it), the tree depth of the first planning step (paper: "initial tree from 500
 simulations over 100 realizations"), the depth measures of :mod:`experiments.depth` where
 the records carry them (``run_depth``), the agreement of repeated searches
 (``run_agreement``), and the planning time per simulation. Rows are
@@ -30,11 +32,23 @@ from experiments import registry
 __all__ = ["SCORES", "agreement_table", "depth_measures_table", "depth_table", "full_report", "load_records",
            "mean_se", "score_table", "split_scope", "timing_table"]
 
-SCORES = ("total_reward", "discounted_return")
+# The score a table reports: its title (what it measures) and its value of one record.
+SCORES = {
+    "total_reward": ("total reward, `total_reward`", lambda record: record["total_reward"]),  # Table 1
+    "discounted_return": ("discounted return, `discounted_return`",  # the authors' RolloutSimulator
+                          lambda record: record["discounted_return"]),
+    "loss": ("loss = −total reward", lambda record: -record["total_reward"]),  # Table 2 (wildfire)
+}
 
 PLANNER_ORDER = ("pa_pomcpow", "pomcpow", "pomcp", "greedy", "expert")
 PLANNER_LABEL = {"pa_pomcpow": "PA-POMCPOW", "pomcpow": "POMCPOW", "pomcp": "POMCP",
                  "greedy": "Greedy", "expert": "Expert"}
+
+# The score a table reports: its title (what it measures) and its value of one record.
+SCORES = {
+    "total_reward": ("total reward", lambda record: record["total_reward"]),  # Table 1
+    "loss": ("loss = −total reward", lambda record: -record["total_reward"]),  # Table 2 (wildfire)
+}
 
 
 def load_records(paths: Iterable[str]) -> list[dict]:
@@ -118,18 +132,19 @@ def _planners_present(records) -> list[str]:
     return [p for p in PLANNER_ORDER if p in names] + sorted(names - set(PLANNER_ORDER))
 
 
-def _check_score(score: str) -> None:
+def _score_of(score: str):
     if score not in SCORES:
-        raise ValueError(f"score: expected one of {SCORES}, got {score!r}")
+        raise ValueError(f"score: expected one of {sorted(SCORES)}, got {score!r}")
+    return SCORES[score][1]
 
 
 def score_table(records: list[dict], score: str = "total_reward") -> str:
-    """Table 1: the records' ``score`` field (``total_reward`` or ``discounted_return``),
-    mean ± SE (n), rows task point x budget, columns planners.
+    """Table 1: the records' ``score``, mean ± SE (n), rows task point x budget, columns planners
+    (``score``: see :data:`SCORES`).
 
     A policy does not search, so its figure is the same for every budget of a task point.
     """
-    _check_score(score)
+    value = _score_of(score)
     planners = _planners_present(records)
     policies = {_planner(r) for r in records if _is_policy(r)}
     by_point = _group(records, lambda r: (_task_key(r), _planner(r), int(r["budget"])))
@@ -145,7 +160,7 @@ def score_table(records: list[dict], score: str = "total_reward") -> str:
                     pool = [r for (t, q, _), rs in by_point.items() if t == task and q == p for r in rs]
                 else:
                     pool = by_point.get((task, p, budget), [])
-                mean, se, n = mean_se([r[score] for r in pool])
+                mean, se, n = mean_se([value(r) for r in pool])
                 cells.append(f"{_fmt(mean, se)} (n={n})" if n else "–")
             calls = "–" if budget is None else budget
             lines.append(f"| {_task_label(task)} | {calls} | " + " | ".join(cells) + " |")
@@ -244,15 +259,14 @@ def split_scope(records: list[dict]) -> tuple[list[dict], list[dict]]:
 
 
 def full_report(records: list[dict], score: str = "total_reward") -> str:
-    """Scores (of ``score``) and timing from whole episodes; the depth table from
-    first-step-only records where there are any, else from the whole episodes' first
-    steps; the depth measures and the agreement tables where records carry them."""
-    _check_score(score)
+    """Scores (``score``, see :data:`SCORES`) and timing from whole episodes; the depth
+    table from first-step-only records where there are any, else from the whole episodes'
+    first steps; the depth measures and the agreement tables where records carry them."""
+    _score_of(score)
     episodes, first_steps = split_scope(records)
     parts = []
     if episodes:
-        title = "total reward" if score == "total_reward" else "discounted return"
-        parts += [f"## Scores ({title}, `{score}`, mean ± SE)", score_table(episodes, score)]
+        parts += [f"## Scores ({SCORES[score][0]}, mean ± SE)", score_table(episodes, score)]
     depth_pool = first_steps or episodes
     if any("first_step" in r and int(r["budget"]) == 500 for r in depth_pool):
         parts += ["", "## Max tree depth of the first planning step (500 simulations)",
@@ -273,8 +287,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("jsonl", nargs="+")
     parser.add_argument("--out", help="also write the markdown here")
-    parser.add_argument("--score", default="total_reward", choices=SCORES,
-                        help="the record field of the score table (default total_reward)")
+    parser.add_argument("--score", choices=sorted(SCORES), default="total_reward",
+                        help="the score table's figure: total_reward (Table 1), discounted_return (the "
+                             "authors' protocol) or loss = -total reward (Table 2)")
     args = parser.parse_args(argv)
     text = full_report(load_records(args.jsonl), score=args.score)
     print(text)

@@ -112,3 +112,29 @@ def test_depth_measures_and_agreement_tables():
     assert f"{np.mean(rhos):.2f} ± {np.std(rhos, ddof=1) / np.sqrt(5):.2f} (n=5)" in pa
     entropy = np.mean([r["root_entropy"][0] for r in agree_records if r["planner"]["name"] == "pa_pomcpow"])
     assert f"{entropy:.2f}" in pa.split("|")[-2]
+
+
+def test_loss_table_negates_the_total_reward_and_names_it():
+    records = _records(np.random.default_rng(4))
+    default = report.full_report(records)
+    assert default.startswith("## Scores (total reward, `total_reward`, mean ± SE)")
+    assert report.full_report(records, "total_reward") == default
+    loss = report.full_report(records, "loss")
+    assert loss.startswith("## Scores (loss = −total reward, mean ± SE)")
+    for planner in ("pa_pomcpow", "pomcp", "greedy"):
+        values = -np.array([r["total_reward"] for r in records if r["planner"]["name"] == planner])
+        assert f"{values.mean():.2f} ± {values.std(ddof=1) / np.sqrt(len(values)):.2f} (n=7)" in loss
+    assert loss.split("Planning time")[1] == default.split("Planning time")[1]
+    with pytest.raises(ValueError, match="^score"):
+        report.score_table(records, "regret")
+
+
+def test_report_command_line_score_option(tmp_path, capsys):
+    import json
+
+    path = tmp_path / "records.jsonl"
+    records = _records(np.random.default_rng(5))
+    path.write_text("".join(json.dumps(r) + "\n" for r in records))
+    assert report.main([str(path), "--score", "loss", "--out", str(tmp_path / "t.md")]) == 0
+    printed = capsys.readouterr().out
+    assert "loss = −total reward" in printed and (tmp_path / "t.md").read_text().strip() == printed.strip()
