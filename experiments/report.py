@@ -44,12 +44,6 @@ PLANNER_ORDER = ("pa_pomcpow", "pomcpow", "pomcp", "greedy", "expert")
 PLANNER_LABEL = {"pa_pomcpow": "PA-POMCPOW", "pomcpow": "POMCPOW", "pomcp": "POMCP",
                  "greedy": "Greedy", "expert": "Expert"}
 
-# The score a table reports: its title (what it measures) and its value of one record.
-SCORES = {
-    "total_reward": ("total reward", lambda record: record["total_reward"]),  # Table 1
-    "loss": ("loss = −total reward", lambda record: -record["total_reward"]),  # Table 2 (wildfire)
-}
-
 
 def load_records(paths: Iterable[str]) -> list[dict]:
     """All complete JSON lines of the given JSONL files."""
