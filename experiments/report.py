@@ -197,18 +197,23 @@ def timing_table(records: list[dict]) -> str:
     return _task_by_planner_table(records, cell)
 
 
+def _points(pool: list[dict]):
+    """``(task, planner, budget, records)`` of each sweep point in ``pool``, in table order
+    (task points, then planners as :func:`_planners_present` orders them, then budget)."""
+    groups = _group(pool, lambda r: (_task_key(r), _planner(r), int(r["budget"])))
+    order = {p: i for i, p in enumerate(_planners_present(pool))}
+    tasks = _task_order(_task_key(r) for r in pool)
+    for key in sorted(groups, key=lambda k: (tasks.index(k[0]), order[k[1]], k[2])):
+        yield (*key, groups[key])
+
+
 def depth_measures_table(records: list[dict]) -> str:
     """The depth measures of ``run_depth`` records: rows task point x planner x budget;
     mean ± SE of the true depth, of the levels and of the authors' height over the trees
     where it returns, and how many trees it fails on (never returns / BoundsError)."""
-    pool = [r for r in records if "depth" in r]
-    groups = _group(pool, lambda r: (_task_key(r), _planner(r), int(r["budget"])))
-    order = {p: i for i, p in enumerate(_planners_present(pool))}
     lines = ["| Task | Planner | Calls | True depth | Levels | Authors' height | Authors' fails (cycle / bounds) |",
              "|---|---|---|---|---|---|---|"]
-    tasks = _task_order(_task_key(r) for r in pool)
-    for task, planner, budget in sorted(groups, key=lambda k: (tasks.index(k[0]), order[k[1]], k[2])):
-        rs = groups[(task, planner, budget)]
+    for task, planner, budget, rs in _points([r for r in records if "depth" in r]):
         cells = []
         for field in ("true_depth", "levels", "authors_height"):
             values = [r["depth"][field] for r in rs if r["depth"][field] is not None]
@@ -227,14 +232,9 @@ def agreement_table(records: list[dict]) -> str:
     planner x budget; the rate at which the searches chose the same action, the mean
     Spearman rho of their root Q ± SE (over the seeds where it is defined: n), the mean
     number of shared root actions and the mean root visit entropy (nats)."""
-    pool = [r for r in records if r.get("scope") == "agreement"]
-    groups = _group(pool, lambda r: (_task_key(r), _planner(r), int(r["budget"])))
-    order = {p: i for i, p in enumerate(_planners_present(pool))}
     lines = ["| Task | Planner | Calls | Agreement | Rank correlation | Shared actions | Root entropy |",
              "|---|---|---|---|---|---|---|"]
-    tasks = _task_order(_task_key(r) for r in pool)
-    for task, planner, budget in sorted(groups, key=lambda k: (tasks.index(k[0]), order[k[1]], k[2])):
-        rs = groups[(task, planner, budget)]
+    for task, planner, budget, rs in _points([r for r in records if r.get("scope") == "agreement"]):
         agree = sum(bool(r["agree"]) for r in rs) / len(rs)
         rho, rho_se, n_rho = mean_se([r["rank_correlation"] for r in rs if r["rank_correlation"] is not None])
         shared, _, _ = mean_se([r["shared_actions"] for r in rs])
