@@ -10,7 +10,7 @@ import pytest
 
 from pajax.episodes import run_episodes
 from pajax.problems import Tiger
-from pajax.problems.tiger import LISTEN, OPEN_RIGHT
+from pajax.problems.tiger import LISTEN, OPEN_LEFT, OPEN_RIGHT
 from pajax.scoring import ScoreTerms
 from pajax.search import PAPOMCPOWConfig, POMCPConfig, POMCPOWConfig, plan
 
@@ -19,11 +19,21 @@ from pajax.search import PAPOMCPOWConfig, POMCPConfig, POMCPOWConfig, plan
 # units (float64 value iteration), below what 1,000 UCT simulations resolve; at gamma = 0.5
 # it is ~5.6 and the search resolves it (listen at the uniform belief by ~45).
 DECISION_TIGER = Tiger(gamma=0.5, rollout_listen=True)
+# PA-POMCPOW decides on the same Tiger with 50 useless no-ops (53 actions) and a small E(h),
+# so the decision depends on the scores. Normalised terms at the uniform belief: reward 1
+# for listen and the no-ops, -1 for the doors; info 1 for listen, -1 for the rest. So the
+# subset method (Lambda = 0, 0.5) takes {one action of reward 1, listen} and never a door;
+# after 3 "left" listens (P(left) = 0.9945: open right 1, listen and no-ops 0.809, open
+# left -1 in reward) it takes {open right, listen}. The priority method (lambda = 1, narrow
+# widening) orders listen, then the no-ops at the uniform belief, and listen, open right,
+# no-ops after 3 listens.
+DECISION_TIGER_WIDE = Tiger(gamma=0.5, rollout_listen=True, num_extra_actions=50)
 PLANNERS = {
     "pomcp": POMCPConfig(c=50.0),
     "pomcpow": POMCPOWConfig(c=50.0),
-    "pa_subset": PAPOMCPOWConfig(c=50.0, lambdas=(0.0, 0.5, 1.0, 2.0)),
-    "pa_priority": PAPOMCPOWConfig(c=50.0, lambdas=(1.0,), method="priority", priority_chunk=2),
+    "pa_subset": PAPOMCPOWConfig(c=50.0, lambdas=(0.0, 0.5), tree_queries=300),
+    "pa_priority": PAPOMCPOWConfig(c=50.0, lambdas=(1.0,), method="priority", priority_chunk=2,
+                                   k_action=1.0, alpha_action=0.25, tree_queries=300),
 }
 
 
@@ -42,12 +52,23 @@ def _keys(batch, seed=0):
 @pytest.mark.parametrize("name", list(PLANNERS))
 def test_tiger_listens_then_opens_the_correct_door(name):
     config = PLANNERS[name]
+    problem = DECISION_TIGER_WIDE if name.startswith("pa_") else DECISION_TIGER
     batch = 6
-    actions, stats = plan(DECISION_TIGER, config, _keys(batch), _belief_after_listens(0, batch))
+    actions, stats = plan(problem, config, _keys(batch), _belief_after_listens(0, batch))
     assert np.all(actions == LISTEN), actions
-    assert all(s.simulations == 1000 for s in stats)
-    actions, _ = plan(DECISION_TIGER, config, _keys(batch, 1), _belief_after_listens(3, batch))
+    assert all(s.simulations == config.tree_queries for s in stats)
+    roots = [s.root_actions.tolist() for s in stats]
+    if name == "pa_subset":
+        assert all(len(r) == 2 and LISTEN in r and not {OPEN_LEFT, OPEN_RIGHT} & set(r) for r in roots), roots
+    elif name == "pa_priority":
+        assert all(r == [LISTEN] + list(range(3, 2 + len(r))) for r in roots), roots
+    actions, stats = plan(problem, config, _keys(batch, 1), _belief_after_listens(3, batch))
     assert np.all(actions == OPEN_RIGHT), actions
+    roots = [s.root_actions.tolist() for s in stats]
+    if name == "pa_subset":
+        assert all(sorted(r) == [LISTEN, OPEN_RIGHT] for r in roots), roots
+    elif name == "pa_priority":
+        assert all(r == [LISTEN, OPEN_RIGHT] + list(range(3, 1 + len(r))) for r in roots), roots
 
 
 def _check_counts(tree):
@@ -99,20 +120,41 @@ class _KnownBestTiger(Tiger):
                           valid=jnp.ones((self.num_actions,), bool))
 
 
+def _widening_count(visits, k, alpha):
+    """Children of a node visited ``visits`` times when every allowed widening adds one."""
+    count = 0
+    for n in range(visits):
+        count += count <= k * n**alpha
+    return count
+
+
 @pytest.mark.parametrize("method,lambdas", [("subset", (0.0, 1.0, 3.0)), ("priority", (1.0,))])
 def test_pa_widens_to_the_best_scored_action_first(method, lambdas):
+    """Normalised terms: 1 for ``best``, -1 for the 10,002 others (exact ties). Subset:
+    ``best``, then two distinct tied actions. Priority (lambda = 1, 4 per scoring): the
+    order is ``best``, then the others by id, refill after refill."""
     problem = _KnownBestTiger(num_extra_actions=10000, best=5077)
-    config = PAPOMCPOWConfig(tree_queries=200, lambdas=lambdas, method=method, priority_chunk=4, max_depth=5)
+    chunk = 4
+    config = PAPOMCPOWConfig(tree_queries=200, lambdas=lambdas, method=method, priority_chunk=chunk, max_depth=5)
     _, stats = plan(problem, config, _keys(3), _belief_after_listens(0, 3), keep_tree=True)
     for s in stats:
         tree = s.tree
         assert tree.action[tree.children[0][0]] == 5077
-        assert s.scored_nodes >= 1 and s.scoring_calls >= 1
+        assert s.scoring_calls >= 1
         _check_counts(tree)
+        scored = [h for h in range(tree.num_obs_nodes) if tree.children[h]]
+        for h in scored:
+            actions = [tree.action[ha] for ha in tree.children[h]]
+            assert actions[0] == 5077 and len(set(actions)) == len(actions)
+            if method == "priority":
+                assert actions == [5077] + list(range(len(actions) - 1)), (h, actions)
         if method == "subset":
             assert max(len(c) for c in tree.children) <= len(lambdas)
+            assert len(tree.children[0]) == len(lambdas)
+            assert s.scored_nodes == len(scored)
         else:
-            assert len(tree.children[0]) > len(lambdas)
+            assert len(tree.children[0]) == _widening_count(200, config.k_action, config.alpha_action) > 50
+            assert s.scored_nodes == sum(-(-len(tree.children[h]) // chunk) for h in scored)
 
 
 def test_pa_subset_never_exceeds_lambda_size_on_light_dark():
@@ -184,7 +226,7 @@ def test_discount_one_needs_max_depth():
     problem = Tiger(gamma=1.0)
     with pytest.raises(ValueError, match="max_depth"):
         plan(problem, POMCPOWConfig(tree_queries=5), _keys(1), _belief_after_listens(0, 1))
-    actions, stats = plan(problem, POMCPOWConfig(tree_queries=20, max_depth=3), _keys(1), _belief_after_listens(0, 1))
+    _, stats = plan(problem, POMCPOWConfig(tree_queries=20, max_depth=3), _keys(1), _belief_after_listens(0, 1))
     assert stats[0].max_depth <= 3
 
 
@@ -245,7 +287,7 @@ def test_random_tie_break_is_selection_over_relabelled_ids(num_actions):
         order = np.asarray(_relabel(num_actions, salt))
         assert sorted(order.tolist()) == list(range(num_actions))
         np.testing.assert_array_equal(np.asarray(_relabel_keys(num_actions, salt))[order], np.arange(num_actions))
-        reordered = jax.tree_util.tree_map(lambda x: x[order], terms)
+        reordered = jax.tree_util.tree_map(lambda x, order=order: x[order], terms)
         expected = order[np.asarray(scoring.select_subset_exact(reordered, lambdas))]
         np.testing.assert_array_equal(np.asarray(_select_subset(terms, config, salt)), expected)
 
@@ -260,3 +302,52 @@ def test_scoring_bucket_sizes_bound_padding_and_compiled_shapes():
             size = bucket_size(count, batch)
             assert count <= size <= batch
             assert size - count < size / 3  # a padded entry costs a whole scoring
+
+
+@pytest.mark.parametrize("config", [POMCPConfig(tree_queries=40, max_depth=6, c=2.0),
+                                    POMCPOWConfig(tree_queries=40, max_depth=6, c=2.0, k_observation=2.0,
+                                                  alpha_observation=0.2)])
+def test_pomcp_and_pomcpow_on_a_small_sensor_task(config):
+    """10 x 10 grid (200 actions), 40 simulations: counts, the final criterion, every tree
+    action valid for the sensors placed along its path (NumPy Chebyshev), observations
+    matched exactly, and POMCPOW's node weights the 0/1 exact-match likelihood."""
+    from pajax.search.pomcp import pomcp_best_action
+    from pajax.search.pomcpow import pomcpow_best_action
+    from pajax.tasks.sensor_placement import SensorPlacement
+
+    problem = SensorPlacement(height=10, width=10, length_scale=2.0, delta=2, horizon=4,
+                              max_observations=20, path_capacity=8)
+    keys = _keys(2, 3)
+    _, beliefs = jax.vmap(problem.reset)(keys)
+    actions, stats = plan(problem, config, keys, beliefs, keep_tree=True)
+    n_cells = problem.num_cells
+    rows, cols = np.divmod(np.arange(n_cells), problem.width)
+    pomcpow = isinstance(config, POMCPOWConfig)
+    for b, s in enumerate(stats):
+        tree = s.tree
+        _check_counts(tree)
+        assert tree.total_n[0] == config.tree_queries == s.simulations
+        assert int(actions[b]) == (pomcpow_best_action if pomcpow else pomcp_best_action)(tree)
+        assert 1 <= s.max_depth <= config.max_depth
+        for ha in range(tree.num_action_nodes):
+            placed, h = [], tree.node[ha]
+            while h:
+                parent = tree.parent[h]
+                if tree.action[parent] < n_cells:
+                    placed.append(tree.action[parent])
+                h = tree.node[parent]
+            cell = tree.action[ha] % n_cells
+            near = [(abs(rows[cell] - rows[p]) <= problem.delta) and (abs(cols[cell] - cols[p]) <= problem.delta)
+                    for p in placed]
+            assert not any(near), (ha, tree.action[ha], placed)
+        codes = {h: key for (_, key), h in tree.obs_child.items()}
+        assert set(codes) == set(range(1, tree.num_obs_nodes))
+        assert all(abs(c) <= round(problem.obs_clip / problem.obs_resolution) for c in codes.values())
+        for ha in tree.children[0]:
+            kids = set(tree.generated[ha])
+            assert len(kids) == tree.n_obs_children[ha] >= 1
+            assert len({codes[h] for h in kids}) == len(kids)  # observations matched exactly
+        if pomcpow:
+            for h in range(1, tree.num_obs_nodes):
+                weights = np.diff([0.0] + tree.cum_weights[h])
+                assert weights[0] == 1.0 and set(weights.tolist()) <= {0.0, 1.0}
