@@ -323,3 +323,35 @@ def test_sensor_nodes_deeper_than_node_capacity_use_the_ancestor_belief():
             assert children == e[: len(children)].tolist(), (h, tree.depth[h])
             deep += tree.depth[h] > capacity
     assert deep >= 3
+
+
+# ------------------------------------------------------------------ the relabelling itself
+def _tied_block_winners(num_actions):
+    """Over every salt, the winner of a tie among the upper half of the ids (the sensor
+    task's observe actions at equal reward) under ``_relabel``: counts [A]."""
+    order0 = np.asarray(_relabel(num_actions, 0))
+    step = int(order0[1])  # the multiplier mod A: position i holds (i * step + salt) mod A
+    for salt in (3, num_actions - 1):
+        np.testing.assert_array_equal(np.asarray(_relabel(num_actions, salt)),
+                                      (np.arange(num_actions) * step + salt) % num_actions)
+    tied = np.arange(num_actions) >= num_actions // 2
+    position = np.arange(num_actions)  # one walk per salt, along the relabelled order
+    winner = np.full(num_actions, -1)
+    while (winner < 0).any():
+        hit = (winner < 0) & tied[position]
+        winner[hit] = position[hit]
+        position = (position + step) % num_actions
+    return np.bincount(winner, minlength=num_actions)
+
+
+@pytest.mark.parametrize("num_actions", [
+    1250, 5000, 20000,  # the experiments' grids 25, 50 and 100
+    pytest.param(72, marks=pytest.mark.xfail(strict=True, reason="7919 = -1 mod 72: the order is a rotation of "
+                                             "the reversed ids; see docs/test_mutations.md")),
+])
+def test_random_relabelling_spreads_a_tied_half(num_actions):
+    """Every tied action wins for some salt, none for more than 3x its uniform share."""
+    counts = _tied_block_winners(num_actions)
+    tied = counts[num_actions // 2:]
+    uniform = num_actions / len(tied)
+    assert (tied > 0).all() and tied.max() <= 3 * uniform, (tied.max(), uniform)

@@ -20,13 +20,104 @@ def _records(rng):
     return records
 
 
-def test_score_table_matches_numpy():
-    records = _records(np.random.default_rng(0))
-    table = report.score_table(records)
-    for planner in ("pa_pomcpow", "pomcp", "greedy"):
-        values = np.array([r["total_reward"] for r in records if r["planner"]["name"] == planner])
-        expected = f"{values.mean():.2f} ± {values.std(ddof=1) / np.sqrt(len(values)):.2f} (n=7)"
-        assert expected in table
+GRIDS, BUDGETS = (25, 50), (100, 1000)
+SEARCHERS = ("pa_pomcpow", "pomcpow", "pomcp")
+MISSING = ("pomcpow", 50, 1000)  # a grid point without records: its cell is "–"
+LABELS = {"pa_pomcpow": "PA-POMCPOW", "pomcpow": "POMCPOW", "pomcp": "POMCP", "greedy": "Greedy"}
+
+
+def _grid_records(rng):
+    """Every (grid, planner, budget) but MISSING, 3-6 seeds each, with distinct means."""
+    records = []
+    for g, grid in enumerate(GRIDS):
+        points = [(p, b) for p in SEARCHERS for b in BUDGETS] + [("greedy", 1)]
+        for i, (planner, budget) in enumerate(points):
+            if (planner, grid, budget) == MISSING:
+                continue
+            for seed in range(int(rng.integers(3, 7))):
+                steps = int(rng.integers(1, 4))
+                records.append({
+                    "task": {"name": "sensor_placement", "grid": grid},
+                    "planner": {"name": planner}, "budget": budget, "seed": seed,
+                    "total_reward": float(10 * g + i + rng.normal()),
+                    "planning_time_s": rng.uniform(0.1, 1.0, steps).tolist(),
+                    "simulations": [budget] * steps,
+                    "first_step": {"max_depth": int(rng.integers(1, 9))},
+                })
+    return [records[k] for k in rng.permutation(len(records))]
+
+
+def parse_table(text):
+    """A markdown table as {row label: {column: cell}}; the row label joins the cells
+    before the planner columns (e.g. "25×25 | 100")."""
+    lines = [line for line in text.strip().splitlines() if line.startswith("|")]
+    split = [[cell.strip() for cell in line.strip().strip("|").split("|")] for line in lines]
+    header, rows = split[0], split[2:]
+    assert set(lines[1].replace("|", "")) == {"-"}
+    first = next(k for k, name in enumerate(header) if name in LABELS.values())
+    table = {}
+    for row in rows:
+        assert len(row) == len(header)
+        label = " | ".join(row[:first])
+        assert label not in table
+        table[label] = dict(zip(header[first:], row[first:]))
+    return table
+
+
+def _expected(values):
+    values = np.asarray(values, np.float64)
+    if len(values) == 0:
+        return "–"
+    if len(values) == 1:
+        return f"{values[0]:.2f} (n=1)"
+    return f"{values.mean():.2f} ± {values.std(ddof=1) / np.sqrt(len(values)):.2f} (n={len(values)})"
+
+
+def _pool(records, planner, grid, budget=None):
+    return [r for r in records if r["planner"]["name"] == planner and r["task"]["grid"] == grid
+            and (budget is None or r["budget"] == budget)]
+
+
+def test_score_table_cells_in_their_row_and_column():
+    records = _grid_records(np.random.default_rng(0))
+    text = report.score_table(records)
+    assert text.splitlines()[0].split("|")[3:7] == [" PA-POMCPOW ", " POMCPOW ", " POMCP ", " Greedy "]
+    table = parse_table(text)
+    assert list(table) == [f"{g}×{g} | {b}" for g in GRIDS for b in BUDGETS]  # rows in order
+    for grid in GRIDS:
+        greedy = _expected([r["total_reward"] for r in _pool(records, "greedy", grid)])
+        for budget in BUDGETS:
+            row = table[f"{grid}×{grid} | {budget}"]
+            assert set(row) == {LABELS[p] for p in (*SEARCHERS, "greedy")}
+            for planner in SEARCHERS:
+                values = [r["total_reward"] for r in _pool(records, planner, grid, budget)]
+                assert row[LABELS[planner]] == _expected(values), (grid, budget, planner)
+            assert row["Greedy"] == greedy  # one figure per grid, repeated on each budget row
+    assert table["50×50 | 1000"]["POMCPOW"] == "–"
+
+
+def test_depth_and_timing_tables_cells_in_their_row_and_column():
+    rng = np.random.default_rng(4)
+    episodes = _grid_records(rng)
+    first = []
+    for r in episodes:
+        if r["planner"]["name"] != "greedy" and r["budget"] == 1000:
+            first.append({**r, "scope": "first_step", "budget": 500,
+                          "first_step": {"max_depth": int(rng.integers(1, 30))}})
+    sections = report.full_report(episodes + first).split("## ")
+    titles = [part.splitlines()[0] for part in sections[1:]]
+    assert [t.split(" (")[0] for t in titles] == ["Scores", "Max tree depth of the first planning step",
+                                                  "Planning time per simulation"]
+    depth, timing = parse_table(sections[2]), parse_table(sections[3])
+    assert list(depth) == list(timing) == [f"{g}×{g}" for g in GRIDS]
+    for grid in GRIDS:
+        assert set(depth[f"{grid}×{grid}"]) == set(timing[f"{grid}×{grid}"]) == {LABELS[p] for p in SEARCHERS}
+        for planner in SEARCHERS:
+            depths = [r["first_step"]["max_depth"] for r in _pool(first, planner, grid)]
+            assert depth[f"{grid}×{grid}"][LABELS[planner]] == _expected(depths), (grid, planner)
+            pool = _pool(episodes, planner, grid)
+            per_sim = 1e3 * sum(sum(r["planning_time_s"]) for r in pool) / sum(sum(r["simulations"]) for r in pool)
+            assert timing[f"{grid}×{grid}"][LABELS[planner]] == f"{per_sim:.3f}", (grid, planner)
 
 
 def test_timing_and_mean_se():

@@ -118,6 +118,19 @@ def test_info_gain_linear_gaussian_matches_numpy_logdets():
     np.testing.assert_allclose(got, expected, rtol=1e-4, atol=1e-4)
 
 
+def ref_normalize(x, valid):
+    """float64 min-max scaling of the valid entries to [-1, 1]; constant -> 0, invalid -> 0.
+
+    A float32 range below the smallest normal float32 counts as constant: XLA on CPU
+    flushes subnormal results to zero.
+    """
+    x, valid = np.asarray(x, np.float64), np.asarray(valid, bool)
+    low, high = x[valid].min(), x[valid].max()
+    if not np.float32(high) - np.float32(low) >= np.finfo(np.float32).tiny:
+        return np.zeros_like(x)
+    return np.where(valid, 2 * (x - low) / (high - low) - 1, 0.0)
+
+
 def test_info_gain_gp_and_normalisation():
     var = np.array([0.5, 1.0, 0.2, 0.7])
     np.testing.assert_allclose(sc.info_gain_gp(jnp.asarray(var), 0.1), var - 0.1, rtol=1e-6)
@@ -129,16 +142,38 @@ def test_info_gain_gp_and_normalisation():
     np.testing.assert_array_equal(out.info, 0.0)  # constant term: 0, not NaN
 
 
+def test_normalize_terms_scales_both_terms_like_numpy():
+    reward = np.array([3.0, -1.0, 7.0, 0.0, 100.0, 5.0])
+    info = np.array([0.2, 0.9, -0.4, 0.5, 50.0, 0.1])
+    valid = np.array([True, True, True, True, False, True])  # the outlier is masked
+    out = sc.normalize_terms(terms_of(reward, info, valid))
+    # hand-computed: reward range [-1, 7], info range [-0.4, 0.9] over the valid actions
+    np.testing.assert_allclose(out.reward, [0.0, -1.0, 1.0, -0.75, 0.0, 0.5], atol=1e-6)
+    np.testing.assert_allclose(out.info, [2 * 0.6 / 1.3 - 1, 1.0, -1.0, 2 * 0.9 / 1.3 - 1, 0.0, 2 * 0.5 / 1.3 - 1],
+                               atol=1e-6)
+    np.testing.assert_array_equal(out.valid, valid)
+    rng = np.random.default_rng(21)
+    for _ in range(5):
+        reward, info = rng.normal(0, 3, 50), rng.uniform(-2, 5, 50)
+        valid = rng.random(50) < 0.7
+        out = sc.normalize_terms(terms_of(reward, info, valid))
+        r32, i32 = np.float32(reward), np.float32(info)
+        np.testing.assert_allclose(out.reward, ref_normalize(r32, valid), atol=2e-6)
+        np.testing.assert_allclose(out.info, ref_normalize(i32, valid), atol=2e-6)
+
+
 @settings(max_examples=40, deadline=None)
 @given(st.lists(st.floats(-1e3, 1e3, width=32), min_size=1, max_size=30), st.integers(0, 2**31))
 def test_normalized_terms_lie_in_unit_interval(values, seed):
     rng = np.random.default_rng(seed)
     valid = rng.random(len(values)) < 0.8
     valid[0] = True
-    out = sc.normalize_terms(terms_of(values, rng.standard_normal(len(values)), valid))
-    for term in (out.reward, out.info):
+    info = rng.standard_normal(len(values)).astype(np.float32)
+    out = sc.normalize_terms(terms_of(values, info, valid))
+    for term, raw in ((out.reward, np.float32(values)), (out.info, info)):
         term = np.asarray(term)
         assert np.all(np.isfinite(term)) and np.all(np.abs(term) <= 1.0)
+        np.testing.assert_allclose(term, ref_normalize(raw, valid), atol=1e-5)
 
 
 # ------------------------------------------------------------------ selection

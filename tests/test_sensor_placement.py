@@ -1,5 +1,7 @@
 """The sensor-placement task against brute-force NumPy references."""
 
+import functools
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -93,11 +95,12 @@ def test_update_belief_matches_direct_posterior(problem):
 
 
 def test_lazy_simulation_draws_match_joint_gaussian(problem):
-    """Two cells drawn in sequence by ``step`` have the joint posterior of the field."""
+    """Two adjacent cells drawn in sequence by ``step`` have the joint posterior of the
+    field: the second draw is conditioned on the first (covariance ~0.59)."""
     _, belief = problem.reset(jax.random.key(5))
     root_cells = np.asarray(belief.gp.cells[: problem.num_initial])
     root_values = np.asarray(belief.gp.values[: problem.num_initial])
-    query = np.array([4, 31])
+    query = np.array([28, 29])  # neighbours, far from the known cells 12 and 2
 
     def draw_two(key):
         k1, k2 = jax.random.split(key)
@@ -106,14 +109,19 @@ def test_lazy_simulation_draws_match_joint_gaussian(problem):
         out2 = problem.step(k2, belief, out1.state, jnp.int32(problem.num_cells + query[1]))
         return jnp.stack([out1.obs, out2.obs]).astype(jnp.float32) * problem.obs_resolution
 
-    draws = np.asarray(jax.jit(jax.vmap(draw_two))(jax.random.split(jax.random.key(0), 6000)))
+    n = 6000
+    draws = np.asarray(jax.jit(jax.vmap(draw_two))(jax.random.split(jax.random.key(0), n)), np.float64)
     mean, cov = _np_posterior(problem, root_cells, root_values, query)
     # Draws are noisy observations, rounded to the resolution (variance + step^2 / 12).
     cov = cov + (problem.noise_std**2 + problem.obs_resolution**2 / 12) * np.eye(2)
     emp_mean, emp_cov = draws.mean(0), np.cov(draws.T)
-    se = np.sqrt(np.diag(cov) / len(draws))
+    se = np.sqrt(np.diag(cov) / n)
     np.testing.assert_array_less(np.abs(emp_mean - mean), 4 * se + 0.01)
-    np.testing.assert_allclose(emp_cov, cov, atol=0.06 * cov.max())
+    # 5 standard errors of each sample (co)variance of a Gaussian pair
+    var = np.diag(cov)
+    cov_se = np.sqrt((np.outer(var, var) + cov**2) / n)
+    assert abs(cov[0, 1]) > 5 * 5 * cov_se[0, 1]  # an independent second draw is far outside
+    np.testing.assert_array_less(np.abs(emp_cov - cov), 5 * cov_se)
 
 
 def test_valid_actions_match_brute_force(problem):
@@ -202,21 +210,30 @@ def test_incremental_rollout_matches_the_generic_rollout(problem):
     state = problem.step(jax.random.key(1), belief, state, jnp.int32(5)).state
     keys = jax.random.split(jax.random.key(3), 4000)
 
-    def fast(k):
-        return problem.rollout(k, belief, state, jnp.int32(6), 7)
+    def batched(rollout):
+        return jax.jit(jax.vmap(lambda k, ctx, steps: rollout(k, ctx, state, steps, 7), in_axes=(0, None, None)))
 
-    def generic(k):
-        return Problem.rollout(problem, k, belief, state, jnp.int32(6), 7)
-
-    a = np.asarray(jax.jit(jax.vmap(fast))(keys))
-    b = np.asarray(jax.jit(jax.vmap(generic))(keys))
+    fast, generic = batched(problem.rollout), batched(functools.partial(Problem.rollout, problem))
+    a = np.asarray(fast(keys, belief, jnp.int32(6)))
+    b = np.asarray(generic(keys, belief, jnp.int32(6)))
     # Both consume the keys the same way, so the draws agree up to float rounding (a
     # value on the edge of an observation-rounding step may round differently).
     assert np.mean(np.isclose(a, b, atol=1e-4)) > 0.99
     se = np.sqrt(a.var() / len(a) + b.var() / len(b))
     assert abs(a.mean() - b.mean()) < 4 * se
-    # A rollout of 0 steps returns 0, and terminal states stop the return.
-    assert float(problem.rollout(keys[0], belief, state, jnp.int32(0), 7)) == 0.0
+    # A rollout of 0 steps returns 0, and terminal states stop the return: one observation
+    # short of the cap, six steps return exactly what one step returns (the same keys);
+    # with the horizon reached, nothing.
+    np.testing.assert_array_equal(np.asarray(fast(keys, belief, jnp.int32(0))), 0.0)
+    last_obs = belief.replace(num_obs=jnp.int32(problem.max_observations - 1 - int(state.count)))
+    done = belief.replace(num_placed=jnp.int32(problem.horizon))
+    assert not bool(problem.is_terminal(last_obs, state)) and bool(problem.is_terminal(done, state))
+    for rollout in (fast, generic):
+        one, six = np.asarray(rollout(keys, last_obs, jnp.int32(1))), np.asarray(rollout(keys, last_obs, jnp.int32(6)))
+        np.testing.assert_array_equal(six, one)
+        assert np.any(one != 0.0)  # some first steps placed a sensor
+        assert np.any(np.asarray(rollout(keys, belief, jnp.int32(1))) != a)  # uncapped: later steps count
+        np.testing.assert_array_equal(np.asarray(rollout(keys, done, jnp.int32(6))), 0.0)
 
 
 def test_reset_traces_on_a_fresh_small_grid():
@@ -226,12 +243,35 @@ def test_reset_traces_on_a_fresh_small_grid():
     assert env.field.shape == (35,) and bool(jnp.all(jnp.isfinite(belief.gp.mean)))
 
 
-def test_pa_tie_break_index_matches_select_subset_and_random_spreads(problem):
+def _np_subset(reward, info, valid, lambdas, order):
+    """Algorithm 2 in float32 NumPy, ties to the lowest position in ``order`` (a permutation)."""
+    reward, info, valid = (np.asarray(x)[order] for x in (reward, info, valid))
+    available, picks = valid.copy(), []
+    for lam in np.asarray(lambdas, np.float32):
+        pick = int(np.argmax(np.where(available, reward + lam * info, -np.inf)))
+        picks.append(int(order[pick]))
+        available[pick] = False
+    return picks
+
+
+def test_pa_tie_break_index_matches_select_subset_and_random_spreads():
+    """Three episodes with the same belief: with ``tie_break="index"`` each root E(h) is
+    Algorithm 2 with ties to the lowest id; with ``"random"`` it is Algorithm 2 with ties to
+    the lowest position of ``_relabel(A, salt)`` for some salt, and the episodes (own
+    salts) disagree: a salt fixed for every node would make them equal.
+
+    A 5 x 7 grid (A = 70), not the 6 x 6 fixture: for A = 72 the relabelling multiplier
+    7919 is -1 mod A, so the "random" order is a rotation of the reversed ids and half the
+    salts resolve the tied observe actions to the same one (see docs/test_mutations.md)."""
     from pajax import scoring
     from pajax.search import PAPOMCPOWConfig, plan
+    from pajax.search.prioritized import _relabel
 
+    problem = SensorPlacement(height=5, width=7, length_scale=2.0, delta=1, horizon=3,
+                              max_observations=12, path_capacity=8, num_initial=2)
     keys = jax.random.split(jax.random.key(21), 3)
     _, beliefs = jax.vmap(problem.reset)(keys)
+    beliefs = jax.tree_util.tree_map(lambda x: jnp.stack([x[0]] * 3), beliefs)
     lambdas = (0.0, 0.5, 1.0, 1.5)
 
     def root_actions(tie_break):
@@ -241,10 +281,15 @@ def test_pa_tie_break_index_matches_select_subset_and_random_spreads(problem):
 
     by_index, by_random = root_actions("index"), root_actions("random")
     assert by_random == root_actions("random")  # same keys, same relabelling
-    for b, (idx, rnd) in enumerate(zip(by_index, by_random)):
-        belief = jax.tree_util.tree_map(lambda x: x[b], beliefs)
-        terms = scoring.normalize_terms(problem.score_terms(belief, problem.root_node_belief(belief)))
-        expected = np.asarray(scoring.select_subset(terms, jnp.asarray(lambdas)))
-        assert idx == list(expected[: len(idx)])
-        assert len(set(rnd)) == len(rnd) and np.asarray(terms.valid)[rnd].all()
-    assert by_index != by_random
+    belief = jax.tree_util.tree_map(lambda x: x[0], beliefs)
+    terms = scoring.normalize_terms(problem.score_terms(belief, problem.root_node_belief(belief)))
+    reward, info, valid = (np.asarray(x) for x in terms)
+    expected = _np_subset(reward, info, valid, lambdas, np.arange(problem.num_actions))
+    orders = {salt: np.asarray(_relabel(problem.num_actions, salt)) for salt in range(problem.num_actions)}
+    by_salt = {salt: _np_subset(reward, info, valid, lambdas, order) for salt, order in orders.items()}
+    assert len({tuple(e) for e in by_salt.values()}) > 10  # the scores are heavily tied
+    for idx, rnd in zip(by_index, by_random):
+        assert len(idx) == len(rnd) == len(lambdas)
+        assert idx == expected
+        assert any(rnd == e for e in by_salt.values()), rnd
+    assert len({tuple(r) for r in by_random}) == 3, by_random

@@ -11,6 +11,7 @@ import datetime
 import hashlib
 import json
 import os
+import re
 import resource
 import signal
 import socket
@@ -458,39 +459,40 @@ def test_output_of_another_sweep_is_refused(tmp_path, toy, calls_file):
 # ---------------------------------------------------------------------------------
 # Validation before anything runs, and the command line.
 
-MALFORMED = [
-    ({"colour": "red"}, "colour"),
-    ({"tasks": []}, "tasks"),
-    ({"planners": []}, "planners"),
-    ({"budgets": []}, "budgets"),
-    ({"seeds": []}, "seeds"),
-    ({"seeds": [0, 1.5]}, r"seeds\[1\]"),
-    ({"seeds": [0, "2"]}, r"seeds\[1\]"),
-    ({"seeds": [True]}, r"seeds\[0\]"),
-    ({"seeds": [0, -1]}, r"seeds\[1\]"),
-    ({"seeds": [2**32]}, r"seeds\[0\]"),
-    ({"seeds": [1, 2, 1]}, r"seeds\[2\] duplicates seeds\[0\]"),
-    ({"seeds": {"start": 0}}, "seeds"),
-    ({"seeds": {"start": 0, "count": 0}}, "seeds.count"),
-    ({"seeds": {"start": -2, "count": 3}}, "seeds.start"),
-    ({"budgets": [10, 0]}, r"budgets\[1\]"),
-    ({"budgets": [-5]}, r"budgets\[0\]"),
-    ({"budgets": [2.5]}, r"budgets\[0\]"),
-    ({"budgets": [10, 10]}, "budgets"),
-    ({"batch_size": 0}, "batch_size"),
-    ({"batch_size": "4"}, "batch_size"),
-    ({"tasks": [{"size": 3}]}, r"tasks\[0\].name"),
-    ({"tasks": [{"name": ""}]}, r"tasks\[0\].name"),
-    ({"tasks": ["grid"]}, r"tasks\[0\]"),
-    ({"planners": [{"name": "pomcp"}, {"c": 1}]}, r"planners\[1\].name"),
-    ({"tasks": [{"name": "grid"}, {"name": "grid"}]}, "duplicates"),
-    ({"runner": "no_such_module_xyz:run"}, "runner"),
-    ({"runner": f"{TOY_MODULE}:missing"}, "runner"),
-    ({"runner": "sweep_toy.run"}, "runner"),
-    ({"validate": "sweep_toy"}, "validate"),
-    ({"output": ""}, "output"),
-    ({"name": 3}, "name"),
-    ({"planners": [{"name": "pomcp"}, {"name": "pomcpow", "bad": 1}]}, "bad=1"),
+MALFORMED = [  # a valid spec but for one change; the message names it (re.escape'd)
+    ({"colour": "red"}, "unknown spec keys ['colour']"),
+    ({"tasks": []}, "tasks must be a non-empty list, got []"),
+    ({"planners": []}, "planners must be a non-empty list, got []"),
+    ({"budgets": []}, "budgets must be a non-empty list, got []"),
+    ({"seeds": []}, "seeds must be a non-empty list, got []"),
+    ({"seeds": [0, 1.5]}, "seeds[1] must be an integer in [0, 4294967295], got 1.5"),
+    ({"seeds": [0, "2"]}, "seeds[1] must be an integer in [0, 4294967295], got '2'"),
+    ({"seeds": [True]}, "seeds[0] must be an integer in [0, 4294967295], got True"),
+    ({"seeds": [0, -1]}, "seeds[1] must be an integer in [0, 4294967295], got -1"),
+    ({"seeds": [2**32]}, "seeds[0] must be an integer in [0, 4294967295], got 4294967296"),
+    ({"seeds": [1, 2, 1]}, "seeds[2] duplicates seeds[0]"),
+    ({"seeds": {"start": 0}}, "seeds as a table needs exactly the keys 'start' and 'count', got ['start']"),
+    ({"seeds": {"start": 0, "count": 0}}, "seeds.count must be an integer in [1, 4294967296], got 0"),
+    ({"seeds": {"start": -2, "count": 3}}, "seeds.start must be an integer in [0, 4294967295], got -2"),
+    ({"budgets": [10, 0]}, "budgets[1] must be an integer >= 1, got 0"),
+    ({"budgets": [-5]}, "budgets[0] must be an integer >= 1, got -5"),
+    ({"budgets": [2.5]}, "budgets[0] must be an integer >= 1, got 2.5"),
+    ({"budgets": [10, 10]}, "budgets[1] duplicates budgets[0]"),
+    ({"batch_size": 0}, "batch_size must be an integer >= 1, got 0"),
+    ({"batch_size": "4"}, "batch_size must be an integer >= 1, got '4'"),
+    ({"tasks": [{"size": 3}]}, "tasks[0].name must be a non-empty string, got None"),
+    ({"tasks": [{"name": ""}]}, "tasks[0].name must be a non-empty string, got ''"),
+    ({"tasks": ["grid"]}, "tasks[0] must be a table/object, got 'grid'"),
+    ({"planners": [{"name": "pomcp"}, {"c": 1}]}, "planners[1].name must be a non-empty string, got None"),
+    ({"tasks": [{"name": "grid"}, {"name": "grid"}]}, "tasks[1] duplicates tasks[0]"),
+    ({"runner": "no_such_module_xyz:run"}, "runner: cannot import module 'no_such_module_xyz'"),
+    ({"runner": f"{TOY_MODULE}:missing"}, "runner: module 'sweep_toy' has no attribute 'missing'"),
+    ({"runner": "sweep_toy.run"}, "runner must be 'module:function', got 'sweep_toy.run'"),
+    ({"validate": "sweep_toy"}, "validate must be 'module:function', got 'sweep_toy'"),
+    ({"output": ""}, "output must be a non-empty string, got ''"),
+    ({"name": 3}, "name must be a non-empty string, got 3"),
+    ({"planners": [{"name": "pomcp"}, {"name": "pomcpow", "bad": 1}]},
+     "(task 'grid', planner 'pomcpow', budget 10): planner option bad=1 is not allowed"),
 ]
 
 
@@ -501,7 +503,7 @@ def test_malformed_spec_fails_before_the_runner_is_called(
     raw = make_raw(tmp_path, **change)
     assert sweep.main(["run", str(write_spec(tmp_path, raw)), "--no-progress"]) == 2
     assert "error: " in capsys.readouterr().err
-    with pytest.raises(sweep.SpecError, match=message):
+    with pytest.raises(sweep.SpecError, match=re.escape(message)):
         sweep.run_sweep(sweep.load_spec(write_spec(tmp_path, raw)), progress=False)
     assert not calls_file.exists()
     assert not os.path.exists(raw["output"])
@@ -521,11 +523,18 @@ def test_validator_from_spec_or_runner_attribute_is_used(
     assert not calls_file.exists()
 
 
-@pytest.mark.parametrize("text", ['{"name": "x", "seeds": [NaN]}', "{ not json"])
-def test_unparseable_or_non_finite_json_spec_is_rejected(tmp_path, text):
+@pytest.mark.parametrize("seeds, message", [("[0, NaN]", "spec contains NaN; values must be finite"),
+                                            ("[0, Infinity]", "spec contains Infinity"),
+                                            ("[0, 1", "does not parse")])
+def test_unparseable_or_non_finite_json_spec_is_rejected(tmp_path, seeds, message):
+    """A valid spec but for one thing: a non-finite seed, or a missing bracket."""
+    valid = write_spec(tmp_path, make_raw(tmp_path), name="valid.json")
+    assert sweep.load_spec(valid).seeds == (3, 4, 5, 6, 7)
+    text = valid.read_text()
+    assert text.count('"seeds": {"start": 3, "count": 5}') == 1
     path = tmp_path / "spec.json"
-    path.write_text(text)
-    with pytest.raises(sweep.SpecError):
+    path.write_text(text.replace('{"start": 3, "count": 5}', seeds))
+    with pytest.raises(sweep.SpecError, match=re.escape(message)):
         sweep.load_spec(path)
 
 
