@@ -11,6 +11,8 @@
   own random stream.
 * Observations are matched exactly through ``problem.obs_key``; an unseen one makes a new
   leaf valued by a rollout of ``steps - 1`` steps. Depth limit ``max_depth`` (default 20).
+  A node whose action set is empty is a leaf of value 0 (as in POMCPOW; BasicPOMCP would
+  fail on the empty choice).
 * The final action is the root action with the largest v, the last (highest action index)
   of tied ones winning, untried root actions counting with v = 0, as BasicPOMCP does.
 """
@@ -48,7 +50,8 @@ def pomcp_select(tree: Tree, h: int, c: float, untried_first: bool, rng: HostRan
     """BasicPOMCP's UCB choice at ``h`` over tried and (implicit) untried children.
 
     Returns:
-        the chosen action-node id (a chosen untried action is materialised first).
+        the chosen action-node id (a chosen untried action is materialised first); -1 if
+        ``h`` has no valid action.
     """
     kids = tree.children[h]
     total = tree.total_n[h]
@@ -73,6 +76,8 @@ def pomcp_select(tree: Tree, h: int, c: float, untried_first: bool, rng: HostRan
             best, ties, n_tied_untried = untried_score, [], n_untried
         elif untried_score == best:
             n_tied_untried = n_untried
+    if not ties and not n_tied_untried:
+        return -1
     pick = rng.below(len(ties) + n_tied_untried)
     if pick < len(ties):
         return ties[pick]
@@ -95,6 +100,8 @@ def pomcp_simulate(tree: Tree, rng: HostRandom, search, root_row: int):
         return 0
     while steps > 0 and not store.terminal[row]:
         ha = pomcp_select(tree, h, config.c, config.untried_first, rng)
+        if ha < 0:  # no valid action: a leaf of value 0, as in POMCPOW
+            break
         answer = yield StepRequest(row, tree.action[ha], -1, len(path))
         out, i = answer
         next_row = out.row0 + i
