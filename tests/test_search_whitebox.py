@@ -11,6 +11,7 @@ node's own observation (read back from the tree's observation lookup) and the pa
 state (known exactly where the root belief is a point and the moves are deterministic).
 """
 
+import dataclasses
 import math
 
 import jax
@@ -20,9 +21,9 @@ import pytest
 from scipy import stats
 
 from pajax.beliefs.gaussian import GaussianBelief
-from pajax.problems import LightDark
+from pajax.problems import LightDark, Tiger
 from pajax.problems.light_dark import DECLARE
-from pajax.search import POMCPOWConfig, plan
+from pajax.search import POMCPConfig, POMCPOWConfig, plan
 from pajax.search.pomcp import pomcp_best_action, pomcp_select
 from pajax.search.pomcpow import max_ucb, pomcpow_best_action, widening_allowed
 from pajax.search.tree import HostRandom, Tree
@@ -168,6 +169,17 @@ def test_pomcp_select_matches_the_numpy_formula_on_random_trees():
         assert pomcp_select(tree, 0, 1.0, bool(trial % 2), HostRandom([trial])) in best.tolist()
 
 
+def test_pomcp_select_tried_unvisited_child_and_no_valid_action():
+    # A materialised child with n = 0 scores its v while N(h) <= 1, +inf after.
+    tree = make_tree([(0, 0, 2.0), (1, 1, 1.0)], 1, num_actions=3)
+    assert pomcp_select(tree, 0, 1.0, False, HostRandom([0])) == 0  # 2.0 > 1.0 > 0 (untried)
+    tree = make_tree([(0, 0, -5.0), (1, 3, 9.0)], 3, num_actions=2)
+    assert pomcp_select(tree, 0, 1.0, False, HostRandom([0])) == 0
+    # No valid action and no child: -1, nothing materialised.
+    tree = make_tree([], 0, num_actions=4, valid=[False] * 4)
+    assert pomcp_select(tree, 0, 1.0, False, HostRandom([0])) == -1 and tree.num_action_nodes == 0
+
+
 # ------------------------------------------------------------------ widening and final actions
 @pytest.mark.parametrize(
     "n_children, visits, k, alpha, expected",
@@ -297,3 +309,91 @@ def test_pomcpow_node_weights_are_z_of_some_position_on_light_dark():
                 assert close.any(), (h, w, obs[h])
                 checked += 1
     assert checked > 300
+
+
+# ------------------------------------------------------------------ rarely taken paths of a real search
+def _tiger_beliefs(p_left, batch=2):
+    return jnp.tile(jnp.asarray([p_left, 1.0 - p_left], jnp.float32), (batch, 1))
+
+
+@dataclasses.dataclass(frozen=True)
+class _DeadEndTiger(Tiger):
+    """No action is valid once the tiger is on the right (state 1), which is not terminal."""
+
+    def valid_actions(self, ctx, state):
+        return jnp.broadcast_to(state == 0, (self.num_actions,))
+
+
+@pytest.mark.parametrize("config", [POMCPConfig(tree_queries=60, max_depth=4),
+                                    POMCPOWConfig(tree_queries=60, max_depth=4)])
+def test_node_without_valid_actions_is_a_leaf(config):
+    """A node created by a state without valid actions gets no child and is never backed
+    up (a leaf of value 0); the search goes on (POMCP used to raise IndexError here)."""
+    _, stats_ = plan(_DeadEndTiger(), config, jax.random.split(jax.random.key(8), 2), _tiger_beliefs(0.5),
+                     keep_tree=True)
+    for s in stats_:
+        tree = s.tree
+        assert tree.total_n[0] == config.tree_queries
+        dead = [h for h in range(1, tree.num_obs_nodes) if tree.n_valid[h] == 0]
+        assert dead, "no dead-end node was created"
+        assert all(not tree.children[h] and tree.total_n[h] == 0 for h in dead)
+        arrays = tree.arrays()
+        sums = np.zeros(tree.num_obs_nodes, np.int64)
+        np.add.at(sums, arrays["act_node"], arrays["act_n"])
+        np.testing.assert_array_equal(sums, arrays["obs_total_n"])
+
+
+@dataclasses.dataclass(frozen=True)
+class _TerminalRightTiger(Tiger):
+    """The tiger on the right (state 1) is terminal."""
+
+    def is_terminal(self, ctx, state):
+        return state == 1
+
+
+def test_terminal_root_samples_count_as_simulations_without_a_descent():
+    config = POMCPOWConfig(tree_queries=80, max_depth=3)
+    keys = jax.random.split(jax.random.key(9), 2)
+    _, stats_ = plan(_TerminalRightTiger(), config, keys, _tiger_beliefs(0.5), keep_tree=True)
+    for s in stats_:
+        descended = s.tree.total_n[0]
+        assert s.simulations == 80 and 20 < descended < 60  # about half the root samples are terminal
+        assert s.mean_depth * s.simulations >= descended  # terminal samples count with depth 0
+    with pytest.raises(ValueError, match="every sampled root state of episode 0 was terminal"):
+        plan(_TerminalRightTiger(), config, keys, _tiger_beliefs(0.0))
+
+
+@dataclasses.dataclass(frozen=True)
+class _MaskedTiger(Tiger):
+    def root_valid_actions(self, ctx):
+        return jnp.asarray([True, False, True, True, False, True])
+
+
+def test_pomcpow_without_action_widening_or_repeat_checks():
+    """``enable_action_pw=False``: every valid action on a node's first visit, in index
+    order. ``check_repeat_obs=False``: each generated observation makes its own child, so
+    with Tiger's two observations an action node ends up with more than two children."""
+    config = POMCPOWConfig(tree_queries=60, max_depth=3, enable_action_pw=False, check_repeat_obs=False)
+    _, stats_ = plan(_MaskedTiger(num_extra_actions=3), config, jax.random.split(jax.random.key(10), 2),
+                     _tiger_beliefs(0.5), keep_tree=True)
+    for s in stats_:
+        tree = s.tree
+        assert s.root_actions.tolist() == [0, 2, 3, 5]
+        for h in range(1, tree.num_obs_nodes):
+            assert [tree.action[ha] for ha in tree.children[h]] in ([], list(range(6)))
+        assert not tree.obs_child
+        assert max(tree.n_obs_children) > 2
+        assert all(len(set(g)) == len(g) == tree.n_obs_children[ha] for ha, g in enumerate(tree.generated))
+
+
+def test_plan_argument_errors():
+    from pajax.search import PAPOMCPOWConfig
+
+    beliefs = _tiger_beliefs(0.5)
+    keys = jax.random.split(jax.random.key(0), 2)
+    with pytest.raises(ValueError, match="config must be a POMCPConfig, POMCPOWConfig or PAPOMCPOWConfig, got dict"):
+        plan(Tiger(), {"c": 1.0}, keys, beliefs)
+    with pytest.raises(ValueError, match=r"keys must be a non-empty \[B\] batch of keys"):
+        plan(Tiger(), POMCPConfig(), keys[:0], beliefs[:0])
+    with pytest.raises(ValueError, match=r"active must have shape \(2,\), got \(3,\)"):
+        plan(Tiger(), PAPOMCPOWConfig(), keys, beliefs, active=np.ones(3, bool))
