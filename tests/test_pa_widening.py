@@ -44,9 +44,11 @@ _MOD = 1_000_003
 class ScoredChain(Problem):
     """2,000 actions; binary random observations; the belief is an int hash of the path.
 
-    Score terms at node belief ``nb``: reward ``((7a + nb) mod 5) / 2`` (0 .. 2), info
-    ``(2a + 11 nb) mod 3`` (0 .. 2), action invalid where ``(a + nb) mod 17 == 0``; both
-    terms span [0, 2] over the valid actions, so normalising them is exact in float32.
+    Score terms at node belief ``nb``, with ``u = (7a + nb) mod 3`` and ``w = (a // 3 + nb)
+    mod 3``: reward ``(2 - u) / 2`` (0 .. 1), info ``3u / 4 + w / 4`` (0 .. 2), so no
+    (reward, info) pair dominates; action invalid where ``(a + nb) mod 17 == 0``.
+    Normalised, the terms are ``2 r - 1`` and ``i - 1``, exact in float32, and weigh the
+    reward twice as much against the information as the raw terms do.
     """
 
     size: int = SIZE
@@ -86,16 +88,18 @@ class ScoredChain(Problem):
 
     def score_terms(self, ctx, node_belief):
         a = jnp.arange(self.size, dtype=jnp.int32)
-        reward = ((a * 7 + node_belief) % 5).astype(jnp.float32) * 0.5
-        info = ((a * 2 + node_belief * 11) % 3).astype(jnp.float32)
+        u, w = (a * 7 + node_belief) % 3, (a // 3 + node_belief) % 3
+        reward = (2 - u).astype(jnp.float32) * 0.5
+        info = u.astype(jnp.float32) * 0.75 + w.astype(jnp.float32) * 0.25
         return ScoreTerms(reward, info, (a + node_belief) % 17 != 0)
 
 
 # ------------------------------------------------------------------ NumPy references
 def np_terms(nb):
     a = np.arange(SIZE, dtype=np.int64)
-    reward = (((a * 7 + nb) % 5) * 0.5).astype(np.float32)
-    info = ((a * 2 + nb * 11) % 3).astype(np.float32)
+    u, w = (a * 7 + nb) % 3, (a // 3 + nb) % 3
+    reward = ((2 - u) * 0.5).astype(np.float32)
+    info = (u * 0.75 + w * 0.25).astype(np.float32)
     return reward, info, (a + nb) % 17 != 0
 
 
@@ -131,11 +135,12 @@ def relabel_keys_all_salts():
     return ((np.arange(SIZE)[None, :] - salts) * inverse) % SIZE
 
 
-def consistent_salts(children, nb, lambdas, keys):
+def consistent_salts(children, nb, lambdas, keys, normalize=True):
     """Salts under which Algorithm 2 (normalised terms, ties to the lowest key) starts
     with ``children``; ``keys`` [S, A] gives each salt's tie-break key of every action."""
     reward, info, valid = np_terms(nb)
-    reward, info = np_normalize(reward, valid), np_normalize(info, valid)
+    if normalize:
+        reward, info = np_normalize(reward, valid), np_normalize(info, valid)
     salts = np.arange(keys.shape[0])
     removed = np.zeros(SIZE, bool)
     for lam, child in zip(lambdas, children):
@@ -199,10 +204,25 @@ def test_subset_random_tie_break_children_follow_per_node_relabellings():
     assert roots[0] != roots[1]
 
 
-def test_subset_index_tie_break_children_equal_the_reference():
-    config = PAPOMCPOWConfig(lambdas=LAMBDAS, tie_break="index", **BASE)
+@pytest.mark.parametrize("normalize", [True, False])
+def test_subset_index_tie_break_children_equal_the_reference(normalize):
+    """Raw terms (0..2) and normalised ones (x - 1) give different E(h) for lambda > 0:
+    both compared with the reference on the same terms."""
+    config = PAPOMCPOWConfig(lambdas=LAMBDAS, tie_break="index", normalize=normalize, **BASE)
     beliefs = [4242, 77]
     index_keys = np.arange(SIZE)[None, :]
+
+    def reference(nb, norm):
+        reward, info, valid = np_terms(nb)
+        if norm:
+            reward, info = np_normalize(reward, valid), np_normalize(info, valid)
+        removed, picks = np.zeros(SIZE, bool), []
+        for lam in LAMBDAS:
+            picks.append(int(np.argmax(np_scores(reward, info, valid & ~removed, lam))))
+            removed[picks[-1]] = True
+        return picks
+
+    assert reference(4242, True) != reference(4242, False)  # normalising matters here
     for s, root in zip(_run(config, beliefs, seed=1), beliefs):
         tree = s.tree
         nbs = node_beliefs(tree, root)
@@ -211,7 +231,7 @@ def test_subset_index_tie_break_children_equal_the_reference():
         full = 0
         for h in with_children:
             children = [tree.action[ha] for ha in tree.children[h]]
-            assert consistent_salts(children, nbs[h], LAMBDAS, index_keys) == {0}, h
+            assert consistent_salts(children, nbs[h], LAMBDAS, index_keys, normalize) == {0}, h
             full += len(children) == len(LAMBDAS)
         assert full >= 2  # some nodes hold the whole E(h)
         # with |Lambda| = 4 < k_a sqrt(N) the root has all of E(h)
@@ -355,3 +375,8 @@ def test_random_relabelling_spreads_a_tied_half(num_actions):
     tied = counts[num_actions // 2:]
     uniform = num_actions / len(tied)
     assert (tied > 0).all() and tied.max() <= 3 * uniform, (tied.max(), uniform)
+
+
+def test_relabel_rejects_action_counts_beyond_int32():
+    with pytest.raises(ValueError, match="num_actions=300000 too large for the int32 relabelling"):
+        _relabel(300_000, 0)

@@ -2,6 +2,7 @@
 
 import dataclasses
 import json
+import re
 
 import chex
 import jax
@@ -308,6 +309,18 @@ def test_select_subset_ranked_rejects_mismatched_ranks():
         sc.select_subset_ranked(terms, jnp.asarray(LAMBDAS), jnp.arange(2))
 
 
+def test_select_subset_with_more_than_32_lambdas_is_exact():
+    """|Lambda| > 32 runs the greedy loop as a scan (the authors' 0:0.01:1 has 101 values)."""
+    rng = np.random.default_rng(18)
+    lambdas = jnp.asarray(np.round(np.arange(0, 1.01, 0.01), 2), jnp.float32)  # 101 values
+    exact, pruned = jax.jit(sc.select_subset_exact), _SELECT
+    for kind, size in (("ties", 300), ("iid", 3000)):
+        terms = random_instance(rng, kind, size)
+        expected = ref_subset(*terms, lambdas)
+        np.testing.assert_array_equal(exact(terms, lambdas), expected)
+        np.testing.assert_array_equal(pruned(terms, lambdas, pool_size=256), expected)
+
+
 def test_select_subset_unsorted_lambdas_are_exact():
     rng = np.random.default_rng(15)
     lambdas = jnp.asarray(rng.permutation(LAMBDAS))
@@ -454,6 +467,41 @@ def test_bad_input_raises_naming_the_argument():
         sc.info_gain_linear_gaussian(jnp.eye(2), jnp.ones((3, 1, 2)), jnp.ones((3, 2, 2)))
     with pytest.raises(ValueError, match="action_cells"):
         sc.expected_reward_gp(jnp.zeros(4), jnp.asarray([0, 4]), jnp.zeros(2))
+
+
+@pytest.mark.parametrize("call, message", [
+    (lambda: sc.action_scores(ScoreTerms(jnp.zeros(0), jnp.zeros(0), jnp.zeros(0, bool)), 1.0),
+     "terms.reward must be a non-empty [A] vector, got (0,)"),
+    (lambda: sc.action_scores(ScoreTerms(jnp.zeros(3), jnp.zeros(3), jnp.zeros(3)), 1.0),
+     "terms.valid must be boolean, got float32"),
+    (lambda: sc.action_scores(terms_of(np.zeros(3), np.zeros(3)), jnp.ones(2)), "lam must be a scalar, got shape (2,)"),
+    (lambda: sc.expected_reward_finite(jnp.ones((2, 2)), jnp.ones((2, 3))), "probs must be [S] and reward_table [S, A]"),
+    (lambda: sc.expected_reward_finite(jnp.ones(2) / 2, jnp.ones((3, 3))), "reward_table has 3 states, probs 2"),
+    (lambda: sc.expected_reward_linear(jnp.ones((2, 1)), jnp.ones((3, 2)), jnp.ones(3)),
+     "mean must be [D], a_matrix [A, D] and offset [A]"),
+    (lambda: sc.expected_reward_linear(jnp.ones(2), jnp.ones((3, 4)), jnp.ones(3)), "a_matrix is (3, 4), mean (2,)"),
+    (lambda: sc.expected_reward_linear(jnp.ones(2), jnp.ones((3, 2)), jnp.ones(4)), "offset is (4,), a_matrix (3, 2)"),
+    (lambda: sc.expected_reward_gp(jnp.ones((2, 2)), jnp.zeros(2, jnp.int32), jnp.zeros(2)),
+     "mean must be [N] and action_cells [A]"),
+    (lambda: sc.expected_reward_gp(jnp.ones(4), jnp.zeros(2, jnp.int32), jnp.zeros(3)), "action_offset is (3,), expected [A]"),
+    (lambda: sc.expected_reward_gp(jnp.ones(4), jnp.zeros(2, jnp.int32), jnp.zeros(2), jnp.ones(5)),
+     "action_weight is (5,), expected [A]"),
+    (lambda: sc.info_gain_finite(jnp.ones((2, 2)), jnp.ones((2, 2, 2))), "probs must be [S] and obs_model [A, S, O]"),
+    (lambda: sc.info_gain_finite(jnp.ones(2) / 2, jnp.ones((2, 3, 2)) / 2), "obs_model is (2, 3, 2), probs (2,)"),
+    (lambda: sc.info_gain_linear_gaussian(jnp.eye(2), jnp.ones((3, 2)), jnp.ones((3, 1, 1))),
+     "cov must be [D, D], obs_matrix [A, M, D] and obs_cov [A, M, M]"),
+    (lambda: sc.info_gain_linear_gaussian(jnp.eye(3), jnp.ones((3, 1, 2)), jnp.ones((3, 1, 1))),
+     "cov is (3, 3), obs_matrix (3, 1, 2)"),
+    (lambda: sc.info_gain_gp(jnp.ones((2, 2)), 0.1), "var_at_action must be [A], got (2, 2)"),
+    (lambda: sc.info_gain_gp(jnp.ones(3), jnp.ones(2)), "noise_std must be [] or [A], got (2,)"),
+    (lambda: sc.select_priority(terms_of(np.zeros(3), np.zeros(3)), 0.5, 1, exclude=jnp.zeros(2, bool)),
+     "exclude must be [A] like terms.valid, got (2,)"),
+    (lambda: sc.soft_select(terms_of(np.zeros(3), np.zeros(3)), LAMBDAS, jnp.ones(2)),
+     "temperature must be a scalar, got shape (2,)"),
+])
+def test_shape_errors_name_the_argument(call, message):
+    with pytest.raises(ValueError, match=re.escape(message)):
+        call()
 
 
 def test_masked_everything_inside_jit_returns_sentinel():

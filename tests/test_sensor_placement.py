@@ -172,6 +172,30 @@ def test_score_terms_use_the_node_posterior(problem):
     np.testing.assert_array_equal(np.asarray(terms.valid[:n]), ~_chebyshev_blocked(problem, [9]))
 
 
+def test_authors_score_form_uses_the_node_posterior(problem):
+    """``score_form="authors"``: place mu - gamma sigma, observe -max(mu)(1 - gamma) over
+    the valid cells, info sigma (both halves), against the float64 posterior."""
+    import dataclasses
+
+    authors = dataclasses.replace(problem, score_form="authors")
+    _, belief = authors.reset(jax.random.key(6))
+    nb = authors.root_node_belief(belief)
+    for a, code in [(9, 4), (authors.num_cells + 20, -7)]:
+        nb = authors.update_node_belief(belief, nb, jnp.int32(a), jnp.int32(code))
+    cells = list(np.asarray(belief.gp.cells[: authors.num_initial])) + [9, 20]
+    values = list(np.asarray(belief.gp.values[: authors.num_initial])) + [0.4, -0.7]
+    mean, cov = _np_posterior(authors, cells, values, np.arange(authors.num_cells))
+    std = np.sqrt(np.maximum(np.diag(cov), 0.0))
+    valid = ~_chebyshev_blocked(authors, [9])
+    terms = authors.score_terms(belief, nb)
+    n = authors.num_cells
+    np.testing.assert_allclose(np.asarray(terms.reward[:n]), mean - authors.gamma * std, atol=2e-3)
+    np.testing.assert_allclose(np.asarray(terms.reward[n:]), -mean[valid].max() * (1 - authors.gamma), atol=3e-4)
+    np.testing.assert_allclose(np.asarray(terms.info[:n]), std, atol=2e-3)
+    np.testing.assert_allclose(np.asarray(terms.info[n:]), std, atol=2e-3)
+    np.testing.assert_array_equal(np.asarray(terms.valid), np.concatenate([valid, valid]))
+
+
 def test_obs_weight_is_exact_match(problem):
     _, belief = problem.reset(jax.random.key(8))
     state = problem.sample_state(jax.random.key(0), belief)

@@ -538,6 +538,24 @@ def test_unparseable_or_non_finite_json_spec_is_rejected(tmp_path, seeds, messag
         sweep.load_spec(path)
 
 
+@pytest.mark.parametrize("make, message", [
+    (lambda raw: ["not", "a", "table"], "a sweep spec must be a table/object, got list"),
+    (lambda raw: {k: v for k, v in raw.items() if k not in ("budgets", "output")}, "missing spec keys ['budgets', 'output']"),
+    (lambda raw: {**raw, "tasks": [{"name": "grid", 3: "x"}]}, "tasks[0] has a non-string key 3"),
+    (lambda raw: {**raw, "planners": [{"name": "pomcp", "c": (1, 2)}]}, "planners[0].c must be JSON (got a tuple)"),
+])
+def test_parse_spec_rejects_a_bad_structure(tmp_path, make, message):
+    with pytest.raises(sweep.SpecError, match=re.escape(message)):
+        sweep.parse_spec(make(make_raw(tmp_path)))
+
+
+def test_spec_file_must_be_json_or_toml(tmp_path):
+    path = tmp_path / "spec.yaml"
+    path.write_text("name: x\n")
+    with pytest.raises(sweep.SpecError, match=re.escape(f"spec file {str(path)!r} must end in .json or .toml")):
+        sweep.load_spec(path)
+
+
 def test_non_finite_task_parameter_is_rejected(tmp_path):
     path = tmp_path / "spec.toml"
     path.write_text(
