@@ -2,6 +2,7 @@
 
 import dataclasses
 import json
+import re
 
 import chex
 import jax
@@ -118,6 +119,19 @@ def test_info_gain_linear_gaussian_matches_numpy_logdets():
     np.testing.assert_allclose(got, expected, rtol=1e-4, atol=1e-4)
 
 
+def ref_normalize(x, valid):
+    """float64 min-max scaling of the valid entries to [-1, 1]; constant -> 0, invalid -> 0.
+
+    A float32 range below the smallest normal float32 counts as constant: XLA on CPU
+    flushes subnormal results to zero.
+    """
+    x, valid = np.asarray(x, np.float64), np.asarray(valid, bool)
+    low, high = x[valid].min(), x[valid].max()
+    if not np.float32(high) - np.float32(low) >= np.finfo(np.float32).tiny:
+        return np.zeros_like(x)
+    return np.where(valid, 2 * (x - low) / (high - low) - 1, 0.0)
+
+
 def test_info_gain_gp_and_normalisation():
     var = np.array([0.5, 1.0, 0.2, 0.7])
     np.testing.assert_allclose(sc.info_gain_gp(jnp.asarray(var), 0.1), var - 0.1, rtol=1e-6)
@@ -129,16 +143,38 @@ def test_info_gain_gp_and_normalisation():
     np.testing.assert_array_equal(out.info, 0.0)  # constant term: 0, not NaN
 
 
+def test_normalize_terms_scales_both_terms_like_numpy():
+    reward = np.array([3.0, -1.0, 7.0, 0.0, 100.0, 5.0])
+    info = np.array([0.2, 0.9, -0.4, 0.5, 50.0, 0.1])
+    valid = np.array([True, True, True, True, False, True])  # the outlier is masked
+    out = sc.normalize_terms(terms_of(reward, info, valid))
+    # hand-computed: reward range [-1, 7], info range [-0.4, 0.9] over the valid actions
+    np.testing.assert_allclose(out.reward, [0.0, -1.0, 1.0, -0.75, 0.0, 0.5], atol=1e-6)
+    np.testing.assert_allclose(out.info, [2 * 0.6 / 1.3 - 1, 1.0, -1.0, 2 * 0.9 / 1.3 - 1, 0.0, 2 * 0.5 / 1.3 - 1],
+                               atol=1e-6)
+    np.testing.assert_array_equal(out.valid, valid)
+    rng = np.random.default_rng(21)
+    for _ in range(5):
+        reward, info = rng.normal(0, 3, 50), rng.uniform(-2, 5, 50)
+        valid = rng.random(50) < 0.7
+        out = sc.normalize_terms(terms_of(reward, info, valid))
+        r32, i32 = np.float32(reward), np.float32(info)
+        np.testing.assert_allclose(out.reward, ref_normalize(r32, valid), atol=2e-6)
+        np.testing.assert_allclose(out.info, ref_normalize(i32, valid), atol=2e-6)
+
+
 @settings(max_examples=40, deadline=None)
 @given(st.lists(st.floats(-1e3, 1e3, width=32), min_size=1, max_size=30), st.integers(0, 2**31))
 def test_normalized_terms_lie_in_unit_interval(values, seed):
     rng = np.random.default_rng(seed)
     valid = rng.random(len(values)) < 0.8
     valid[0] = True
-    out = sc.normalize_terms(terms_of(values, rng.standard_normal(len(values)), valid))
-    for term in (out.reward, out.info):
+    info = rng.standard_normal(len(values)).astype(np.float32)
+    out = sc.normalize_terms(terms_of(values, info, valid))
+    for term, raw in ((out.reward, np.float32(values)), (out.info, info)):
         term = np.asarray(term)
         assert np.all(np.isfinite(term)) and np.all(np.abs(term) <= 1.0)
+        np.testing.assert_allclose(term, ref_normalize(raw, valid), atol=1e-5)
 
 
 # ------------------------------------------------------------------ selection
@@ -271,6 +307,18 @@ def test_select_subset_ranked_rejects_mismatched_ranks():
     terms = terms_of([0.0, 1.0, 2.0], [0.0, 0.0, 0.0])
     with pytest.raises(ValueError, match="ranks"):
         sc.select_subset_ranked(terms, jnp.asarray(LAMBDAS), jnp.arange(2))
+
+
+def test_select_subset_with_more_than_32_lambdas_is_exact():
+    """|Lambda| > 32 runs the greedy loop as a scan (the authors' 0:0.01:1 has 101 values)."""
+    rng = np.random.default_rng(18)
+    lambdas = jnp.asarray(np.round(np.arange(0, 1.01, 0.01), 2), jnp.float32)  # 101 values
+    exact, pruned = jax.jit(sc.select_subset_exact), _SELECT
+    for kind, size in (("ties", 300), ("iid", 3000)):
+        terms = random_instance(rng, kind, size)
+        expected = ref_subset(*terms, lambdas)
+        np.testing.assert_array_equal(exact(terms, lambdas), expected)
+        np.testing.assert_array_equal(pruned(terms, lambdas, pool_size=256), expected)
 
 
 def test_select_subset_unsorted_lambdas_are_exact():
@@ -419,6 +467,43 @@ def test_bad_input_raises_naming_the_argument():
         sc.info_gain_linear_gaussian(jnp.eye(2), jnp.ones((3, 1, 2)), jnp.ones((3, 2, 2)))
     with pytest.raises(ValueError, match="action_cells"):
         sc.expected_reward_gp(jnp.zeros(4), jnp.asarray([0, 4]), jnp.zeros(2))
+
+
+@pytest.mark.parametrize("call, message", [
+    (lambda: sc.action_scores(ScoreTerms(jnp.zeros(0), jnp.zeros(0), jnp.zeros(0, bool)), 1.0),
+     "terms.reward must be a non-empty [A] vector, got (0,)"),
+    (lambda: sc.action_scores(ScoreTerms(jnp.zeros(3), jnp.zeros(3), jnp.zeros(3)), 1.0),
+     "terms.valid must be boolean, got float32"),
+    (lambda: sc.action_scores(terms_of(np.zeros(3), np.zeros(3)), jnp.ones(2)), "lam must be a scalar, got shape (2,)"),
+    (lambda: sc.expected_reward_finite(jnp.ones((2, 2)), jnp.ones((2, 3))),
+     "probs must be [S] and reward_table [S, A]"),
+    (lambda: sc.expected_reward_finite(jnp.ones(2) / 2, jnp.ones((3, 3))), "reward_table has 3 states, probs 2"),
+    (lambda: sc.expected_reward_linear(jnp.ones((2, 1)), jnp.ones((3, 2)), jnp.ones(3)),
+     "mean must be [D], a_matrix [A, D] and offset [A]"),
+    (lambda: sc.expected_reward_linear(jnp.ones(2), jnp.ones((3, 4)), jnp.ones(3)), "a_matrix is (3, 4), mean (2,)"),
+    (lambda: sc.expected_reward_linear(jnp.ones(2), jnp.ones((3, 2)), jnp.ones(4)), "offset is (4,), a_matrix (3, 2)"),
+    (lambda: sc.expected_reward_gp(jnp.ones((2, 2)), jnp.zeros(2, jnp.int32), jnp.zeros(2)),
+     "mean must be [N] and action_cells [A]"),
+    (lambda: sc.expected_reward_gp(jnp.ones(4), jnp.zeros(2, jnp.int32), jnp.zeros(3)),
+     "action_offset is (3,), expected [A]"),
+    (lambda: sc.expected_reward_gp(jnp.ones(4), jnp.zeros(2, jnp.int32), jnp.zeros(2), jnp.ones(5)),
+     "action_weight is (5,), expected [A]"),
+    (lambda: sc.info_gain_finite(jnp.ones((2, 2)), jnp.ones((2, 2, 2))), "probs must be [S] and obs_model [A, S, O]"),
+    (lambda: sc.info_gain_finite(jnp.ones(2) / 2, jnp.ones((2, 3, 2)) / 2), "obs_model is (2, 3, 2), probs (2,)"),
+    (lambda: sc.info_gain_linear_gaussian(jnp.eye(2), jnp.ones((3, 2)), jnp.ones((3, 1, 1))),
+     "cov must be [D, D], obs_matrix [A, M, D] and obs_cov [A, M, M]"),
+    (lambda: sc.info_gain_linear_gaussian(jnp.eye(3), jnp.ones((3, 1, 2)), jnp.ones((3, 1, 1))),
+     "cov is (3, 3), obs_matrix (3, 1, 2)"),
+    (lambda: sc.info_gain_gp(jnp.ones((2, 2)), 0.1), "var_at_action must be [A], got (2, 2)"),
+    (lambda: sc.info_gain_gp(jnp.ones(3), jnp.ones(2)), "noise_std must be [] or [A], got (2,)"),
+    (lambda: sc.select_priority(terms_of(np.zeros(3), np.zeros(3)), 0.5, 1, exclude=jnp.zeros(2, bool)),
+     "exclude must be [A] like terms.valid, got (2,)"),
+    (lambda: sc.soft_select(terms_of(np.zeros(3), np.zeros(3)), LAMBDAS, jnp.ones(2)),
+     "temperature must be a scalar, got shape (2,)"),
+])
+def test_shape_errors_name_the_argument(call, message):
+    with pytest.raises(ValueError, match=re.escape(message)):
+        call()
 
 
 def test_masked_everything_inside_jit_returns_sentinel():
