@@ -391,7 +391,7 @@ def test_plan_argument_errors():
 
     beliefs = _tiger_beliefs(0.5)
     keys = jax.random.split(jax.random.key(0), 2)
-    with pytest.raises(ValueError, match="config must be a POMCPConfig, POMCPOWConfig or PAPOMCPOWConfig, got dict"):
+    with pytest.raises(ValueError, match=r"config must be a planner config \(POMCPConfig, .*\), got dict"):
         plan(Tiger(), {"c": 1.0}, keys, beliefs)
     with pytest.raises(ValueError, match=r"keys must be a non-empty \[B\] batch of keys"):
         plan(Tiger(), POMCPConfig(), keys[:0], beliefs[:0])
