@@ -1,7 +1,7 @@
 """Wildfire containment (the paper's second task), as a :class:`pajax.problems.Problem`.
 
 A fire spreads over an H x W grid (Julian & Kochenderfer's model, with the constants of the
-authors' ``WildfirePOMDP``; ``shared/reference/tasks.md`` section 1). Each cell holds an
+authors' ``WildfirePOMDP``, sisl/PA-POMCPOW.jl at commit 67c56f1). Each cell holds an
 integer amount of fuel and a burning flag. One **sub-step** of the fire (:meth:`Wildfire.fire_step`):
 
 1. ignition weight ``W(i, j) = sum_{(di, dj) in S} B(i+di, j+dj) max(0, 1 - sgn(di) w_0 -
@@ -220,9 +220,9 @@ class RolloutNoise(NamedTuple):
 class Wildfire(Problem):
     """The wildfire-containment POMDP (see the module docstring).
 
-    Defaults are the experiment's settings; each comment names its source (tasks.md =
-    ``shared/reference/tasks.md`` section 1, reading sisl/PA-POMCPOW.jl@67c56f1
-    ``src/pomdps/wildfirepomdp.jl`` and ``scripts/run_wildfire_experiment.jl``).
+    Defaults are the experiment's settings; each comment names its source ("authors" =
+    sisl/PA-POMCPOW.jl at commit 67c56f1, ``src/pomdps/wildfirepomdp.jl`` and
+    ``scripts/run_wildfire_experiment.jl``; "Julian" = Julian & Kochenderfer's fire model).
 
     Attributes:
       height, width: grid size.
@@ -255,10 +255,11 @@ class Wildfire(Problem):
     burn_threshold: float = 15.0  # authors: burn_threshold = 15 (Julian's model: 22)
     burn_rate: int = 1  # authors and Julian: burn_rate = 1
     substeps: int = 5  # authors: jumpsteps = 5
-    # Chosen because the authors' 16-neighbour set is a parse bug (tasks.md 1b) and the
-    # paper (after Julian's model) lets the fire spread "up to two cells away", which the
-    # full 5 x 5 stencil is. Table 2's losses match the authors' stencil's slower fire
-    # (see experiments/wildfire_config.py): stencil="authors" reproduces it.
+    # Chosen because the authors' 16-neighbour set is a parse bug (their `ii != 0 | jj != 0`
+    # parses as `(ii != jj) && (jj != 0)`) and the paper (after Julian's model) lets the
+    # fire spread "up to two cells away", which the full 5 x 5 stencil is. Table 2's
+    # losses match the authors' stencil's slower fire (see experiments/wildfire_config.py):
+    # stencil="authors" reproduces it.
     stencil: str = "full"
     fire_size: int = 4  # authors: 4 x 4 block, rows and cols grid/2-1 : grid/2+2 (1-based)
     zone_size: int = 5  # authors: area_sizes = [5, 5, 5, 5]
