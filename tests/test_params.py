@@ -37,18 +37,9 @@ def _weighted_terms(num_actions, weights):
 class _WeightedTiger(Tiger):
     """Tiger with useless actions whose scores come from an array-valued field."""
 
+    num_extra_actions: int = NUM_EXTRA
     weights: jax.Array = dataclasses.field(default_factory=lambda: jnp.asarray([0.0, 1.0, 2.0, 3.0]))
     terms_fn: object = _weighted_terms
-
-    @property
-    def num_actions(self) -> int:
-        return 3 + NUM_EXTRA
-
-    def valid_actions(self, ctx, s):
-        return jnp.ones((self.num_actions,), bool)
-
-    def step(self, key, ctx, s, a):
-        return super().step(key, ctx, s, jnp.where(a < 3, a, 0))
 
     def score_terms(self, ctx, node_belief):
         return self.terms_fn(self.num_actions, self.weights)

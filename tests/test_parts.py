@@ -12,7 +12,6 @@ import jax.numpy as jnp
 import pytest
 
 from pajax.problems import Tiger
-from pajax.problems.tiger import LISTEN
 from pajax.scoring import ScoreTerms
 from pajax.search import PAPOMCPOWConfig, PlannerParts, StepNeeds, plan
 from pajax.search.requests import RolloutRequest, StepRequest
@@ -25,15 +24,7 @@ NUM_EXTRA = 40
 class _RankedTiger(Tiger):
     """Tiger with useless actions; action a scores ``reward = a / A``, ``info = 0``."""
 
-    @property
-    def num_actions(self) -> int:
-        return 3 + NUM_EXTRA
-
-    def valid_actions(self, ctx, s):
-        return jnp.ones((self.num_actions,), bool)
-
-    def step(self, key, ctx, s, a):
-        return super().step(key, ctx, s, jnp.where(a < 3, a, LISTEN))
+    num_extra_actions: int = NUM_EXTRA
 
     def score_terms(self, ctx, node_belief):
         ids = jnp.arange(self.num_actions, dtype=jnp.float32)
