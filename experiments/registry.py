@@ -27,6 +27,7 @@ from __future__ import annotations
 import dataclasses
 import enum
 import importlib
+import math
 from typing import Any, Callable, Mapping
 
 import numpy as np
@@ -171,7 +172,8 @@ def make_planner(task: str, name: str, budget: int, *, preset: str | None = None
 
 def to_json(value: Any) -> Any:
     """A JSON form of resolved settings: a dataclass as ``{"type": class, field: ...}``, an
-    enum by its value, a function by ``"module:name"``, tuples as lists."""
+    enum by its value, a function by ``"module:name"``, tuples as lists, a non-finite
+    float as its string ("inf")."""
     if dataclasses.is_dataclass(value) and not isinstance(value, type):
         out = {"type": type(value).__name__}
         for f in dataclasses.fields(value):
@@ -186,7 +188,9 @@ def to_json(value: Any) -> Any:
     if isinstance(value, dict):
         return {str(k): to_json(v) for k, v in value.items()}
     if isinstance(value, (np.generic, np.ndarray)):
-        return value.tolist()
+        return to_json(value.tolist())
+    if isinstance(value, float) and not math.isfinite(value):
+        return str(value)  # "inf", "-inf", "nan": strict JSON has no such numbers
     return value
 
 

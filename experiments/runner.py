@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from experiments import depth, diagnostics
-from experiments.registry import build
+from experiments.registry import build, to_json
 from pajax.episodes import run_episodes
 from pajax.search import POMCPConfig
 from pajax.search.driver import check_depth
@@ -35,11 +35,20 @@ def _build(task: dict, planner: dict, budget: int):
     return entry, problem, config
 
 
-def validate(task: dict, planner: dict, budget: int) -> None:
-    """Raises ValueError for a point that cannot run (before a sweep starts)."""
-    if isinstance(budget, bool) or int(budget) != budget or budget < 1:
+def validate(task: dict, planner: dict, budget: int) -> dict:
+    """Raises ValueError for a point that cannot run (before a sweep starts): a bad
+    setting, or a task whose episodes can reach a state without a legal action
+    (``Problem.check_feasible``). Returns the point's resolved settings, which the sweep
+    writes into its records: ``{"task": every field of the problem, "planner": every
+    field of the config (or the policy), "max_steps": the episode limit}``."""
+    if isinstance(budget, bool) or not isinstance(budget, int) or budget < 1:
         raise ValueError(f"budget: expected a positive integer, got {budget!r}")
-    _build(task, planner, budget)
+    entry, problem, config = _build(task, planner, budget)
+    try:
+        problem.check_feasible()
+    except ValueError as err:
+        raise ValueError(f"task.{err}") from None
+    return {"task": to_json(problem), "planner": to_json(config), "max_steps": int(entry.max_steps(problem))}
 
 
 def make_record(episode) -> dict[str, Any]:
@@ -70,20 +79,21 @@ def make_record(episode) -> dict[str, Any]:
     return record
 
 
-def run(task: dict, planner: dict, budget: int, seeds: list[int]) -> list[dict]:
-    """Runs one sweep point's episodes for ``seeds`` in lockstep; one record per seed."""
+def run(task: dict, planner: dict, budget: int, seeds: list[int], progress=None) -> list[dict]:
+    """Runs one sweep point's episodes for ``seeds`` in lockstep; one record per seed
+    (``progress(steps_done, steps_total)``: see :func:`pajax.episodes.run_episodes`)."""
     entry, problem, config = _build(task, planner, budget)
-    episodes = run_episodes(problem, config, list(seeds), entry.max_steps(problem))
+    episodes = run_episodes(problem, config, list(seeds), entry.max_steps(problem), progress=progress)
     return [make_record(e) for e in episodes]
 
 
-def run_first_step(task: dict, planner: dict, budget: int, seeds: list[int]) -> list[dict]:
+def run_first_step(task: dict, planner: dict, budget: int, seeds: list[int], progress=None) -> list[dict]:
     """The first planning step only of each seed's episode; one record per seed.
 
     The keys are those of :func:`run` (``run_episodes`` derives them per seed and step), so
     each record's ``first_step`` is that of the full episode with the same seed."""
     _, problem, config = _build(task, planner, budget)
-    episodes = run_episodes(problem, config, list(seeds), max_steps=1)
+    episodes = run_episodes(problem, config, list(seeds), max_steps=1, progress=progress)
     return [{"scope": "first_step", **make_record(e)} for e in episodes]
 
 

@@ -13,12 +13,20 @@ from typing import Any
 import numpy as np
 
 __all__ = [
+    "MAX_SEED",
     "check",
+    "check_bool",
     "check_finite",
+    "check_int",
+    "check_number",
     "check_positive_float",
     "check_positive_int",
     "is_concrete",
+    "is_int",
 ]
+
+MAX_SEED = 2**32 - 1  # jax.random.key(seed) keeps 32 bits: larger seeds wrap onto smaller ones
+_NOT_NUMBERS = (bool, np.bool_, str, bytes)
 
 
 def check(condition: Any, field: str, message: str) -> None:
@@ -34,6 +42,12 @@ def is_concrete(*xs: Any) -> bool:
     return not any(isinstance(x, Tracer) for x in xs)
 
 
+def check_bool(value: Any, field: str) -> bool:
+    """Returns ``value``; raises unless it is a Python or NumPy bool (not 0 or 1)."""
+    check(isinstance(value, (bool, np.bool_)), field, f"must be a bool, got {value!r}")
+    return bool(value)
+
+
 def check_finite(value: Any, field: str, where: Any = None) -> None:
     """Raises if the concrete ``value`` (only its entries at ``where``, if given) has NaN or inf."""
     if not is_concrete(value, where):
@@ -44,24 +58,62 @@ def check_finite(value: Any, field: str, where: Any = None) -> None:
     check(np.all(np.isfinite(values)), field, "contains NaN or inf")
 
 
+def is_int(value: Any) -> bool:
+    """True for a Python or NumPy integer that is not a bool."""
+    return isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_))
+
+
+def check_int(value: Any, field: str, minimum: int | None = None, maximum: int | None = None) -> int:
+    """Returns ``int(value)``; raises unless ``value`` is a Python or NumPy int (not a
+    bool, a float such as ``25.0`` or a string) in ``[minimum, maximum]``."""
+    ok = is_int(value) and (minimum is None or value >= minimum) and (maximum is None or value <= maximum)
+    if minimum is not None and maximum is not None:
+        bounds = f" in [{minimum}, {maximum}]"
+    else:
+        bounds = f" >= {minimum}" if minimum is not None else (f" <= {maximum}" if maximum is not None else "")
+    check(ok, field, f"must be an integer{bounds}, got {value!r}")
+    return int(value)
+
+
+def _as_float(value: Any) -> float:
+    """``float(value)``, NaN for a bool, a string or anything else that is not a number."""
+    try:
+        return float(value) if not isinstance(value, _NOT_NUMBERS) else math.nan
+    except (TypeError, ValueError):
+        return math.nan
+
+
+def check_number(value: Any, field: str, *, allow_inf: bool = False) -> float:
+    """Returns ``float(value)``; raises unless ``value`` is a finite real number (a bool
+    or a string is not one; ``allow_inf``: +-inf pass too)."""
+    number = _as_float(value)
+    ok = not math.isnan(number) and (allow_inf or math.isfinite(number))
+    check(ok, field, f"must be a {'' if allow_inf else 'finite '}number, got {value!r}")
+    return number
+
+
 def check_positive_int(value: Any, field: str, *, minimum: int = 1, strict: bool = False) -> None:
     """Raises unless ``value`` is an integer >= ``minimum`` (1: positive, 0: non-negative).
 
     Integral floats such as ``3.0`` pass, unless ``strict``: then ``value`` must be a Python
-    or NumPy int (a static size or count).
+    or NumPy int (a static size or count). A bool or a string never passes.
     """
     if strict:
-        ok = isinstance(value, (int, np.integer)) and value >= minimum
+        ok = is_int(value) and value >= minimum
         kind = "a positive Python int" if minimum == 1 else f"a Python int >= {minimum}"
     else:
-        ok = int(value) == value and value >= minimum
+        try:
+            ok = not isinstance(value, _NOT_NUMBERS) and int(value) == value and value >= minimum
+        except (TypeError, ValueError):
+            ok = False
         kind = {1: "a positive integer", 0: "a non-negative integer"}.get(minimum, f"an integer >= {minimum}")
     check(ok, field, f"must be {kind}, got {value!r}")
 
 
 def check_positive_float(value: Any, field: str, *, allow_zero: bool = False) -> float:
-    """Returns ``float(value)``; raises unless it is finite and > 0 (>= 0 with ``allow_zero``)."""
-    value = float(value)
-    ok = math.isfinite(value) and (value > 0.0 or (allow_zero and value == 0.0))
+    """Returns ``float(value)``; raises unless it is a finite number > 0 (>= 0 with
+    ``allow_zero``); a bool or a string is not a number."""
+    number = _as_float(value)
+    ok = math.isfinite(number) and (number > 0.0 or (allow_zero and number == 0.0))
     check(ok, field, f"must be a finite value {'>= 0' if allow_zero else '> 0'}, got {value!r}")
-    return value
+    return number

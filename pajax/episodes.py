@@ -15,8 +15,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from pajax.checks import check
+from pajax.checks import MAX_SEED, check, check_int
 from pajax.search import device, plan
+from pajax.search.inputs import finite_flag
 from pajax.search.stats import SearchStats
 
 __all__ = ["EpisodeRecord", "env_calls", "episode_keys", "fold_keys", "policy_call", "run_episodes"]
@@ -81,19 +82,74 @@ class EpisodeRecord:
 
 
 def episode_keys(keys_or_seeds) -> jax.Array:
-    """``[B]`` keys from a key array or a sequence of integer seeds."""
+    """``[B]`` keys (B >= 1) from a key array or a sequence of integer seeds in
+    ``[0, MAX_SEED]`` (``jax.random.key`` keeps 32 bits: a larger seed would repeat a
+    smaller one's episode)."""
     if isinstance(keys_or_seeds, jax.Array) and jnp.issubdtype(keys_or_seeds.dtype, jax.dtypes.prng_key):
+        check(keys_or_seeds.ndim == 1 and len(keys_or_seeds) > 0, "keys_or_seeds",
+              f"must be a non-empty [B] key array, got shape {keys_or_seeds.shape}")
         return keys_or_seeds
     seeds = np.asarray(keys_or_seeds)
-    if seeds.ndim == 1 and np.issubdtype(seeds.dtype, np.integer):
-        return jnp.stack([jax.random.key(int(s)) for s in seeds])
-    if seeds.ndim == 2 and seeds.dtype == np.uint32:
+    if seeds.ndim == 2 and seeds.dtype == np.uint32 and len(seeds):
         return jax.random.wrap_key_data(jnp.asarray(seeds))
-    raise ValueError(f"keys_or_seeds must be [B] keys or [B] integer seeds, got shape {seeds.shape}")
+    check(seeds.ndim == 1 and len(seeds) > 0 and np.issubdtype(seeds.dtype, np.integer), "keys_or_seeds",
+          f"must be [B] keys or [B] integer seeds (B >= 1), got {seeds.dtype}{list(seeds.shape)}")
+    bad = np.flatnonzero((seeds < 0) | (seeds > MAX_SEED))
+    check(bad.size == 0, f"keys_or_seeds[{bad[0] if bad.size else 0}]",
+          f"must be a seed in [0, {MAX_SEED}], got {seeds[bad[0]] if bad.size else None}")
+    return jnp.stack([jax.random.key(int(s)) for s in seeds])
+
+
+def _finite_flags(problem, *trees):
+    del problem
+    return jnp.stack([finite_flag(tree) for tree in trees])
+
+
+def _action_valid(problem, belief, action):
+    return problem.root_valid_actions(problem.context(belief))[action]
+
+
+class _Checks:
+    """The host checks of a running batch; errors name the episode (and seed) and step."""
+
+    def __init__(self, problem, keys_or_seeds):
+        self.problem = problem
+        seeds = None if isinstance(keys_or_seeds, jax.Array) else np.asarray(keys_or_seeds)
+        self.seeds = seeds if seeds is not None and seeds.ndim == 1 else None
+
+    def _episodes(self, bad) -> str:
+        if self.seeds is None:
+            return f"episode(s) {bad.tolist()}"
+        return f"episode(s) {bad.tolist()} (seed(s) {self.seeds[bad].tolist()})"
+
+    def finite(self, alive, t: int, what: tuple[str, ...], *trees) -> None:
+        """Each of ``trees`` ([B] batched) is finite in every ``alive`` episode."""
+        flags = np.asarray(device.vmapped(self.problem, _finite_flags, (0,) * len(trees))(*trees))
+        for i, name in enumerate(what):
+            bad = np.flatnonzero(alive & ~flags[:, i])
+            check(bad.size == 0, name, f"contains NaN or inf in {self._episodes(bad)} at step {t}")
+
+    def rewards(self, alive, t: int, rewards) -> None:
+        bad = np.flatnonzero(alive & ~np.isfinite(rewards))
+        check(bad.size == 0, "reward", f"is NaN or inf in {self._episodes(bad)} at step {t}")
+
+    def policy_actions(self, alive, t: int, belief, actions) -> None:
+        """A policy's actions lie in ``[0, A)`` and are valid at the root (``root_valid_actions``)."""
+        actions = np.asarray(actions)
+        num = self.problem.num_actions
+        check(actions.shape == alive.shape and np.issubdtype(actions.dtype, np.integer), "config",
+              f"(a policy) returned {actions.dtype}{list(actions.shape)}, not [{len(alive)}] integer actions")
+        bad = np.flatnonzero(alive & ((actions < 0) | (actions >= num)))
+        check(bad.size == 0, "config", f"(a policy) chose action(s) {actions[bad].tolist()} outside "
+                                       f"[0, {num}) in {self._episodes(bad)} at step {t}")
+        valid = np.asarray(device.vmapped(self.problem, _action_valid, (0, 0))(belief, jnp.asarray(actions, jnp.int32)))
+        bad = np.flatnonzero(alive & ~valid)
+        check(bad.size == 0, "config", f"(a policy) chose action(s) {actions[bad].tolist()}, not valid at the "
+                                       f"root, in {self._episodes(bad)} at step {t}")
 
 
 def run_episodes(problem, config, keys_or_seeds, max_steps: int, *, keep_tree: bool = False,
-                 params=None) -> list[EpisodeRecord]:
+                 params=None, progress=None) -> list[EpisodeRecord]:
     """Runs B episodes of ``problem`` with the planner ``config`` in lockstep.
 
     Args:
@@ -101,38 +157,60 @@ def run_episodes(problem, config, keys_or_seeds, max_steps: int, *, keep_tree: b
         config: a planner config (see :func:`pajax.search.plan`) or a policy (anything
             with ``act(problem, keys, beliefs) -> actions``, e.g.
             :class:`pajax.policies.FunctionPolicy`).
-        keys_or_seeds: ``[B]`` keys or integer seeds, one per episode.
-        max_steps: the step limit (>= 1).
+        keys_or_seeds: ``[B]`` keys or integer seeds in ``[0, 2**32 - 1]``, one per episode.
+        max_steps: the step limit (an integer >= 1).
         keep_tree: keep every search tree in the stats (memory!).
         params: the planner's run-time parameters (see :func:`pajax.search.plan`), the
             same for every step; changing them between calls never recompiles.
+        progress: optional ``progress(steps_done, steps_total)``, called after every
+            lockstep step with the (episode, step) pairs done so far across the batch and
+            the most there can be (``max_steps`` for a running episode, its length for a
+            finished one).
 
     Returns:
         B :class:`EpisodeRecord` in the order of the keys.
+
+    Raises:
+        ValueError: bad arguments (naming the argument); and, during the run, a NaN or
+            inf belief, observation or reward, a policy's invalid action, or a root
+            without a valid action, naming the episode (its seed) and the step.
     """
-    check(int(max_steps) >= 1, "max_steps", f"must be >= 1, got {max_steps}")
+    check_int(max_steps, "max_steps", 1)
     keys = episode_keys(keys_or_seeds)
+    is_policy = hasattr(config, "act")
+    check(is_policy or callable(getattr(config, "parts", None)), "config",
+          f"must be a planner config (POMCPConfig, POMCPOWConfig, PAPOMCPOWConfig, ...) or a policy, "
+          f"got {type(config).__name__}")
+    check(progress is None or callable(progress), "progress", f"must be a function or None, got {progress!r}")
     batch = len(keys)
+    checks = _Checks(problem, keys_or_seeds)
     reset, env_step, update_belief = env_calls(problem)
     env_state, belief = reset(fold_keys(keys, 0))
+    checks.finite(np.ones(batch, bool), 0, ("belief",), belief)
     done = np.zeros(batch, bool)
     records = [EpisodeRecord(0.0, 0.0, 0, [], [], [], []) for _ in range(batch)]
     discount = float(problem.discount)
-    for t in range(int(max_steps)):
+    for t in range(max_steps):
         start = time.perf_counter()
         plan_keys = fold_keys(fold_keys(keys, 1), t)
-        if hasattr(config, "act"):
+        if is_policy:
             actions, stats = config.act(problem, plan_keys, belief), [None] * batch
+            checks.policy_actions(~done, t, belief, actions)
         else:
-            actions, stats = plan(problem, config, plan_keys, belief, params=params, keep_tree=keep_tree,
-                                  active=~done)
+            try:
+                actions, stats = plan(problem, config, plan_keys, belief, params=params, keep_tree=keep_tree,
+                                      active=~done)
+            except ValueError as err:
+                raise ValueError(f"{err} (run_episodes, step {t})") from err
         share = (time.perf_counter() - start) / max(int((~done).sum()), 1)
         step = env_step(fold_keys(fold_keys(keys, 2), t), env_state, jnp.asarray(actions))
         new_belief = update_belief(belief, jnp.asarray(actions), step.obs)
+        rewards, finished = np.asarray(step.reward, np.float64), np.asarray(step.done, bool)
+        checks.finite(~done, t, ("obs", "belief"), step.obs, new_belief)
+        checks.rewards(~done, t, rewards)
         alive = jnp.asarray(~done)
         env_state = _where_rows(alive, step.env_state, env_state)
         belief = _where_rows(alive, new_belief, belief)
-        rewards, finished = np.asarray(step.reward, np.float64), np.asarray(step.done, bool)
         for b in np.flatnonzero(~done).tolist():
             rec = records[b]
             rec.actions.append(int(actions[b]))
@@ -143,6 +221,9 @@ def run_episodes(problem, config, keys_or_seeds, max_steps: int, *, keep_tree: b
             rec.discounted_return += discount**rec.steps * float(rewards[b])
             rec.steps += 1
         done = done | finished
+        if progress is not None:
+            steps = [r.steps for r in records]
+            progress(sum(steps), sum(n if d else max_steps for n, d in zip(steps, done)))
         if done.all():
             break
     return records

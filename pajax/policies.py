@@ -14,7 +14,9 @@ from collections.abc import Callable
 
 import numpy as np
 
+from pajax.checks import check
 from pajax.episodes import policy_call
+from pajax.search.inputs import check_beliefs, check_keys
 from pajax.types import Array, PyTree
 
 __all__ = ["FunctionPolicy", "Policy"]
@@ -33,6 +35,11 @@ class FunctionPolicy(Policy):
 
     fn: Callable
 
+    def __post_init__(self):
+        check(callable(self.fn), "fn", f"must be a function fn(problem, belief) -> action, got {self.fn!r}")
+
     def act(self, problem, keys: Array, beliefs: PyTree) -> np.ndarray:
-        del keys
+        """The B actions; ``keys`` and ``beliefs`` are checked as :func:`pajax.search.plan`
+        checks them (ValueError naming the argument)."""
+        check_beliefs(problem, check_keys(keys), beliefs)
         return np.asarray(policy_call(self.fn, problem)(beliefs), np.int32)

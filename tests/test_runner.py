@@ -111,3 +111,48 @@ def test_depth_and_agreement_records_match_the_first_step(planner):
     assert agreement[0]["scope"] == "agreement" and agreement[0]["chosen"][0] == first[1]["actions"][0]
     with pytest.raises(ValueError, match="planner"):
         sensor_runner.run_depth(task, {"name": "greedy"}, 1, [0])
+
+
+# ---------------------------------------------------------------------- issue 9: provenance, progress
+def test_validate_returns_every_resolved_setting():
+    """What a record's ``settings`` holds: every field of the problem and the config,
+    defaults included (the values: sensor_config's overrides and the dataclass defaults)."""
+    import dataclasses
+    import json
+
+    from pajax.search import PAPOMCPOWConfig
+    from pajax.tasks.sensor_placement import SensorPlacement
+
+    settings = sensor_runner.validate({**TASK, "grid": 25, "delta": 3}, {"name": "pa_pomcpow", "k_observation": 5.0},
+                                      30)
+    json.dumps(settings, allow_nan=False)  # strict JSON, as records are written
+    assert set(settings) == {"task", "planner", "max_steps"} and settings["max_steps"] == 48
+    task, planner = settings["task"], settings["planner"]
+    assert set(task) == {"type"} | {f.name for f in dataclasses.fields(SensorPlacement)}
+    assert set(planner) == {"type"} | {f.name for f in dataclasses.fields(PAPOMCPOWConfig)}
+    assert (task["type"], task["height"], task["delta"], task["length_scale"], task["place_cost"]) == (
+        "SensorPlacement", 25, 3, 2.5, 1.0)
+    assert (planner["tree_queries"], planner["k_observation"], planner["max_depth"]) == (30, 5.0, 25)
+    assert planner["lambdas"] == pytest.approx([0.1 * i for i in range(20)])
+    assert planner["selection"] == {"type": "SubsetSelection", "tie_break": "random"}
+    assert planner["next"] == "pajax.search.selection:next_best"
+    greedy = sensor_runner.validate(TASK, {"name": "greedy"}, 1)["planner"]
+    assert greedy == {"type": "FunctionPolicy", "fn": "pajax.tasks.sensor_placement:greedy_action"}
+
+
+def test_run_episodes_reports_the_steps_done_across_the_batch():
+    from experiments.sensor_config import make_problem
+    from pajax.episodes import run_episodes
+    from pajax.policies import FunctionPolicy
+    from pajax.problems import Tiger
+    from pajax.search import POMCPConfig
+    from pajax.tasks.sensor_placement import greedy_action
+
+    calls = []
+    run_episodes(Tiger(), POMCPConfig(tree_queries=3), [0, 1, 2], 4, progress=lambda *a: calls.append(a))
+    assert calls == [(3, 12), (6, 12), (9, 12), (12, 12)]  # Tiger never ends
+    calls = []  # Greedy places every step: both episodes end at the horizon, 10 steps
+    records = run_episodes(make_problem(20), FunctionPolicy(greedy_action), [0, 1], 48,
+                           progress=lambda *a: calls.append(a))
+    assert [r.steps for r in records] == [10, 10]
+    assert calls == [(2 * (t + 1), 96) for t in range(9)] + [(20, 20)]

@@ -77,7 +77,8 @@ def test_env_step_rewards_blocking_and_termination(problem):
         np.testing.assert_array_equal(np.asarray(env.blocked), _chebyshev_blocked(problem, sensors))
         np.testing.assert_array_equal(np.asarray(belief.blocked), np.asarray(env.blocked))
         assert not bool(out.done)
-    out = problem.env_step(jax.random.key(9), env, jnp.int32(0))
+    free = int(np.flatnonzero(~np.asarray(env.blocked))[0])
+    out = problem.env_step(jax.random.key(9), env, jnp.int32(free))
     assert bool(out.done)  # third placement reaches the horizon of 3
 
 

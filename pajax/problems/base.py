@@ -1,7 +1,7 @@
 """The POMDP problem interface that the planners search.
 
 A problem is a frozen (hashable) dataclass whose methods are pure JAX functions of **one**
-episode: one belief, one state, one action. The search (``pajax/search/batched.py``) is the
+episode: one belief, one state, one action. The search (:mod:`pajax.search.device`) is the
 only place that jits them and vmaps them over the ``B`` episodes of a lockstep batch, so a
 problem never deals with batching. Actions are integers in ``[0, num_actions)``;
 observations are fixed-shape arrays; states, beliefs and contexts are pytrees of fixed shape.
@@ -32,6 +32,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from pajax.checks import check, is_concrete
 from pajax.types import Array, PRNGKey, PyTree
 
 __all__ = ["Problem", "Step", "EnvStep", "uniform_valid_action"]
@@ -86,6 +87,29 @@ class Problem:
     def max_search_depth(self) -> int | None:
         """The deepest search the simulation states support (``None``: any depth)."""
         return None
+
+    # ------------------------------------------------------------------ input checks
+    def check_action(self, action: Any, field: str = "action") -> None:
+        """ValueError naming ``field`` unless a concrete ``action`` is one integer in
+        ``[0, num_actions)`` (a traced one: only its shape and dtype are checked)."""
+        check(np.ndim(action) == 0, field, f"must be one action (a scalar), got shape {np.shape(action)}")
+        dtype = np.result_type(action) if not hasattr(action, "dtype") else np.dtype(action.dtype)
+        check(np.issubdtype(dtype, np.integer) and not isinstance(action, (bool, np.bool_)), field,
+              f"must be an integer action index, got {action!r}")
+        if is_concrete(action):
+            value = int(action)
+            check(0 <= value < self.num_actions, field, f"must lie in [0, {self.num_actions}), got {value}")
+
+    def check_beliefs(self, beliefs: PyTree) -> None:
+        """Problem-specific checks of B concrete beliefs (leaves ``[B, ...]``, NumPy), run
+        by :func:`pajax.search.plan` and the policies before any work; ValueError naming
+        ``beliefs`` and the episode. Default: none (shapes, dtypes and finiteness are
+        checked for every problem)."""
+        del beliefs
+
+    def check_feasible(self) -> None:
+        """ValueError naming the field if the settings let an episode reach a state with no
+        legal action before it ends (run by the experiments' ``validate``). Default: none."""
 
     # ------------------------------------------------------------------ real environment
     def reset(self, key: PRNGKey) -> tuple[PyTree, PyTree]:

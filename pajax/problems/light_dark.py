@@ -28,6 +28,7 @@ import jax
 import jax.numpy as jnp
 import jax.scipy.stats as jstats
 
+from pajax.checks import check, check_int, check_number, check_positive_float
 from pajax.problems.base import EnvStep, Problem, Step
 from pajax.types import Array, PRNGKey
 
@@ -55,6 +56,14 @@ class LightDark(Problem):
     gamma: float = 0.95
     goal_reward: float = 100.0
     move_reward: float = -1.0
+
+    def __post_init__(self):
+        check_int(self.radius, "radius", 1)
+        check_int(self.init_half_width, "init_half_width", 0, self.radius)
+        for name in ("light", "goal_reward", "move_reward"):
+            check_number(getattr(self, name), name)
+        check_positive_float(self.noise_floor, "noise_floor")
+        check(0.0 < check_number(self.gamma, "gamma") <= 1.0, "gamma", f"must lie in (0, 1], got {self.gamma}")
 
     @property
     def num_actions(self) -> int:
@@ -91,11 +100,13 @@ class LightDark(Problem):
         return LightDarkState(position.astype(jnp.int32), jnp.zeros((), bool)), self._initial_belief()
 
     def env_step(self, key: PRNGKey, env_state: LightDarkState, action: Array) -> EnvStep:
+        self.check_action(action)
         out = self.step(key, None, env_state, action)
         return EnvStep(out.state, out.obs, out.reward, out.state.done)
 
     def update_belief(self, belief, action: Array, obs: Array):
         """Shift by the move, then a moment-matched Kalman update on ``obs``; declare: unchanged."""
+        self.check_action(action)
         from pajax.beliefs.gaussian import GaussianBelief, kalman_update
 
         shift = jnp.where(action == DECLARE, 0, self._moves()[action]).astype(jnp.float32)

@@ -20,6 +20,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from pajax.checks import check, check_bool, check_int, check_number, is_concrete
 from pajax.problems.base import EnvStep, Problem, Step
 from pajax.types import Array, PRNGKey
 
@@ -49,12 +50,21 @@ class Tiger(Problem):
     rollout_listen: bool = False
 
     def __post_init__(self):
-        if not 0.5 <= self.listen_accuracy <= 1.0:
-            raise ValueError(f"listen_accuracy must lie in [0.5, 1], got {self.listen_accuracy}")
-        if int(self.num_extra_actions) < 0:
-            raise ValueError(f"num_extra_actions must be >= 0, got {self.num_extra_actions}")
-        if not 0.0 < self.gamma <= 1.0:
-            raise ValueError(f"gamma must lie in (0, 1], got {self.gamma}")
+        accuracy = check_number(self.listen_accuracy, "listen_accuracy")
+        check(0.5 <= accuracy <= 1.0, "listen_accuracy", f"must lie in [0.5, 1], got {self.listen_accuracy}")
+        check_int(self.num_extra_actions, "num_extra_actions", 0)
+        check(0.0 < check_number(self.gamma, "gamma") <= 1.0, "gamma", f"must lie in (0, 1], got {self.gamma}")
+        for name in ("listen_reward", "tiger_reward", "escape_reward"):
+            check_number(getattr(self, name), name)
+        check_bool(self.rollout_listen, "rollout_listen")
+
+    def check_beliefs(self, beliefs: np.ndarray) -> None:
+        """Each belief is a distribution over the two doors: entries >= 0 summing to 1."""
+        probs = np.asarray(beliefs, np.float64)
+        bad = np.flatnonzero(np.any(probs < 0, axis=-1) | (np.abs(probs.sum(axis=-1) - 1.0) > 1e-4))
+        check(bad.size == 0, "beliefs",
+              f"must be probabilities >= 0 summing to 1; episode(s) {bad.tolist()} are not "
+              f"(first: {probs[bad[0]].tolist() if bad.size else None})")
 
     @property
     def num_actions(self) -> int:
@@ -85,11 +95,17 @@ class Tiger(Problem):
         return tiger, jnp.full((2,), 0.5, jnp.float32)
 
     def env_step(self, key: PRNGKey, env_state: Array, action: Array) -> EnvStep:
+        self.check_action(action)
         out = self.step(key, None, env_state, action)
         return EnvStep(out.state, out.obs, out.reward, jnp.zeros((), bool))
 
     def update_belief(self, belief: Array, action: Array, obs: Array) -> Array:
         """Bayes rule for listen/no-op; uniform after opening a door. [2] -> [2]."""
+        self.check_action(action)
+        check(np.shape(obs) == (), "obs", f"must be one observation (0 or 1), got shape {np.shape(obs)}")
+        if is_concrete(obs):
+            check(int(obs) in (0, 1) and int(obs) == obs, "obs",
+                  f"must be 0 (hear left) or 1 (hear right), got {obs!r}")
         likelihood = jnp.asarray(self.obs_table())[action, :, obs]
         posterior = belief * likelihood
         posterior = posterior / jnp.sum(posterior)

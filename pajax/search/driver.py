@@ -28,6 +28,7 @@ import numpy as np
 from pajax.search import device
 from pajax.search.config import search_depth
 from pajax.search.device import to_host
+from pajax.search.inputs import check_plan_inputs
 from pajax.search.parts import PlannerParts, SearchView, StepNeeds
 from pajax.search.requests import Answer, RolloutRequest, StepBatch, StepRequest
 from pajax.search.stats import SearchStats, summarize_tree
@@ -245,22 +246,6 @@ class _Lockstep:
         return self.parts.tree_stats(self.state, b, self.trees[b])
 
 
-def _check_inputs(config, keys, beliefs, active):
-    if not callable(getattr(config, "parts", None)):
-        raise ValueError(f"config must be a planner config (POMCPConfig, POMCPOWConfig, PAPOMCPOWConfig, ...), "
-                         f"got {type(config).__name__}")
-    keys = jnp.asarray(keys) if not isinstance(keys, jax.Array) else keys
-    if keys.ndim < 1 or len(keys) == 0:
-        raise ValueError("keys must be a non-empty [B] batch of keys")
-    batch = len(keys)
-    for leaf in jax.tree_util.tree_leaves(beliefs):
-        if np.ndim(leaf) == 0 or np.shape(leaf)[0] != batch:
-            raise ValueError(f"beliefs: every leaf must have leading size B = {batch}, got shape {np.shape(leaf)}")
-    if active is not None and np.shape(active) != (batch,):
-        raise ValueError(f"active must have shape ({batch},), got {np.shape(active)}")
-    return keys
-
-
 def resolve_params(config, params):
     """``params`` checked against the config's defaults (``config.default_params()``)."""
     default = config.default_params() if hasattr(config, "default_params") else None
@@ -291,10 +276,12 @@ def plan(problem, config, keys, beliefs, *, params=None, keep_tree: bool = False
         (``None`` for inactive episodes).
 
     Raises:
-        ValueError: a bad config, params or discount, mismatched ``keys``/``beliefs``, or
-            a root without valid actions.
+        ValueError: a bad config, params or discount, malformed ``keys``, ``active`` or
+            ``beliefs`` (structure, shapes, dtypes, NaN or inf, the problem's
+            ``check_beliefs``: see :mod:`pajax.search.inputs`), or a root without valid
+            actions.
     """
-    keys = _check_inputs(config, keys, beliefs, active)
+    keys = check_plan_inputs(problem, config, keys, beliefs, active)
     params = resolve_params(config, params)
     start = time.perf_counter()
     search = _Lockstep(problem, config, config.parts(), keys, beliefs, active, params)

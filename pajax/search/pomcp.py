@@ -28,7 +28,8 @@ from __future__ import annotations
 import dataclasses
 import math
 
-from pajax.search.config import ActionSet, action_set, check, check_finite_nonneg, check_tree_queries
+from pajax.checks import check_bool, check_int
+from pajax.search.config import ActionSet, action_set, check_finite_nonneg, check_tree_queries
 from pajax.search.parts import PlannerParts, SearchView, StepNeeds
 from pajax.search.requests import RolloutRequest, StepRequest
 from pajax.search.tree import HostRandom, Tree, is_valid_action, uniform_valid_action_host
@@ -64,8 +65,9 @@ class POMCPConfig:
     def __post_init__(self):
         check_tree_queries(self.tree_queries)
         object.__setattr__(self, "below_root_actions", action_set(self.below_root_actions, "below_root_actions"))
-        check(int(self.max_depth) >= 1, "max_depth", f"must be >= 1, got {self.max_depth}")
+        check_int(self.max_depth, "max_depth", 1)
         check_finite_nonneg(self.c, "c")
+        check_bool(self.untried_first, "untried_first")
 
     def depth(self, discount: float) -> int:
         """Depth limit of the search (BasicPOMCP: ``max_depth``)."""

@@ -39,6 +39,7 @@ import math
 
 import numpy as np
 
+from pajax.checks import check_bool, check_int, check_number
 from pajax.search.config import ActionSet, action_set, check, check_finite_nonneg, check_tree_queries
 from pajax.search.parts import PlannerParts, SearchView, StepNeeds
 from pajax.search.requests import RolloutRequest, StepRequest
@@ -97,15 +98,15 @@ class POMCPOWConfig:
     def __post_init__(self):
         check_tree_queries(self.tree_queries)
         object.__setattr__(self, "below_root_actions", action_set(self.below_root_actions, "below_root_actions"))
-        check(isinstance(self.untried_value_2020, bool), "untried_value_2020",
-              f"must be a bool, got {self.untried_value_2020!r}")
+        for name in ("check_repeat_obs", "check_repeat_act", "enable_action_pw", "untried_value_2020"):
+            check_bool(getattr(self, name), name)
         if self.max_depth is not None:
-            check(int(self.max_depth) >= 1, "max_depth", f"must be >= 1 or None, got {self.max_depth}")
-        check(0.0 < self.eps < 1.0, "eps", f"must lie in (0, 1), got {self.eps}")
+            check_int(self.max_depth, "max_depth", 1)
+        check(0.0 < check_number(self.eps, "eps") < 1.0, "eps", f"must lie in (0, 1), got {self.eps}")
         check_finite_nonneg(self.c, "c")
         for name in ("k_action", "alpha_action", "k_observation", "alpha_observation"):
             check_finite_nonneg(getattr(self, name), name)
-        check(not math.isnan(self.init_v), "init_v", "must not be NaN")
+        check_number(self.init_v, "init_v", allow_inf=True)
 
     def depth(self, discount: float) -> int:
         """``min(max_depth, ceil(log eps / log gamma))``; gamma = 1 gives ``max_depth``.

@@ -41,7 +41,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from pajax import scoring
-from pajax.checks import is_concrete
+from pajax.checks import check_bool, check_number, is_concrete
 from pajax.search import device
 from pajax.search.config import ActionSet, check
 from pajax.search.parts import PlannerParts, SearchView, StepNeeds
@@ -125,8 +125,11 @@ class PAPOMCPOWConfig(POMCPOWConfig):
 
     def __post_init__(self):
         super().__post_init__()
-        lambdas = tuple(float(x) for x in self.lambdas)
+        check(isinstance(self.lambdas, (tuple, list, np.ndarray)), "lambdas",
+              f"must be a sequence of numbers, got {self.lambdas!r}")
+        lambdas = tuple(check_number(x, f"lambdas[{i}]") for i, x in enumerate(self.lambdas))
         object.__setattr__(self, "lambdas", lambdas)
+        check_bool(self.normalize, "normalize")
         check(len(lambdas) >= 1, "lambdas", "must not be empty")
         check(all(math.isfinite(x) and x >= 0.0 for x in lambdas), "lambdas", f"must be finite and >= 0, got {lambdas}")
         for name in ("check", "size", "select", "cursor_values", "cursor_after"):

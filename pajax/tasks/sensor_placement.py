@@ -36,7 +36,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from pajax.beliefs import gp as gpb
-from pajax.checks import check, check_positive_int
+from pajax.checks import check, check_int, check_number, check_positive_float, is_concrete
 from pajax.problems.base import EnvStep, Problem, Step
 from pajax.scoring import ScoreTerms, info_gain_gp
 from pajax.types import Array, PRNGKey
@@ -173,20 +173,37 @@ class SensorPlacement(Problem):
     def __post_init__(self):
         for name in ("height", "width", "horizon", "max_observations", "path_capacity",
                      "node_capacity"):
-            check_positive_int(getattr(self, name), name)
+            check_int(getattr(self, name), name, 1)
         for name in ("num_initial", "delta"):
-            check_positive_int(getattr(self, name), name, minimum=0)
+            check_int(getattr(self, name), name, 0)
         check(self.num_initial < self.max_observations, "num_initial",
               f"must be below max_observations={self.max_observations}, got {self.num_initial}")
-        check(0.0 < self.gamma <= 1.0, "gamma", f"must be a value in (0, 1], got {self.gamma!r}")
+        check(0.0 < check_number(self.gamma, "gamma") <= 1.0, "gamma", f"must be a value in (0, 1], got {self.gamma!r}")
+        check_number(self.place_cost, "place_cost")
         for name in ("obs_resolution", "obs_clip", "length_scale", "variance"):
-            value = getattr(self, name)
-            check(value > 0.0, name, f"must be a positive value, got {value!r}")
+            check_positive_float(getattr(self, name), name)
         check(self.score_form in SCORE_FORMS, "score_form",
               f"must be one of {SCORE_FORMS}, got {self.score_form!r}")
         check(self.rollout_actions in ROLLOUT_ACTIONS, "rollout_actions",
               f"must be one of {ROLLOUT_ACTIONS}, got {self.rollout_actions!r}")
         self.prior  # validates kernel, noise_std
+
+    def check_feasible(self) -> None:
+        """ValueError naming ``delta`` if some sequence of legal placements can block every
+        cell while the episode goes on: then a later step has no legal action.
+
+        Sensors on a lattice of spacing ``2 delta + 1`` are legal and block the grid with
+        ``ceil(H / (2 delta + 1)) * ceil(W / (2 delta + 1))`` placements, the fewest that
+        can (no exclusion square holds two lattice points); the episode ends after
+        ``horizon`` placements or ``max_observations - num_initial`` steps.
+        """
+        side = 2 * self.delta + 1
+        cover = math.ceil(self.height / side) * math.ceil(self.width / side)
+        steps = self.max_observations - self.num_initial
+        check(cover >= min(self.horizon, steps), "delta",
+              f"{self.delta} lets {cover} placement(s) block every cell of the {self.height}x{self.width} "
+              f"grid before the episode ends ({self.horizon} placements or {steps} steps), so a later "
+              f"step would have no legal action; use a smaller delta or horizon")
 
     # ------------------------------------------------------------------ static facts
     @functools.cached_property
@@ -296,8 +313,17 @@ class SensorPlacement(Problem):
     def _done(self, num_placed: Array, num_obs: Array) -> Array:
         return (num_placed >= self.horizon) | (num_obs >= self.max_observations)
 
+    def check_action_at(self, blocked: Array, action: Array, field: str = "action") -> None:
+        """:meth:`check_action`, and (concrete) the action's cell must not be ``blocked``."""
+        self.check_action(action, field)
+        if is_concrete(action, blocked):
+            cell = int(action) % self.num_cells
+            check(not bool(np.asarray(blocked)[cell]), field,
+                  f"{int(action)} targets cell {cell}, which is within delta={self.delta} of a placed sensor")
+
     def env_step(self, key: PRNGKey, env_state: SensorEnvState, action: Array) -> EnvStep:
         del key  # the field is static and placement deterministic
+        self.check_action_at(env_state.blocked, action)
         cell, place = self.split_action(action)
         value = env_state.field[cell]
         reward = jnp.where(place, value - self.place_cost, 0.0)
@@ -308,6 +334,12 @@ class SensorPlacement(Problem):
         return EnvStep(new, self._code(value), reward, self._done(num_placed, num_obs))
 
     def update_belief(self, belief: SensorBelief, action: Array, obs: Array) -> SensorBelief:
+        self.check_action_at(belief.blocked, action)
+        limit = round(self.obs_clip / self.obs_resolution)
+        check(np.shape(obs) == () and jnp.issubdtype(jnp.result_type(obs), jnp.integer), "obs",
+              f"must be one integer observation code, got {obs!r}")
+        if is_concrete(obs):
+            check(-limit <= int(obs) <= limit, "obs", f"must be a code in [{-limit}, {limit}], got {int(obs)}")
         cell, place = self.split_action(action)
         gp = gpb.condition(belief.gp, cell, self._value(obs))
         return belief.replace(

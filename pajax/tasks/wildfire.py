@@ -96,6 +96,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from pajax.beliefs.gaussian import GaussianBelief, kalman_update
+from pajax.checks import check_number, is_int
 from pajax.problems.base import EnvStep, Problem, Step
 from pajax.scoring import ScoreTerms
 from pajax.types import Array, PRNGKey
@@ -289,10 +290,14 @@ class Wildfire(Problem):
                 "zone_size", "counter_init")
         for name in ints:
             value = getattr(self, name)
-            if int(value) != value or value < 1:
+            if not is_int(value) or value < 1:
                 raise ValueError(f"{name}: expected a positive integer, got {value!r}")
-        if int(self.clear_radius) != self.clear_radius or self.clear_radius < 0:
+        if not is_int(self.clear_radius) or self.clear_radius < 0:
             raise ValueError(f"clear_radius: expected a non-negative integer, got {self.clear_radius!r}")
+        floats = ("fuel_std", "breach_cost", "wind_init", "wind_step", "noise_gain", "burn_threshold",
+                  "noise_floor", "noise_range", "obs_resolution", "fuel_mean", "gamma", "theta", "beta")
+        for name in floats:
+            check_number(getattr(self, name), name)
         if self.fuel_max > _FUEL_MASK:
             raise ValueError(f"fuel_max: at most {_FUEL_MASK} (7-bit cell codes), got {self.fuel_max}")
         if self.zone_size > min(self.height, self.width):
@@ -601,6 +606,7 @@ class Wildfire(Problem):
         return WildfireState(cells=cells, wind=wind, counters=counters), self.initial_belief(cells, counters)
 
     def env_step(self, key: PRNGKey, env_state: WildfireState, action: Array) -> EnvStep:
+        self.check_action(action)
         next_state, obs, reward = self._step(key, env_state, action)
         return EnvStep(next_state, obs, reward, jnp.all(next_state.counters == 0))
 

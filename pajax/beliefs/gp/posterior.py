@@ -132,6 +132,17 @@ def _check_values(name: str, values, shape: tuple[int, ...]) -> None:
     check_finite(values, name)
 
 
+def _poison_outside(cells, values, num_cells: int):
+    """Traced ``cells``: the values of cells outside ``[0, num_cells)`` become NaN, so
+    the posterior turns NaN (which :func:`pajax.search.plan` and
+    :func:`pajax.episodes.run_episodes` detect) instead of silently reading a clamped
+    cell. Concrete cells were range-checked already and pass through."""
+    if is_concrete(cells):
+        return values
+    inside = (cells >= 0) & (cells < num_cells)
+    return jnp.where(inside, values, jnp.nan)
+
+
 def _check_mask(mask, shape: tuple[int, ...]) -> Array:
     """Checks the shape of a mask; returns it as a bool array."""
     check(jnp.shape(mask) == shape, "mask", f"must have shape {shape}, got {jnp.shape(mask)}")
@@ -191,7 +202,8 @@ def condition(belief: GPBelief, cell: Array, value: Array) -> GPBelief:
 
     When the buffer is full: a concrete (eager) belief raises ``ValueError``; inside
     jit/vmap the observation is dropped, the belief is returned unchanged except that
-    ``overflowed`` becomes True.
+    ``overflowed`` becomes True. A cell out of range or a non-finite value raises
+    eagerly; inside jit it makes the posterior NaN (never a silently wrong belief).
 
     For speed, jit with the belief donated so the factor row is written in place:
     ``jax.jit(condition, donate_argnums=0)`` (the donated belief is freed; every belief
@@ -208,8 +220,8 @@ def condition(belief: GPBelief, cell: Array, value: Array) -> GPBelief:
     _check_cells("cell", cell, belief.var.shape[-1], ndim=0)
     _check_values("value", value, ())
     _check_room(belief, 1)
+    value = _poison_outside(cell, jnp.asarray(value, belief.mean.dtype), belief.var.shape[-1])
     cell = jnp.asarray(cell, jnp.int32)
-    value = jnp.asarray(value, belief.mean.dtype)
     return _rank_one_update(belief, cell, value, jnp.bool_(True))
 
 
@@ -239,7 +251,7 @@ def condition_many(
 
     inputs = (
         jnp.asarray(cells, jnp.int32),
-        jnp.asarray(values, belief.mean.dtype),
+        _poison_outside(cells, jnp.asarray(values, belief.mean.dtype), belief.var.shape[-1]),
         mask,
     )
     belief, _ = jax.lax.scan(step, belief, inputs)

@@ -1,0 +1,301 @@
+"""Bad input never passes silently: every public entry point raises a ValueError naming the
+field, and what cannot be checked inside jit (non-finite beliefs and observations) is
+caught by the host, naming the episode and the step.
+
+Each case is input that the code before issue 9 accepted (or crashed on with another
+error): a planner, a belief or an action that is wrong in one way only.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import re
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from experiments import runner
+from pajax import PAPOMCPOWConfig, POMCPConfig, POMCPOWConfig, plan, run_episodes
+from pajax.beliefs import gp as gpb
+from pajax.policies import FunctionPolicy
+from pajax.problems import EnvStep, LightDark, Problem, Step, Tiger
+from pajax.tasks.sensor_placement import SensorPlacement, greedy_action
+from pajax.tasks.wildfire import Wildfire
+
+PLANNERS = [POMCPConfig(tree_queries=8, max_depth=3), POMCPOWConfig(tree_queries=8, max_depth=3),
+            PAPOMCPOWConfig(tree_queries=8, max_depth=3, lambdas=(0.0, 1.0))]
+
+
+def _keys(n, seed=0):
+    return jax.random.split(jax.random.key(seed), n)
+
+
+@pytest.fixture(scope="module")
+def sensor():
+    problem = SensorPlacement(height=5, width=5, length_scale=1.5, delta=1, horizon=3, path_capacity=4,
+                              node_capacity=3)
+    _, beliefs = jax.vmap(problem.reset)(_keys(2))
+    return problem, beliefs
+
+
+# ------------------------------------------------------------------------------ plan
+@pytest.mark.parametrize("config", PLANNERS, ids=lambda c: type(c).__name__)
+def test_plan_rejects_a_sensor_belief_with_a_nan_mean(sensor, config):
+    """The issue's probe: every planner returned actions (the integer observation code
+    turned NaN into an ordinary number)."""
+    problem, beliefs = sensor
+    bad = beliefs.replace(gp=beliefs.gp.replace(mean=beliefs.gp.mean.at[1, 3].set(jnp.nan)))
+    with pytest.raises(ValueError, match=r"^beliefs contain NaN or inf in episode\(s\) \[1\]$"):
+        plan(problem, config, _keys(2), bad)
+    plan(problem, config, _keys(2), beliefs)  # the same call with the belief intact runs
+
+
+@pytest.mark.parametrize("beliefs, message", [
+    (np.full((2, 3), 1 / 3, np.float32), r"beliefs must have shape \[B, 2\], got \[2, 3\]"),
+    (np.ones((2, 2), np.int32), r"beliefs must be floating-point \(float32\), got int32"),
+    (np.zeros((2, 2), np.float32), r"beliefs must be probabilities >= 0 summing to 1; episode\(s\) \[0, 1\]"),
+    (np.array([[0.5, 0.5], [1.5, -0.5]], np.float32), r"summing to 1; episode\(s\) \[1\] are not"),
+    (np.array([[0.5, 0.5], [np.nan, 0.5]], np.float32), r"beliefs contain NaN or inf in episode\(s\) \[1\]"),
+    ((np.full((2, 2), 0.5, np.float32),), r"beliefs must have the structure of Tiger.reset's belief"),
+])
+def test_plan_rejects_malformed_tiger_beliefs(beliefs, message):
+    with pytest.raises(ValueError, match=message):
+        plan(Tiger(), POMCPOWConfig(tree_queries=4), _keys(2), beliefs)
+
+
+def test_plan_rejects_bad_keys_and_active():
+    beliefs = np.full((2, 2), 0.5, np.float32)
+    with pytest.raises(ValueError, match=r"^keys must be a non-empty \[B\] batch of keys"):
+        plan(Tiger(), POMCPConfig(tree_queries=2), np.array([0, 1]), beliefs)
+    with pytest.raises(ValueError, match=r"^active must be a bool mask, got dtype float64"):
+        plan(Tiger(), POMCPConfig(tree_queries=2), _keys(2), beliefs, active=np.array([1.0, 0.0]))
+
+
+def test_a_policy_checks_its_beliefs(sensor):
+    problem, beliefs = sensor
+    bad = beliefs.replace(gp=beliefs.gp.replace(var=beliefs.gp.var.at[0, 0].set(jnp.inf)))
+    with pytest.raises(ValueError, match=r"beliefs contain NaN or inf in episode\(s\) \[0\]"):
+        FunctionPolicy(greedy_action).act(problem, _keys(2), bad)
+    with pytest.raises(ValueError, match="^fn must be a function"):
+        FunctionPolicy("greedy")
+
+
+# ---------------------------------------------------------------------- inside jit
+def test_condition_under_jit_turns_a_bad_cell_or_value_into_non_finite(sensor):
+    """Inside jit nothing can raise: an infinite value or an out-of-range cell (clamped by
+    the old code) leaves no finite entry in the posterior mean, which plan then rejects."""
+    problem, beliefs = sensor
+    one = jax.tree_util.tree_map(lambda x: x[0], beliefs.gp)
+    condition = jax.jit(gpb.condition)
+    for cell, value in [(10**6, 0.5), (-1, 0.5), (3, np.inf)]:
+        out = condition(one, cell, value)
+        assert not np.any(np.isfinite(np.asarray(out.mean))), (cell, value)
+    assert np.all(np.isfinite(np.asarray(condition(one, 3, 0.5).mean)))
+    poisoned = jax.vmap(condition, in_axes=(0, None, None))(beliefs.gp, 10**6, 0.5)
+    with pytest.raises(ValueError, match=r"beliefs contain NaN or inf in episode\(s\) \[0, 1\]"):
+        plan(problem, PLANNERS[1], _keys(2), beliefs.replace(gp=poisoned))
+
+
+@dataclasses.dataclass(frozen=True)
+class NanObservation(Problem):
+    """Episodes whose reset draws ``bad`` observe NaN at step ``bad_step`` (the belief
+    adds up the observations); the planning model is harmless."""
+
+    bad_step: int = 2
+    num_actions = 2
+    discount = 0.9
+
+    def reset(self, key):
+        return (jnp.int32(0), jax.random.bernoulli(key)), jnp.zeros((1,), jnp.float32)
+
+    def env_step(self, key, env_state, action):
+        t, bad = env_state
+        obs = jnp.where(bad & (t == self.bad_step), jnp.nan, 1.0).astype(jnp.float32)
+        return EnvStep((t + 1, bad), obs, jnp.float32(0.0), jnp.zeros((), bool))
+
+    def update_belief(self, belief, action, obs):
+        return belief + obs
+
+    def sample_state(self, key, ctx):
+        return (jnp.int32(0), jnp.zeros((), bool))
+
+    def step(self, key, ctx, state, action):
+        return Step(state, jnp.float32(1.0), jnp.float32(0.0))
+
+    def is_terminal(self, ctx, state):
+        return jnp.zeros((), bool)
+
+    def valid_actions(self, ctx, state):
+        return jnp.ones((2,), bool)
+
+    def obs_weight(self, ctx, state, action, next_state, obs):
+        return jnp.float32(1.0)
+
+
+def _first_action(problem, belief):
+    return jnp.int32(0)
+
+
+@pytest.mark.parametrize("config", [POMCPOWConfig(tree_queries=4, max_depth=2), FunctionPolicy(_first_action)],
+                         ids=["planner", "policy"])
+def test_run_episodes_names_the_episode_and_step_of_a_nan_observation(config):
+    """Under jit + vmap a NaN observation silently turned the belief into NaN."""
+    problem = NanObservation()
+    seeds = list(range(10, 16))
+    bad = [b for b, s in enumerate(seeds)
+           if bool(problem.reset(jax.random.fold_in(jax.random.key(s), 0))[0][1])]
+    assert 0 < len(bad) < len(seeds)  # some episodes go bad, some do not
+    expected = f"obs contains NaN or inf in episode(s) {bad} (seed(s) {[seeds[b] for b in bad]}) at step 2"
+    with pytest.raises(ValueError, match="^" + re.escape(expected) + "$"):
+        run_episodes(problem, config, seeds, max_steps=4)
+    good = [s for b, s in enumerate(seeds) if b not in bad]
+    assert [r.steps for r in run_episodes(problem, config, good, max_steps=4)] == [4] * len(good)
+
+
+def test_greedy_on_a_fully_blocked_grid_raises_at_that_step():
+    """The old code placed on a blocked cell (action 0) and counted its reward."""
+    problem = SensorPlacement(height=5, width=5, length_scale=1.0, delta=4)
+    with pytest.raises(ValueError, match=r"^config \(a policy\) chose action\(s\) \[0\], not valid at the root, in "
+                                         r"episode\(s\) \[0\] \(seed\(s\) \[0\]\) at step 1$"):
+        run_episodes(problem, FunctionPolicy(greedy_action), [0], 4)
+
+
+def test_a_searching_planner_without_a_legal_action_names_the_step():
+    problem = SensorPlacement(height=5, width=5, length_scale=1.0, delta=4)
+    with pytest.raises(ValueError, match=r"no valid action at the root of episode\(s\) \[0\] \(run_episodes, step 1\)"):
+        run_episodes(problem, POMCPOWConfig(tree_queries=4, max_depth=2), [0], 4)
+
+
+@pytest.mark.parametrize("seeds, message", [
+    ([2**32], r"^keys_or_seeds\[0\] must be a seed in \[0, 4294967295\], got 4294967296$"),
+    ([0, -1], r"^keys_or_seeds\[1\] must be a seed in \[0, 4294967295\], got -1$"),
+    ([0.5], r"^keys_or_seeds must be \[B\] keys or \[B\] integer seeds"),
+    ([], r"^keys_or_seeds must be \[B\] keys or \[B\] integer seeds \(B >= 1\)"),
+])
+def test_run_episodes_rejects_seeds_that_would_wrap_or_are_not_seeds(seeds, message):
+    """Seed 2**32 ran the same episode as seed 0 through the API."""
+    with pytest.raises(ValueError, match=message):
+        run_episodes(Tiger(), POMCPConfig(tree_queries=2), seeds, 1)
+
+
+@pytest.mark.parametrize("max_steps", [2.5, True, "3", 0])
+def test_run_episodes_rejects_a_non_integer_step_limit(max_steps):
+    with pytest.raises(ValueError, match="^max_steps must be an integer >= 1"):
+        run_episodes(Tiger(), POMCPConfig(tree_queries=2), [0], max_steps)
+
+
+# ---------------------------------------------------------------------------- env_step
+def _env_states():
+    tiger = Tiger()
+    sensor = SensorPlacement(height=5, width=5, length_scale=1.5, delta=1)
+    # one sensor at the centre, cell 12
+    sensor_env = sensor.env_step(None, sensor.reset(jax.random.key(0))[0], jnp.int32(12)).env_state
+    light = LightDark()
+    fire = Wildfire(height=12, width=12, zone_size=3, fire_size=2, counter_init=5)
+    return [(tiger, tiger.reset(jax.random.key(0))[0]), (sensor, sensor_env),
+            (light, light.reset(jax.random.key(0))[0]), (fire, fire.reset(jax.random.key(0))[0])]
+
+
+@pytest.mark.parametrize("index", range(4), ids=["tiger", "sensor", "light_dark", "wildfire"])
+def test_env_step_rejects_actions_outside_the_action_space(index):
+    problem, env_state = _env_states()[index]
+    n = problem.num_actions
+    for action, message in [(-1, rf"must lie in \[0, {n}\), got -1"), (n, rf"must lie in \[0, {n}\), got {n}"),
+                            (1.5, "must be an integer action index"), (True, "must be an integer action index"),
+                            (np.array([1]), "must be one action")]:
+        with pytest.raises(ValueError, match="^action " + message):
+            problem.env_step(jax.random.key(1), env_state, action)
+
+
+def test_sensor_env_step_rejects_a_blocked_cell():
+    problem, env_state = _env_states()[1]
+    blocked = np.flatnonzero(np.asarray(env_state.blocked))
+    assert 12 in blocked and 6 in blocked and 0 not in blocked
+    for action in (6, problem.num_cells + 18):  # place at, or observe, a cell next to the sensor at 12
+        with pytest.raises(ValueError, match=r"^action \d+ targets cell \d+, which is within delta=1"):
+            problem.env_step(None, env_state, jnp.int32(action))
+    problem.env_step(None, env_state, jnp.int32(0))  # a free cell is fine
+
+
+def test_update_belief_rejects_an_observation_outside_its_set():
+    with pytest.raises(ValueError, match=r"^obs must be 0 \(hear left\) or 1 \(hear right\), got 5"):
+        Tiger().update_belief(jnp.full((2,), 0.5), 0, 5)
+    sensor = SensorPlacement(height=5, width=5, length_scale=1.5, delta=1)
+    _, belief = sensor.reset(jax.random.key(0))
+    with pytest.raises(ValueError, match=r"^obs must be a code in \[-30, 30\], got 31"):
+        sensor.update_belief(belief, jnp.int32(3), jnp.int32(31))
+
+
+# ---------------------------------------------------------------- problems and configs
+@pytest.mark.parametrize("make, field", [
+    (lambda: SensorPlacement(height=25.0), "height"), (lambda: SensorPlacement(height=True), "height"),
+    (lambda: SensorPlacement(horizon="10"), "horizon"), (lambda: SensorPlacement(place_cost=np.nan), "place_cost"),
+    (lambda: SensorPlacement(variance=True), "variance"),
+    (lambda: Tiger(num_extra_actions=1.5), "num_extra_actions"),
+    (lambda: Tiger(listen_accuracy="0.8"), "listen_accuracy"),
+    (lambda: Tiger(rollout_listen=1), "rollout_listen"), (lambda: Tiger(tiger_reward=np.inf), "tiger_reward"),
+    (lambda: LightDark(radius=2.5), "radius"), (lambda: LightDark(gamma="0.9"), "gamma"),
+    (lambda: Wildfire(height=40.0), "height"), (lambda: Wildfire(fire_size=True), "fire_size"),
+    (lambda: Wildfire(theta="-1"), "theta"),
+])
+def test_problems_reject_wrong_types(make, field):
+    with pytest.raises(ValueError, match=f"^{field}"):
+        make()
+
+
+@pytest.mark.parametrize("cls", [POMCPOWConfig, PAPOMCPOWConfig])
+@pytest.mark.parametrize("field, value", [
+    ("max_depth", 2.7), ("max_depth", True), ("max_depth", "3"), ("k_action", True), ("c", "1"), ("eps", "0.1"),
+    ("alpha_observation", False), ("enable_action_pw", 1), ("check_repeat_obs", "yes"), ("init_v", "0"),
+])
+def test_configs_reject_wrong_types(cls, field, value):
+    with pytest.raises(ValueError, match=f"^{field} must"):
+        cls(**{field: value})
+
+
+@pytest.mark.parametrize("kwargs, field", [({"max_depth": 2.5}, "max_depth"), ({"untried_first": 1}, "untried_first"),
+                                           ({"c": True}, "c")])
+def test_pomcp_config_rejects_wrong_types(kwargs, field):
+    with pytest.raises(ValueError, match=f"^{field} must"):
+        POMCPConfig(**kwargs)
+
+
+@pytest.mark.parametrize("kwargs, field", [({"lambdas": (0.0, "1")}, r"lambdas\[1\]"), ({"lambdas": 0.5}, "lambdas"),
+                                           ({"normalize": 1}, "normalize")])
+def test_pa_config_rejects_wrong_types(kwargs, field):
+    with pytest.raises(ValueError, match=f"^{field} must"):
+        PAPOMCPOWConfig(**kwargs)
+
+
+# ------------------------------------------------------------------- feasibility
+def _fewest_blocking_placements(height, width, delta, limit):
+    """Brute force: the fewest legal sensors (pairwise Chebyshev distance > delta, as
+    placements one after another must be) whose exclusion squares cover the grid."""
+    cells = [(i, j) for i in range(height) for j in range(width)]
+    for k in range(1, limit + 1):
+        for sensors in itertools.combinations(cells, k):
+            legal = all(max(abs(a[0] - b[0]), abs(a[1] - b[1])) > delta for a, b in itertools.combinations(sensors, 2))
+            if legal and all(any(max(abs(c[0] - s[0]), abs(c[1] - s[1])) <= delta for s in sensors) for c in cells):
+                return k
+    return None
+
+
+@pytest.mark.parametrize("height, width, delta", [(4, 4, 1), (5, 5, 1), (5, 6, 1), (6, 6, 2), (3, 7, 1), (5, 5, 4)])
+def test_check_feasible_accepts_exactly_the_horizons_no_placement_run_can_exhaust(height, width, delta):
+    fewest = _fewest_blocking_placements(height, width, delta, limit=6)
+    kwargs = dict(height=height, width=width, length_scale=1.0, delta=delta, max_observations=50)
+    SensorPlacement(horizon=fewest, **kwargs).check_feasible()  # the last placement ends the episode
+    with pytest.raises(ValueError, match=rf"^delta {delta} lets {fewest} placement\(s\) block every cell"):
+        SensorPlacement(horizon=fewest + 1, **kwargs).check_feasible()
+    # The episode also ends after max_observations - num_initial steps.
+    SensorPlacement(horizon=fewest + 1, num_initial=2, **{**kwargs, "max_observations": fewest + 2}).check_feasible()
+
+
+def test_validate_rejects_a_delta_that_leaves_no_legal_action():
+    """The issue's probe: δ = 24 on 25×25 passed validate, then the planners crashed at step 2."""
+    with pytest.raises(ValueError, match=r"^task\.delta 24 lets 1 placement\(s\) block every cell of the 25x25 grid"):
+        runner.validate({"name": "sensor_placement", "grid": 25, "delta": 24}, {"name": "pomcpow"}, 10)
+    runner.validate({"name": "sensor_placement", "grid": 25}, {"name": "pomcpow"}, 10)
