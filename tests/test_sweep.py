@@ -77,10 +77,27 @@ def run_with_validator(task, planner, budget, seeds):
     return run(task, planner, budget, seeds)
 
 run_with_validator.validate = reject_budget_10
+
+def resolved(task, planner, budget):
+    """Resolved settings: the point plus a default that $SWEEP_TOY_DEFAULT can change."""
+    return {"task": {"default": float(os.environ.get("SWEEP_TOY_DEFAULT", "1.0")), **task},
+            "planner": planner, "budget": budget}
+
+def run_resolved(task, planner, budget, seeds):
+    return run(task, planner, budget, seeds)
+
+run_resolved.validate = resolved
+
+def run_with_progress(task, planner, budget, seeds, progress=None):
+    steps = 4 * len(seeds)
+    for done in range(1, steps + 1):
+        time.sleep(0.01)
+        progress(done, steps)
+    return run(task, planner, budget, seeds)
 '''
 SWEEP_FIELDS = (
-    "sweep", "point", "runner", "task", "planner", "budget", "seed",
-    "pajax_version", "timestamp", "host",
+    "sweep", "point", "runner", "task", "planner", "budget", "seed", "settings", "code",
+    "pajax_version", "timestamp", "host", "allow_mixed",
 )  # fmt: skip
 
 
@@ -425,7 +442,8 @@ def test_write_cut_short_at_a_random_byte_is_repaired(
 
     cut = subprocess.run(sweep_command(spec_path), env=env, capture_output=True,
                          preexec_fn=limit_file_size)  # fmt: skip
-    assert cut.returncode == 1 and b"File too large" in cut.stderr
+    assert cut.returncode == 2 and b"File too large" in cut.stderr  # an environment failure
+    assert cut.stderr.decode().strip().splitlines()[-1].startswith("pajax-sweep: error: output ")
     data = open(raw["output"], "rb").read()
     assert len(data) == limit and not data.endswith(b"\n")
     done = subprocess.run(sweep_command(spec_path), env=env, capture_output=True)
@@ -592,6 +610,7 @@ def test_cli_overrides_and_status(tmp_path, toy, calls_file, capsys):
     capsys.readouterr()
     assert sweep.main(["status", str(spec_path), "--output", str(output)]) == 0
     lines = capsys.readouterr().out.strip().splitlines()
+    assert lines.pop(0) == f"output {output}"
     counts = {}
     for record in read_records(output):
         counts[record["point"]] = counts.get(record["point"], 0) + 1
@@ -612,6 +631,9 @@ def test_failing_runner_exits_1_and_keeps_finished_batches(
     env = subprocess_env(toy_dir, calls_file)
     failed = subprocess.run(sweep_command(spec_path), env=env, capture_output=True)
     assert failed.returncode == 1 and b"toy runner failure" in failed.stderr
+    assert failed.stderr.decode().strip().splitlines()[-1] == (
+        "pajax-sweep: error: the runner failed: RuntimeError: toy runner failure; finished batches are kept, "
+        "run again to resume")
     records = read_records(raw["output"])
     assert sorted(r["seed"] for r in records) == [3, 4]  # batch (5, 6) failed
     finished = {k: v for k, v in expected_episodes(raw).items() if k[1] in (3, 4)}
@@ -650,3 +672,276 @@ def test_import_pajax_sweep_imports_no_jax():
     env = {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, [root, os.environ.get("PYTHONPATH")]))}
     done = subprocess.run([sys.executable, "-c", code], cwd=root, env=env, capture_output=True)
     assert done.returncode == 0, done.stderr.decode()
+
+
+# ---------------------------------------------------------------------------------
+# Issue 9: the lock, paths, exit codes, provenance, progress.
+
+
+def test_lock_is_on_the_file_through_any_path(tmp_path, toy, calls_file):
+    """Two sweeps through a symlinked output both wrote when the lock was keyed on the path."""
+    spec = sweep.parse_spec(make_raw(tmp_path))
+    os.makedirs(os.path.dirname(spec.output))
+    open(spec.output, "w").close()
+    link = tmp_path / "link.jsonl"
+    link.symlink_to(spec.output)
+    via_dots = os.path.join(os.path.dirname(spec.output), "..", "out", "sweep.jsonl")
+    with open_output(spec.output):
+        for other in (str(link), via_dots):
+            with pytest.raises(OutputLockedError, match="locked"):
+                open_output(other)
+            with pytest.raises(OutputLockedError):
+                sweep.run_sweep(sweep.parse_spec(make_raw(tmp_path, output=other)), progress=False)
+    assert read_calls(calls_file) == [] and read_records(spec.output) == []
+    assert not os.path.exists(spec.output + ".lock")  # no lock file beside the output
+
+
+def test_a_lock_file_of_an_earlier_version_is_honoured(tmp_path, toy, calls_file):
+    import fcntl
+
+    spec = sweep.parse_spec(make_raw(tmp_path))
+    os.makedirs(os.path.dirname(spec.output))
+    with open(spec.output + ".lock", "w") as held:
+        fcntl.flock(held, fcntl.LOCK_EX)  # what a sweep of the earlier code holds
+        with pytest.raises(OutputLockedError, match="earlier version"):
+            sweep.run_sweep(spec, progress=False)
+    assert sweep.run_sweep(spec, progress=False).ran == 40
+
+
+def test_relative_outputs_resolve_against_the_spec_root_for_run_and_status(tmp_path, toy, calls_file, monkeypatch,
+                                                                            capsys):
+    """`status` from another folder reported 0 done, and `run` would have started again there."""
+    project = tmp_path / "project"
+    (project / "specs").mkdir(parents=True)
+    (project / "pyproject.toml").write_text("")
+    raw = make_raw(tmp_path, output="results/sweep.jsonl")
+    spec_path = write_spec(project / "specs", raw)
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    monkeypatch.chdir(elsewhere)
+    assert sweep.main(["run", str(spec_path), "--no-progress", "--max-points", "2"]) == 0
+    expected = project / "results" / "sweep.jsonl"
+    assert len(read_records(expected)) == 10 and not (elsewhere / "results").exists()
+    monkeypatch.chdir(project / "specs")
+    capsys.readouterr()
+    assert sweep.main(["status", os.path.relpath(spec_path)]) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert out[0] == f"output {expected}" and out[-1] == "total 10/40"
+    # Without a project above it, a spec's outputs are relative to its own folder.
+    loose = tmp_path / "loose"
+    loose.mkdir()
+    assert sweep.load_spec(write_spec(loose, raw)).output == str(loose / "results" / "sweep.jsonl")
+
+
+def _one_line_error(capsys):
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("pajax-sweep: error: "), err
+    return err[0]
+
+
+@pytest.mark.parametrize("case", ["folder", "parent_file", "cannot_create", "read_only"])
+def test_unusable_outputs_exit_2_with_one_line(tmp_path, toy, calls_file, capsys, case):
+    if case == "read_only" and os.geteuid() == 0:
+        pytest.skip("root writes into read-only folders")
+    folder = tmp_path / "out"
+    folder.mkdir()
+    output, named = {
+        "folder": (folder, "is a folder, not a file"),
+        "parent_file": (tmp_path / "spec.json" / "o.jsonl", "cannot create its folder"),
+        "cannot_create": ("/proc/pajax-no-such-folder/o.jsonl", "cannot create its folder"),
+        "read_only": (folder / "o.jsonl", "cannot open it for writing: Permission denied"),
+    }[case]
+    if case == "read_only":
+        folder.chmod(0o555)
+    spec_path = write_spec(tmp_path, make_raw(tmp_path, output=str(output)))
+    for command in ("run", "status"):
+        code = sweep.main([command, str(spec_path), "--no-progress"] if command == "run" else [command, str(spec_path)])
+        if command == "status" and case != "folder":
+            assert code == 0  # nothing to read there: 0 done
+            capsys.readouterr()
+            continue
+        assert code == 2
+        line = _one_line_error(capsys)
+        assert str(output) in line and (named in line or command == "status"), line
+    assert read_calls(calls_file) == []
+
+
+def test_a_spec_that_is_not_an_object_and_a_corrupt_line_exit_2(tmp_path, toy, calls_file, capsys):
+    listed = tmp_path / "list.json"
+    listed.write_text(json.dumps([make_raw(tmp_path)]))
+    assert sweep.main(["run", str(listed)]) == 2
+    assert "a sweep spec must be a table/object, got list" in _one_line_error(capsys)
+    spec_path = write_spec(tmp_path, make_raw(tmp_path))
+    assert sweep.main(["run", str(spec_path), "--no-progress", "--max-points", "1"]) == 0
+    output = sweep.load_spec(spec_path).output
+    lines = open(output, "rb").read().split(b"\n")
+    lines[1] = lines[1][:30]
+    open(output, "wb").write(b"\n".join(lines))
+    capsys.readouterr()
+    for command in (["status", str(spec_path)], ["run", str(spec_path), "--no-progress"]):
+        assert sweep.main(command) == 2
+        assert "line 2 is not valid JSON" in _one_line_error(capsys)
+
+
+def test_an_unreachable_ray_address_exits_2_before_anything_is_created(tmp_path, toy, calls_file, capsys):
+    pytest.importorskip("ray")
+    with socket.socket() as probe:  # a port nobody listens on
+        probe.bind(("127.0.0.1", 0))
+        port = probe.getsockname()[1]
+    spec_path = write_spec(tmp_path, make_raw(tmp_path))
+    code = sweep.main(["run", str(spec_path), "--backend", "ray", "--address", f"127.0.0.1:{port}", "--no-progress"])
+    assert code == 2
+    assert f"backend: no Ray cluster answers at 127.0.0.1:{port}" in _one_line_error(capsys)
+    assert not (tmp_path / "out").exists()
+
+
+def _start_and_signal(command, env, calls_file, sig, delay):
+    """Starts a sweep, waits for its runner's first call, sleeps ``delay``, sends ``sig``."""
+    start_calls = len(read_calls(calls_file))
+    process = subprocess.Popen(command, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    deadline = time.monotonic() + 30
+    while len(read_calls(calls_file)) <= start_calls and process.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.002)
+    time.sleep(delay)
+    process.send_signal(sig)
+    _, err = process.communicate()
+    return process.returncode, err.decode()
+
+
+def test_sigterm_exits_143_and_the_sweep_resumes(tmp_path, toy_dir, toy, calls_file):
+    """SIGTERM used to kill the process (no message; returncode -15, 143 in a shell)."""
+    raw = make_raw(tmp_path, tasks=[{"name": "grid", "sleep": 0.3}], planners=[{"name": "pomcp"}], budgets=[10])
+    spec_path = write_spec(tmp_path, raw)
+    env = subprocess_env(toy_dir, calls_file)
+    code, err = _start_and_signal(sweep_command(spec_path), env, calls_file, signal.SIGTERM, 0.05)
+    assert code == 143
+    assert err.strip().splitlines()[-1] == "pajax-sweep: terminated (SIGTERM); run again to resume"
+    done = subprocess.run(sweep_command(spec_path), env=env, capture_output=True)
+    assert done.returncode == 0, done.stderr.decode()
+    check_exactly_once(read_records(raw["output"]), raw, toy)
+
+
+def test_help_documents_the_spec_runner_resuming_and_exit_codes(capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        sweep.main(["run", "--help"])
+    assert exit_info.value.code == 0
+    text = capsys.readouterr().out
+    for needle in ("runner(task, planner, budget, seeds)", "validate(task, planner, budget)", "seeds ",
+                   "batch_size", "pyproject.toml", "resuming:", "--allow-mixed", "legacy", "exit codes:",
+                   "0 done", "1 a runner failed", "3 locked", "130 interrupted (SIGINT)", "143 terminated (SIGTERM)",
+                   "settings", "code (git commit"):
+        assert needle in text, needle
+
+
+def _git_head():
+    root = os.path.dirname(os.path.dirname(os.path.abspath(pajax.__file__)))
+    done = subprocess.run(["git", "-C", root, "rev-parse", "HEAD"], capture_output=True, text=True)
+    return done.stdout.strip() if done.returncode == 0 else None
+
+
+def test_records_hold_the_resolved_settings_and_the_commit(tmp_path, toy, calls_file):
+    raw = make_raw(tmp_path, runner=f"{TOY_MODULE}:run_resolved")
+    sweep.run_sweep(sweep.parse_spec(raw), progress=False)
+    records = read_records(raw["output"])
+    check_exactly_once(records, raw, toy)
+    head = _git_head()
+    for record in records:
+        assert record["settings"] == toy.resolved(record["task"], record["planner"], record["budget"])
+        assert record["code"]["commit"] == head
+        assert record["code"]["versions"]["python"] == ".".join(map(str, sys.version_info[:3]))
+        assert record["code"]["dirty"] in ((True, False) if head else (None,))
+        assert (record["code"]["diff"] is None) == (not record["code"]["dirty"])
+        assert "allow_mixed" not in record
+
+
+def _rewrite(path, change):
+    """Rewrites every record of a JSONL file with ``change(record)`` (a test's stand-in for
+    records of other code)."""
+    records = [change(dict(r)) for r in read_records(path)]
+    with open(path, "w") as handle:
+        handle.writelines(json.dumps(r) + "\n" for r in records)
+
+
+@pytest.mark.parametrize("other", ["settings", "commit", "legacy"])
+def test_resuming_onto_records_of_other_code_or_settings_stops_unless_allowed(tmp_path, toy, calls_file, monkeypatch,
+                                                                             capsys, other):
+    raw = make_raw(tmp_path, runner=f"{TOY_MODULE}:run_resolved")
+    first = write_spec(tmp_path, {**raw, "seeds": {"start": 3, "count": 3}}, name="first.json")
+    assert sweep.main(["run", str(first), "--no-progress", "--max-points", "2"]) == 0  # 2 points, 3 of 5 seeds
+    spec_path = write_spec(tmp_path, raw)
+    if other == "settings":
+        monkeypatch.setenv("SWEEP_TOY_DEFAULT", "2.0")  # a default changed
+        named = "other resolved settings (task.default: 1.0 -> 2.0)"
+    elif other == "commit":
+        _rewrite(raw["output"], lambda r: {**r, "code": {**r["code"], "commit": "0123456789ab" + "0" * 28}})
+        named = "made by other code (commit(s) 0123456789ab"
+    else:
+        _rewrite(raw["output"], lambda r: {k: v for k, v in r.items() if k not in ("code", "settings")})
+        named = "3 legacy record(s) without provenance"
+    before, calls = open(raw["output"], "rb").read(), len(read_calls(calls_file))
+    capsys.readouterr()
+    assert sweep.main(["run", str(spec_path), "--no-progress"]) == 2
+    line = _one_line_error(capsys)
+    assert named in line and "--allow-mixed" in line and "2 point(s)" in line, line
+    assert open(raw["output"], "rb").read() == before and len(read_calls(calls_file)) == calls
+    # Points without records are not mixed: they run without the flag.
+    assert sweep.main(["run", str(spec_path), "--no-progress", "--only", "task=fire"]) == 0
+    assert sweep.main(["run", str(spec_path), "--no-progress", "--allow-mixed"]) == 0
+    assert "warning" in capsys.readouterr().err
+    records = read_records(raw["output"])
+    old = {(r["point"], r["seed"]) for r in map(json.loads, before.decode().splitlines())}
+    assert [r.get("allow_mixed", False) for r in records] == [
+        (r["point"], r["seed"]) not in old and r["task"]["name"] == "grid" for r in records]
+    assert len(records) == 40
+
+
+def test_a_finished_sweep_of_other_code_runs_nothing_and_stays_quiet(tmp_path, toy, calls_file, capsys):
+    raw = make_raw(tmp_path, runner=f"{TOY_MODULE}:run_resolved")
+    spec_path = write_spec(tmp_path, raw)
+    assert sweep.main(["run", str(spec_path), "--no-progress"]) == 0
+    _rewrite(raw["output"], lambda r: {k: v for k, v in r.items() if k != "code"})
+    capsys.readouterr()
+    assert sweep.main(["run", str(spec_path), "--no-progress"]) == 0
+    assert capsys.readouterr().err == ""
+
+
+def test_progress_within_a_batch_shows_steps_rate_and_eta(tmp_path, toy, calls_file, capsys):
+    """The sweep's bar moved once per batch only."""
+    raw = make_raw(tmp_path, runner=f"{TOY_MODULE}:run_with_progress", batch_size=5)
+    sweep.run_sweep(sweep.parse_spec(raw), max_points=2, progress=True)
+    err = capsys.readouterr().err
+    assert "batch 1/2" in err and "batch 2/2" in err
+    assert re.search(r"\d+/20 \[[0-9:]+<[0-9:]+, +[0-9.]+step/s\]", err), err[-2000:]
+    check_exactly_once(read_records(raw["output"]), raw, toy,
+                       {k: v for k, v in expected_episodes(raw).items() if k[0] in
+                        {p.point_id for p in sweep.grid_points(sweep.parse_spec(raw))[:2]}})
+
+
+@pytest.mark.slow
+def test_sigkill_and_sigterm_at_random_moments_leave_exactly_the_finished_episodes(tmp_path, toy_dir, toy,
+                                                                                  calls_file):
+    """Ten kills, SIGKILL or SIGTERM at random, of a sweep of tiny batches with big records:
+    after each, the output's records are exactly the (point, seed) pairs of the finished
+    batches, each once; a final run completes the sweep."""
+    raw = make_raw(tmp_path, batch_size=1, seeds={"start": 0, "count": 8},
+                   tasks=[{"name": "grid", "pad": 200_000}, {"name": "fire", "sleep": 0.01}])
+    spec_path = write_spec(tmp_path, raw)
+    env = subprocess_env(toy_dir, calls_file)
+    rng = np.random.default_rng(9)
+    codes = []
+    for _ in range(10):
+        sig = signal.SIGKILL if rng.uniform() < 0.5 else signal.SIGTERM
+        code, _ = _start_and_signal(sweep_command(spec_path), env, calls_file, sig, float(rng.uniform(0.0, 0.05)))
+        codes.append(code)
+        records = read_records(raw["output"])  # a partial last line is not a record
+        keys = [(r["point"], r["seed"]) for r in records]
+        assert len(keys) == len(set(keys)), "a record was written twice"
+        check_exactly_once(records, raw, toy, {k: v for k, v in expected_episodes(raw).items() if k in set(keys)})
+        finished = {(reference_point_id(c["task"], c["planner"], c["budget"]), c["seeds"][0])
+                    for c in read_calls(calls_file)}
+        assert set(keys) <= finished  # only episodes the runner finished or was running
+        assert code in (-signal.SIGKILL, 143, 0), code
+    done = subprocess.run(sweep_command(spec_path), env=env, capture_output=True)
+    assert done.returncode == 0, done.stderr.decode()
+    check_exactly_once(read_records(raw["output"]), raw, toy)
+    assert codes.count(-signal.SIGKILL) >= 2 and codes.count(143) >= 2, codes

@@ -5,7 +5,10 @@
 * :mod:`~pajax.sweep.run`: :func:`run_sweep` runs the missing (point, seed) episodes
   and appends their records; :func:`sweep_status` counts them;
 * :mod:`~pajax.sweep.backends`: where batches run, in this process or on Ray;
-* :mod:`~pajax.sweep.store`: the append-only JSONL output, safe against a kill;
+* :mod:`~pajax.sweep.store`: the append-only JSONL output, safe against a kill, locked
+  on the file itself;
+* :mod:`~pajax.sweep.provenance`: the code (git commit, uncommitted changes, versions)
+  each record names;
 * :mod:`~pajax.sweep.cli`: ``python -m pajax.sweep`` / ``pajax-sweep`` (:func:`main`).
 
 The subpackage imports no JAX: the runner a spec names does, where its batches run.
@@ -23,7 +26,8 @@ from pajax.sweep.backends import (
     make_backend,
 )
 from pajax.sweep.cli import main
-from pajax.sweep.run import PointStatus, SweepSummary, plan_batches, run_sweep, sweep_status
+from pajax.sweep.provenance import code_state
+from pajax.sweep.run import MixedRecordsError, PointStatus, SweepSummary, plan_batches, run_sweep, sweep_status
 from pajax.sweep.spec import (
     MAX_SEED,
     SpecError,
@@ -34,14 +38,17 @@ from pajax.sweep.spec import (
     parse_spec,
     point_id,
     select_points,
+    spec_root,
 )
-from pajax.sweep.store import OutputLockedError, SweepOutput, open_output, read_records
+from pajax.sweep.store import OutputError, OutputLockedError, SweepOutput, open_output, read_records
 
 __all__ = [
     "BACKENDS",
     "MAX_SEED",
     "Batch",
     "LocalBackend",
+    "MixedRecordsError",
+    "OutputError",
     "OutputLockedError",
     "PointStatus",
     "RayBackend",
@@ -52,6 +59,7 @@ __all__ = [
     "SweepSpec",
     "SweepSummary",
     "check_points",
+    "code_state",
     "execute_batch",
     "grid_points",
     "import_callable",
@@ -65,5 +73,6 @@ __all__ = [
     "read_records",
     "run_sweep",
     "select_points",
+    "spec_root",
     "sweep_status",
 ]

@@ -14,6 +14,7 @@ from __future__ import annotations
 import copy
 import datetime
 import importlib
+import inspect
 import json
 import socket
 from collections.abc import Callable, Iterator, Mapping, Sequence
@@ -48,12 +49,15 @@ class SweepPoint(NamedTuple):
         task: the task config, with a ``name`` key.
         planner: the planner config, with a ``name`` key.
         budget: simulator calls per planning step.
+        settings: the point's resolved settings as its validator returned them (JSON),
+            or None; written into each record as ``settings``.
     """
 
     point_id: str
     task: Mapping[str, Any]
     planner: Mapping[str, Any]
     budget: int
+    settings: Mapping[str, Any] | None = None
 
 
 class Batch(NamedTuple):
@@ -64,12 +68,18 @@ class Batch(NamedTuple):
         runner: the runner's import path, ``"module:function"``.
         point: the grid point.
         seeds: the episodes' seeds, at most B of them.
+        code: the code's provenance written into each record
+            (:func:`pajax.sweep.provenance.code_state`), or None.
+        allow_mixed: the records say ``"allow_mixed": true`` (the sweep was resumed
+            onto records of other code or settings on purpose).
     """
 
     sweep: str
     runner: str
     point: SweepPoint
     seeds: tuple[int, ...]
+    code: Mapping[str, Any] | None = None
+    allow_mixed: bool = False
 
 
 def import_callable(path: str) -> Callable[..., Any]:
@@ -116,7 +126,7 @@ def _normalised(record: Mapping[str, Any], batch: Batch, seed: int) -> dict[str,
 def _sweep_fields(batch: Batch, seed: int) -> dict[str, Any]:
     """The fields the sweep adds to each runner record."""
     now = datetime.datetime.now(datetime.UTC)
-    return {
+    fields = {
         "sweep": batch.sweep,
         "point": batch.point.point_id,
         "runner": batch.runner,
@@ -124,10 +134,15 @@ def _sweep_fields(batch: Batch, seed: int) -> dict[str, Any]:
         "planner": dict(batch.point.planner),
         "budget": batch.point.budget,
         "seed": seed,
+        "settings": batch.point.settings,
+        "code": batch.code,
         "pajax_version": pajax.__version__,
         "timestamp": now.isoformat(timespec="seconds"),
         "host": socket.gethostname(),
     }
+    if batch.allow_mixed:
+        fields["allow_mixed"] = True
+    return fields
 
 
 def _annotated(figures: dict[str, Any], batch: Batch, seed: int) -> dict[str, Any]:
@@ -143,15 +158,27 @@ def _annotated(figures: dict[str, Any], batch: Batch, seed: int) -> dict[str, An
     return {**fields, **figures}
 
 
-def execute_batch(batch: Batch) -> list[dict[str, Any]]:
+def _takes_progress(runner: Callable) -> bool:
+    """Whether ``runner`` takes a ``progress`` keyword (or any keyword)."""
+    try:
+        parameters = inspect.signature(runner).parameters.values()
+    except (TypeError, ValueError):
+        return False
+    return any(p.name == "progress" or p.kind is inspect.Parameter.VAR_KEYWORD for p in parameters)
+
+
+def execute_batch(batch: Batch, progress: Callable[[int, int], None] | None = None) -> list[dict[str, Any]]:
     """Runs one batch and returns its complete records, one per seed, in order.
 
     Args:
         batch: the point and seeds to run.
+        progress: passed to a runner that takes a ``progress`` keyword:
+            ``progress(steps_done, steps_total)`` across the batch's episodes.
 
     Returns:
         Records: the sweep's fields (sweep, point, runner, task, planner, budget,
-        seed, pajax_version, timestamp, host) plus the runner's figures.
+        seed, settings, code, pajax_version, timestamp, host; allow_mixed) plus the
+        runner's figures.
 
     Raises:
         RunnerError: the runner did not return one JSON-serialisable mapping per seed.
@@ -159,7 +186,8 @@ def execute_batch(batch: Batch) -> list[dict[str, Any]]:
     runner = import_callable(batch.runner)
     point = batch.point
     task, planner = copy.deepcopy(point.task), copy.deepcopy(point.planner)
-    results = runner(task, planner, point.budget, list(batch.seeds))
+    extra = {"progress": progress} if progress is not None and _takes_progress(runner) else {}
+    results = runner(task, planner, point.budget, list(batch.seeds), **extra)
     if not isinstance(results, Sequence) or len(results) != len(batch.seeds):
         count = (
             len(results) if isinstance(results, Sequence) else type(results).__name__
@@ -182,10 +210,12 @@ def execute_batch(batch: Batch) -> list[dict[str, Any]]:
 class LocalBackend:
     """Runs batches one after another in this process, in the order given."""
 
-    def run(self, batches: Sequence[Batch]) -> Iterator[tuple[Batch, list[dict]]]:
-        """Yields ``(batch, records)`` for each batch, in order."""
-        for batch in batches:
-            yield batch, execute_batch(batch)
+    def run(self, batches: Sequence[Batch], on_batch: Callable | None = None) -> Iterator[tuple[Batch, list[dict]]]:
+        """Yields ``(batch, records)`` for each batch, in order. ``on_batch(index, batch)``
+        may return the ``progress`` callback of that batch's runner."""
+        for index, batch in enumerate(batches):
+            progress = on_batch(index, batch) if on_batch is not None else None
+            yield batch, execute_batch(batch, progress)
 
 
 def _import_ray():
@@ -229,16 +259,44 @@ class RayBackend:
         self.num_cpus = num_cpus
         self.cpus_per_task = cpus_per_task
         self.max_in_flight = max_in_flight
+        self._started = False
 
-    def _connect(self, ray) -> bool:
-        """Connects to (or starts) Ray; returns whether this call initialised it."""
+    def _check_reachable(self) -> None:
+        """A ``host:port`` address must accept a TCP connection (Ray's own error for a
+        port nobody listens on speaks of tokens)."""
+        host, sep, port = (self.address or "").rpartition(":")
+        if not sep or not port.isdigit() or "://" in self.address:
+            return  # "auto", "ray://...": Ray resolves these itself
+        try:
+            socket.create_connection((host or "127.0.0.1", int(port)), timeout=5).close()
+        except OSError as err:
+            raise ValueError(f"no Ray cluster answers at {self.address} ({err.strerror or err})") from err
+
+    def start(self) -> None:
+        """Connects to the cluster (or starts a local instance) before anything is written.
+
+        Raises:
+            ValueError: nobody answers at the address, or ``ray.init`` fails.
+        """
+        ray = _import_ray()
         if ray.is_initialized():
-            return False
-        if self.address is None:
-            ray.init(num_cpus=self.num_cpus, include_dashboard=False)
-        else:
-            ray.init(address=self.address)
-        return True
+            return
+        self._check_reachable()
+        try:
+            if self.address is None:
+                ray.init(num_cpus=self.num_cpus, include_dashboard=False)
+            else:
+                ray.init(address=self.address)
+        except Exception as err:  # Ray raises ConnectionError, RuntimeError, its own types
+            first = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
+            raise ValueError(f"cannot connect to Ray at {self.address or 'a new local instance'}: {first}") from err
+        self._started = True
+
+    def close(self) -> None:
+        """Stops the Ray instance this backend started (none otherwise)."""
+        if self._started:
+            _import_ray().shutdown()
+            self._started = False
 
     def _window(self, ray) -> int:
         if self.max_in_flight is not None:
@@ -249,7 +307,7 @@ class RayBackend:
     def run(self, batches: Sequence[Batch]) -> Iterator[tuple[Batch, list[dict]]]:
         """Yields ``(batch, records)`` for each batch, in order of completion."""
         ray = _import_ray()
-        started = self._connect(ray)
+        self.start()
         remote = ray.remote(num_cpus=self.cpus_per_task, max_retries=2)(execute_batch)
         queue = iter(batches)
         pending: dict[Any, Batch] = {}
@@ -272,8 +330,7 @@ class RayBackend:
         finally:
             for ref in pending:
                 ray.cancel(ref)
-            if started:
-                ray.shutdown()
+            self.close()
 
 
 def make_backend(name: str, address: str | None = None):

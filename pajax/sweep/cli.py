@@ -4,17 +4,21 @@ Command line (also the ``pajax-sweep`` script)::
 
     python -m pajax.sweep run SPEC [--output PATH] [--backend local|ray]
         [--address ADDR] [--batch-size B] [--only FIELD=VALUE ...]
-        [--max-points N] [--no-progress]
+        [--max-points N] [--no-progress] [--allow-mixed]
     python -m pajax.sweep status SPEC [--output PATH] [--only ...] [--max-points N]
 
-Exit codes: 0 done, 1 a runner failed, 2 bad spec or arguments (nothing ran),
-3 the output is locked by another running sweep, 130 interrupted.
+Exit codes: 0 done; 1 a runner failed (its traceback, then one line); 2 the spec, an
+argument, the output or the backend cannot be used (one line naming the cause; nothing
+ran); 3 the output is locked by another running sweep; 130 interrupted (SIGINT, Ctrl-C);
+143 terminated (SIGTERM). After 1, 130 or 143, run again to resume.
 """
 
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
+import traceback
 from collections.abc import Sequence
 
 from pajax.sweep.backends import BACKENDS
@@ -24,17 +28,58 @@ from pajax.sweep.store import OutputLockedError
 
 __all__ = ["main"]
 
+EPILOG = """\
+spec (JSON or TOML):
+  name        the sweep's name, written into every record
+  runner      "module:function": runner(task, planner, budget, seeds) -> one record (a
+              JSON object) per seed, in order; a runner taking a keyword `progress` is
+              given progress(steps_done, steps_total) for the bar within a batch
+  validate    optional "module:function" (default: the runner's `validate` attribute or
+              its module's `validate`): validate(task, planner, budget) raises ValueError
+              for a point that cannot run and may return its resolved settings (JSON)
+  tasks, planners   lists of objects with a "name" and overrides
+  budgets     positive integers (simulator calls per planning step)
+  seeds       a list, or {"start": S, "count": N}; integers in [0, 2**32 - 1]
+  batch_size  B, episodes per runner call (run in lockstep); default 1
+  output      the JSONL file; relative: to the spec's root, the nearest folder at or
+              above the spec file holding pyproject.toml or .git (else the spec's
+              folder); --output PATH is relative to the current directory
+
+records: one JSON object per line: the runner's figures plus sweep, point, runner, task,
+  planner, budget, seed, settings (the validator's resolved settings), code (git commit,
+  dirty, diff hash, versions), pajax_version, timestamp, host (allow_mixed: see below).
+
+resuming: killed at any moment (even SIGKILL) and run again, a sweep repairs a partial last
+  line and runs only the missing (point, seed) episodes. It adds to a point only if its
+  records were made by the same code and settings; records without provenance (legacy)
+  or of other code or settings stop it with exit 2, unless --allow-mixed, which every new
+  record then carries as "allow_mixed": true. One sweep at a time holds a lock on the
+  output file itself (any path to it); a second exits 3.
+
+exit codes: 0 done; 1 a runner failed (traceback, then one line); 2 the spec, an argument,
+  the output (a folder, no permission, a corrupt line, a failed write) or the backend
+  (nobody at the Ray address) cannot be used: one line, nothing ran; 3 locked;
+  130 interrupted (SIGINT); 143 terminated (SIGTERM). After 1, 130, 143: run again.
+"""
+
+
+class _Terminated(BaseException):
+    """SIGTERM, raised in the main thread so the output is closed on the way out."""
+
 
 def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
-        prog="pajax-sweep", description=__doc__.split("\n")[0]
+        prog="pajax-sweep", description=__doc__.split("\n")[0], epilog=EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     commands = parser.add_subparsers(dest="command", required=True)
-    run = commands.add_parser("run", help="run the missing episodes of a sweep")
-    status = commands.add_parser("status", help="done/total episodes per point")
+    run = commands.add_parser("run", help="run the missing episodes of a sweep", epilog=EPILOG,
+                              formatter_class=argparse.RawDescriptionHelpFormatter)
+    status = commands.add_parser("status", help="done/total episodes per point", epilog=EPILOG,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     for sub in (run, status):
         sub.add_argument("spec", help="sweep spec, .json or .toml")
-        sub.add_argument("--output", help="JSONL output (overrides the spec)")
+        sub.add_argument("--output", help="JSONL output (overrides the spec; relative to the current directory)")
         sub.add_argument(
             "--only",
             action="append",
@@ -47,7 +92,10 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--backend", choices=BACKENDS, default="local")
     run.add_argument("--address", help="Ray cluster address (ray backend)")
     run.add_argument("--batch-size", type=int, help="episodes per runner call (B)")
-    run.add_argument("--no-progress", action="store_true", help="no progress bar")
+    run.add_argument("--no-progress", action="store_true", help="no progress bars")
+    run.add_argument("--allow-mixed", action="store_true",
+                     help="add records to points whose records other code or settings (or no provenance: "
+                          "legacy records) made; the new records carry allow_mixed: true")
     return parser
 
 
@@ -56,7 +104,8 @@ def _spec_from_args(args: argparse.Namespace) -> SweepSpec:
     return load_spec(args.spec, {k: v for k, v in overrides.items() if v is not None})
 
 
-def _print_status(statuses: Sequence[PointStatus]) -> None:
+def _print_status(statuses: Sequence[PointStatus], output: str) -> None:
+    print(f"output {output}")
     print(f"{'point':16}  {'task':20}  {'planner':20}  {'budget':>8}  done/total")
     for point, done, total in statuses:
         print(
@@ -69,7 +118,7 @@ def _print_status(statuses: Sequence[PointStatus]) -> None:
 def _command(args: argparse.Namespace) -> None:
     spec = _spec_from_args(args)
     if args.command == "status":
-        _print_status(sweep_status(spec, args.only, args.max_points))
+        _print_status(sweep_status(spec, args.only, args.max_points), spec.output)
         return
     if args.address is not None and args.backend != "ray":
         raise SpecError("--address needs --backend ray")
@@ -80,6 +129,7 @@ def _command(args: argparse.Namespace) -> None:
         only=args.only,
         max_points=args.max_points,
         progress=not args.no_progress,
+        allow_mixed=args.allow_mixed,
     )
     print(
         f"sweep {spec.name!r}: ran {summary.ran} episodes, {summary.done_before} "
@@ -87,9 +137,17 @@ def _command(args: argparse.Namespace) -> None:
     )
 
 
+def _on_sigterm(signum, frame) -> None:
+    raise _Terminated()
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """The command line; returns the exit status (see the module docstring)."""
     args = _parser().parse_args(argv)
+    try:
+        previous = signal.signal(signal.SIGTERM, _on_sigterm)
+    except ValueError:  # not the main thread: SIGTERM keeps its handler
+        previous = None
     try:
         _command(args)
     except SpecError as err:
@@ -101,4 +159,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("pajax-sweep: interrupted; run again to resume", file=sys.stderr)
         return 130
+    except _Terminated:
+        print("pajax-sweep: terminated (SIGTERM); run again to resume", file=sys.stderr)
+        return 143
+    except Exception as err:  # the runner (or a backend's worker) failed
+        traceback.print_exc()
+        print(f"pajax-sweep: error: the runner failed: {type(err).__name__}: {err}; "
+              f"finished batches are kept, run again to resume", file=sys.stderr)
+        return 1
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
     return 0

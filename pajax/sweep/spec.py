@@ -13,11 +13,22 @@ A sweep spec (JSON or TOML) names a *runner* by import path and the grid to run:
     # validate = "module:function"      # optional, see below
 
 The runner is ``runner(task, planner, budget, seeds) -> list[dict]``, one record per
-seed, in order. Before anything runs, the sweep checks the spec and calls a
+seed, in order; a runner that takes a keyword ``progress`` is given
+``progress(steps_done, steps_total)`` to report the steps done across the batch's
+episodes (local backend). Before anything runs, the sweep checks the spec and calls a
 ``validate(task, planner, budget)`` on every point (:func:`check_points`), so a
 malformed config fails up front. The validator is the spec's ``validate`` path, else the
 runner's ``validate`` attribute, else a ``validate`` function in the runner's module; it
-raises ``ValueError`` for a bad point.
+raises ``ValueError`` for a bad point and may return the point's resolved settings (a
+JSON object: every task and planner setting, defaults included), which the sweep writes
+into the point's records as ``settings``.
+
+A relative ``output`` of a spec file is resolved against the spec's *root*: the nearest
+folder at or above the spec file that holds a ``pyproject.toml`` or ``.git`` (the
+project; so ``experiments/specs/table1.json``'s ``results/table1/table1.jsonl`` is the
+project's ``results/`` folder, whatever the current directory), else the spec file's
+folder. :func:`parse_spec` resolves against its ``root`` argument (default: the current
+directory). ``SweepSpec.output`` is always absolute.
 """
 
 from __future__ import annotations
@@ -32,6 +43,7 @@ import tomllib
 from collections.abc import Mapping, Sequence
 from typing import Any
 
+from pajax.checks import MAX_SEED
 from pajax.sweep.backends import SweepPoint, import_callable
 
 __all__ = [
@@ -44,9 +56,9 @@ __all__ = [
     "parse_spec",
     "point_id",
     "select_points",
+    "spec_root",
 ]
 
-MAX_SEED = 2**32 - 1  # jax.random.key(seed) wraps larger seeds onto smaller ones
 _REQUIRED_KEYS = ("name", "runner", "tasks", "planners", "budgets", "seeds", "output")
 _OPTIONAL_KEYS = ("batch_size", "validate")
 _FILTER_FIELDS = ("task", "planner", "budget", "point")
@@ -54,7 +66,8 @@ _MISSING = object()  # a config key a filter names but the point lacks
 
 
 class SpecError(ValueError):
-    """A malformed sweep spec or argument, found before anything runs."""
+    """A malformed sweep spec or argument, or an output or backend that cannot be used
+    (the command line's exit code 2)."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -68,7 +81,7 @@ class SweepSpec:
         planners: planner configs, each with a ``name``.
         budgets: simulator calls per planning step, positive.
         seeds: distinct seeds in ``[0, MAX_SEED]``, in run order.
-        output: the JSONL file.
+        output: the JSONL file, an absolute path.
         batch_size: B, the most seeds one runner call receives.
         validate: the validator's import path, or None to look it up by the runner.
     """
@@ -195,11 +208,13 @@ def _check_seeds(value: Any) -> tuple[int, ...]:
     return tuple(seeds)
 
 
-def parse_spec(raw: Mapping[str, Any]) -> SweepSpec:
+def parse_spec(raw: Mapping[str, Any], root: str | os.PathLike[str] | None = None) -> SweepSpec:
     """Checks a sweep spec's structure and returns it as a :class:`SweepSpec`.
 
     Args:
         raw: the spec as read from JSON/TOML (keys as in the module docstring).
+        root: the folder a relative ``output`` is resolved against (None: the current
+            directory).
 
     Raises:
         SpecError: unknown or missing keys, empty lists, bad or duplicate seeds,
@@ -226,7 +241,7 @@ def parse_spec(raw: Mapping[str, Any]) -> SweepSpec:
         planners=_check_configs(raw["planners"], "planners"),
         budgets=_check_budgets(raw["budgets"]),
         seeds=_check_seeds(raw["seeds"]),
-        output=_check_str(raw["output"], "output"),
+        output=os.path.abspath(os.path.join(os.fspath(root or os.getcwd()), _check_str(raw["output"], "output"))),
         batch_size=_check_int(raw.get("batch_size", 1), "batch_size", 1),
         validate=None if validate is None else _check_import_path(validate, "validate"),
     )
@@ -240,6 +255,13 @@ def _read_spec_file(path: str) -> dict[str, Any]:
     """Reads a ``.json`` or ``.toml`` spec file."""
     if not os.path.isfile(path):
         raise SpecError(f"spec file {path!r} does not exist")
+    try:
+        return _parse_spec_file(path)
+    except OSError as err:
+        raise SpecError(f"spec file {path!r} cannot be read: {err.strerror or err}") from err
+
+
+def _parse_spec_file(path: str) -> Any:
     suffix = os.path.splitext(path)[1].lower()
     try:
         if suffix == ".toml":
@@ -248,9 +270,23 @@ def _read_spec_file(path: str) -> dict[str, Any]:
         if suffix == ".json":
             with open(path, encoding="utf-8") as handle:
                 return json.load(handle, parse_constant=_reject_constant)
-    except (tomllib.TOMLDecodeError, json.JSONDecodeError) as err:
+    except (tomllib.TOMLDecodeError, json.JSONDecodeError, UnicodeDecodeError) as err:
         raise SpecError(f"spec file {path!r} does not parse: {err}") from err
     raise SpecError(f"spec file {path!r} must end in .json or .toml")
+
+
+def spec_root(path: str | os.PathLike[str]) -> str:
+    """The folder a spec file's relative ``output`` resolves against: the nearest folder
+    at or above the file holding ``pyproject.toml`` or ``.git``, else the file's folder."""
+    folder = os.path.dirname(os.path.abspath(os.fspath(path)))
+    candidate = folder
+    while True:
+        if any(os.path.exists(os.path.join(candidate, name)) for name in ("pyproject.toml", ".git")):
+            return candidate
+        parent = os.path.dirname(candidate)
+        if parent == candidate:
+            return folder
+        candidate = parent
 
 
 def load_spec(
@@ -260,13 +296,20 @@ def load_spec(
 
     Args:
         path: a ``.json`` or ``.toml`` file.
-        overrides: top-level keys replacing the file's (e.g. ``{"output": ...}``).
+        overrides: top-level keys replacing the file's (e.g. ``{"output": ...}``); a
+            relative ``output`` among them resolves against the current directory.
 
     Raises:
         SpecError: the file is missing, does not parse, or the spec is malformed.
     """
     raw = _read_spec_file(os.fspath(path))
-    return parse_spec({**raw, **(overrides or {})})
+    if not isinstance(raw, Mapping):
+        raise SpecError(f"spec file {os.fspath(path)!r}: a sweep spec must be a table/object, "
+                        f"got {type(raw).__name__}")
+    overrides = dict(overrides or {})
+    if isinstance(overrides.get("output"), str) and overrides["output"].strip():
+        overrides["output"] = os.path.abspath(overrides["output"])  # a command-line path: the current directory's
+    return parse_spec({**raw, **overrides}, root=spec_root(path))
 
 
 def grid_points(spec: SweepSpec) -> list[SweepPoint]:
@@ -366,8 +409,25 @@ def _describe(point: SweepPoint) -> str:
     )
 
 
-def check_points(spec: SweepSpec, points: Sequence[SweepPoint]) -> None:
+def _settings_json(settings: Any, point: SweepPoint) -> Any:
+    """A validator's resolved settings as strict JSON (None: the validator gave none)."""
+    if settings is None:
+        return None
+    if not isinstance(settings, Mapping):
+        raise SpecError(f"{_describe(point)}: the validator returned a {type(settings).__name__}, "
+                        f"not None or the resolved settings (a JSON object)")
+    try:
+        return json.loads(json.dumps(settings, allow_nan=False))
+    except (TypeError, ValueError) as err:
+        raise SpecError(f"{_describe(point)}: the validator's resolved settings are not strict JSON ({err})") from err
+
+
+def check_points(spec: SweepSpec, points: Sequence[SweepPoint]) -> list[SweepPoint]:
     """Imports the runner and calls the validator on every point; runs nothing.
+
+    Returns:
+        The points with their resolved ``settings`` (what the validator returned; None
+        without a validator or when it returns None).
 
     Raises:
         SpecError: the runner is not importable, or the validator rejects a point.
@@ -375,11 +435,14 @@ def check_points(spec: SweepSpec, points: Sequence[SweepPoint]) -> None:
     runner = _import(spec.runner, "runner")
     validator = _find_validator(spec, runner)
     if validator is None:
-        return
+        return list(points)
+    checked = []
     for point in points:
         try:
-            validator(
+            settings = validator(
                 copy.deepcopy(point.task), copy.deepcopy(point.planner), point.budget
             )
         except (ValueError, TypeError, KeyError) as err:
             raise SpecError(f"{_describe(point)}: {err}") from err
+        checked.append(point._replace(settings=_settings_json(settings, point)))
+    return checked

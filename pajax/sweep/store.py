@@ -5,8 +5,15 @@ A sweep writes one JSON object per line. Each batch of records is written with o
 finished record is never lost. A kill can leave at most one partial line at the end
 of the file; :func:`open_output` repairs it (completes it if it parses, drops it if
 not) before anything new is appended. One writer at a time holds an exclusive
-``fcntl.flock`` on ``<output>.lock`` for the whole sweep, so two sweeps on the same
-file cannot both schedule, and write, the same episodes.
+``fcntl.flock`` on the output file itself for the whole sweep: the lock belongs to the
+file (its inode), so two sweeps reaching it by different paths (a symlink, a relative
+and an absolute path) cannot both schedule, and write, the same episodes. A
+``<output>.lock`` file left by an earlier version of the sweep is locked too when it
+exists, so a sweep of that version writing the same file is refused as well.
+
+An output that cannot be used (a folder, no permission, a parent that is a file, a
+corrupt line inside the file, a failed write) raises :class:`OutputError`, whose
+message names the path and the cause.
 """
 
 from __future__ import annotations
@@ -17,11 +24,26 @@ import os
 from collections.abc import Iterable, Mapping
 from typing import Any
 
-__all__ = ["OutputLockedError", "SweepOutput", "open_output", "read_records"]
+from pajax.sweep.spec import SpecError
+
+__all__ = ["OutputError", "OutputLockedError", "SweepOutput", "open_output", "read_records"]
 
 
 class OutputLockedError(RuntimeError):
     """Raised when another process holds the lock on a sweep's output."""
+
+
+class OutputError(SpecError):
+    """The output cannot be read or written; the message names the path and the cause."""
+
+
+def _os_error(path: str, doing: str, err: OSError) -> OutputError:
+    """An :class:`OutputError` for ``err`` raised while ``doing`` something with ``path``."""
+    if isinstance(err, IsADirectoryError) or os.path.isdir(path):
+        return OutputError(f"output {path!r} is a folder, not a file")
+    cause = err.strerror or type(err).__name__
+    where = f" ({err.filename!r})" if err.filename and os.fspath(err.filename) != path else ""
+    return OutputError(f"output {path!r}: cannot {doing}: {cause}{where}")
 
 
 def _split_lines(data: bytes) -> tuple[list[bytes], bytes]:
@@ -35,9 +57,10 @@ def _parse_line(line: bytes, number: int, path: str) -> dict[str, Any]:
     try:
         record = json.loads(line)
     except (json.JSONDecodeError, UnicodeDecodeError) as err:
-        raise ValueError(f"output {path!r}: line {number} is not valid JSON") from err
+        raise OutputError(f"output {path!r}: line {number} is not valid JSON (only a partial last "
+                          f"line is repaired; fix or remove this one)") from err
     if not isinstance(record, dict):
-        raise ValueError(f"output {path!r}: line {number} is not a JSON object")
+        raise OutputError(f"output {path!r}: line {number} is not a JSON object")
     return record
 
 
@@ -83,8 +106,12 @@ def read_records(path: str | os.PathLike[str]) -> list[dict[str, Any]]:
     path = os.fspath(path)
     if not os.path.exists(path):
         return []
-    with open(path, "rb") as handle:
-        records, _, _ = _parse(handle.read(), path)
+    try:
+        with open(path, "rb") as handle:
+            data = handle.read()
+    except OSError as err:
+        raise _os_error(path, "read it", err) from err
+    records, _, _ = _parse(data, path)
     return records
 
 
@@ -102,18 +129,26 @@ def _write_all(fd: int, data: bytes) -> None:
     os.fsync(fd)
 
 
-def _acquire_lock(path: str) -> int:
-    """Takes the exclusive lock on ``path + '.lock'``; returns its descriptor."""
-    lock_fd = os.open(path + ".lock", os.O_RDWR | os.O_CREAT, 0o644)
+def _lock(fd: int, path: str, what: str) -> None:
+    """Takes the exclusive lock on the open file ``fd`` (``what`` names it in the error)."""
     try:
-        fcntl.flock(lock_fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
     except BlockingIOError as err:
-        os.close(lock_fd)
-        raise OutputLockedError(
-            f"output {path!r} is locked by another running sweep "
-            f"(lock file {path + '.lock'!r})"
-        ) from err
-    return lock_fd
+        raise OutputLockedError(f"output {path!r} is locked by another running sweep ({what})") from err
+
+
+def _legacy_lock(path: str) -> int:
+    """Locks an existing ``path + '.lock'`` (an earlier version's lock file); -1 if none."""
+    try:
+        fd = os.open(path + ".lock", os.O_RDWR)
+    except OSError:
+        return -1
+    try:
+        _lock(fd, path, f"an earlier version's lock file {path + '.lock'!r}")
+    except BaseException:
+        os.close(fd)
+        raise
+    return fd
 
 
 def _repair_tail(fd: int, size: int, tail: bytes, tail_complete: bool) -> None:
@@ -150,16 +185,23 @@ class SweepOutput:
 
         Args:
             records: JSON-serialisable mappings (no NaN or infinity).
+
+        Raises:
+            OutputError: the write failed (disk full, file too large, ...).
         """
         data = _encode(records)
         if data:
-            _write_all(self._fd, data)
+            try:
+                _write_all(self._fd, data)
+            except OSError as err:
+                raise _os_error(self.path, "append to it", err) from err
 
     def close(self) -> None:
         """Closes the file and releases the lock."""
         if self._fd >= 0:
             os.close(self._fd)
-            os.close(self._lock_fd)
+            if self._lock_fd >= 0:
+                os.close(self._lock_fd)
             self._fd = self._lock_fd = -1
 
     def __enter__(self) -> SweepOutput:
@@ -187,6 +229,25 @@ def _fsync_directory(path: str) -> None:
         os.close(dir_fd)
 
 
+def _open_locked(path: str) -> tuple[int, bool]:
+    """Creates the folder, opens (creating) the file for appending, locks it."""
+    try:
+        os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+    except OSError as err:
+        raise _os_error(path, "create its folder", err) from err
+    created = not os.path.exists(path)
+    try:
+        fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_APPEND, 0o644)
+    except OSError as err:
+        raise _os_error(path, "open it for writing", err) from err
+    try:
+        _lock(fd, path, "it holds a lock on the file")
+    except BaseException:
+        os.close(fd)
+        raise
+    return fd, created
+
+
 def open_output(path: str | os.PathLike[str]) -> SweepOutput:
     """Locks, reads and repairs a sweep output, and opens it for appending.
 
@@ -198,23 +259,29 @@ def open_output(path: str | os.PathLike[str]) -> SweepOutput:
 
     Raises:
         OutputLockedError: another process holds the lock.
-        ValueError: a complete line of the file is not a JSON object.
+        OutputError: the output cannot be created, read or repaired, or a complete line
+            of it is not a JSON object.
     """
     path = os.fspath(path)
-    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
-    lock_fd = _acquire_lock(path)
-    fd = -1
+    fd, created = _open_locked(path)
+    lock_fd = -1
     try:
-        created = not os.path.exists(path)
-        fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_APPEND, 0o644)
+        lock_fd = _legacy_lock(path)
         if created:
             _fsync_directory(path)
         data = _read_all(fd)
         records, tail, tail_complete = _parse(data, path)
         _repair_tail(fd, len(data), tail, tail_complete)
+    except OSError as err:
+        _close(fd, lock_fd)
+        raise _os_error(path, "read or repair it", err) from err
     except BaseException:
-        if fd >= 0:
-            os.close(fd)
-        os.close(lock_fd)
+        _close(fd, lock_fd)
         raise
     return SweepOutput(path, fd, lock_fd, records, repaired=bool(tail))
+
+
+def _close(*fds: int) -> None:
+    for fd in fds:
+        if fd >= 0:
+            os.close(fd)
