@@ -15,7 +15,16 @@ the records carry them (``run_depth``), the agreement of repeated searches
 the records' task points (labelled by the task's registry entry, e.g. "25×25"), columns
 their planners with any overrides; a task's policies (Greedy, Expert) do not search, so
 their figure is the same for every budget. Every figure is computed from the records;
-nothing is typed in.
+nothing is typed in. The last table lists, for every cell, how many records it holds
+from which file.
+
+What the report refuses (ValueError, naming the records): a (point, seed) twice (e.g. a
+file given twice, or two sweeps' outputs of the same point; runner and scope are part of
+the key), and a cell whose records carry different resolved ``settings`` (the same task
+and planner dicts run with different defaults or code settings; records without
+``settings``, written before records held them, join any cell). A torn last line of a
+file (a sweep was killed mid-write, or is writing) is skipped with a warning, as the sweep
+skips it; a bad line inside a file is an error.
 """
 
 from __future__ import annotations
@@ -28,9 +37,10 @@ import sys
 from collections.abc import Iterable, Sequence
 
 from experiments import registry
+from pajax.sweep import point_id
 
-__all__ = ["SCORES", "agreement_table", "depth_measures_table", "depth_table", "full_report", "load_records",
-           "mean_se", "score_table", "split_scope", "timing_table"]
+__all__ = ["SCORES", "agreement_table", "check_duplicates", "check_settings", "depth_measures_table", "depth_table",
+           "full_report", "load_records", "mean_se", "score_table", "sources_table", "split_scope", "timing_table"]
 
 # The score a table reports: its title (what it measures) and its value of one record.
 SCORES = {
@@ -45,13 +55,84 @@ PLANNER_LABEL = {"pa_pomcpow": "PA-POMCPOW", "pomcpow": "POMCPOW", "pomcp": "POM
                  "greedy": "Greedy", "expert": "Expert"}
 
 
-def load_records(paths: Iterable[str]) -> list[dict]:
-    """All complete JSON lines of the given JSONL files."""
+def _read_lines(path: str) -> list[dict]:
+    """The JSON objects of one JSONL file, each with its ``_file`` and ``_line``; a torn
+    last line is skipped with a warning."""
+    with open(path, "rb") as f:
+        data = f.read()
+    *lines, tail = data.split(b"\n")
     records = []
-    for path in paths:
-        with open(path) as f:
-            records.extend(json.loads(line) for line in f if line.strip())
+    for number, line in enumerate([*lines, tail], start=1):
+        if not line.strip():
+            continue
+        try:
+            record = json.loads(line)
+        except (json.JSONDecodeError, UnicodeDecodeError):
+            record = None
+        if not isinstance(record, dict):
+            if number == len(lines) + 1:  # the unterminated last line
+                print(f"report: skipped the partial last line {number} of {path}", file=sys.stderr)
+                continue
+            raise ValueError(f"{path}: line {number} is not a JSON object")
+        records.append({**record, "_file": path, "_line": number})
     return records
+
+
+def load_records(paths: Iterable[str]) -> list[dict]:
+    """The records of the given JSONL files, each tagged with its ``_file`` and ``_line``."""
+    return [record for path in paths for record in _read_lines(path)]
+
+
+def _where(record: dict) -> str:
+    return f"{record.get('_file', 'records')} line {record['_line']}" if "_line" in record else "a given record"
+
+
+def check_duplicates(records: list[dict]) -> None:
+    """ValueError if a (runner, scope, point, seed) appears twice (see the module docstring)."""
+    seen: dict[tuple, dict] = {}
+    clashes = []
+    for r in records:
+        point = r.get("point") or point_id(r["task"], r["planner"], r["budget"])
+        key = (r.get("runner"), r.get("scope"), point, r.get("seed"))
+        if key in seen:
+            clashes.append((key, seen[key], r))
+        else:
+            seen[key] = r
+    if clashes:
+        (_, _, point, seed), first, again = clashes[0]
+        raise ValueError(f"{len(clashes)} duplicate record(s), e.g. point {point} seed {seed} in {_where(first)} and "
+                         f"{_where(again)} (a file given twice? two outputs of one sweep point?); each (point, seed) "
+                         f"may appear once")
+
+
+def _cell_key(r: dict) -> tuple:
+    """The table cell of a record: scope, task point, planner, budget (None for a policy)."""
+    return (r.get("scope"), _task_key(r), _planner(r), None if _is_policy(r) else int(r["budget"]))
+
+
+def check_settings(records: list[dict]) -> None:
+    """ValueError if one cell's records carry different resolved ``settings``."""
+    for key, pool in _group(records, _cell_key).items():
+        kinds = {json.dumps(r["settings"], sort_keys=True): r for r in pool if r.get("settings") is not None}
+        if len(kinds) > 1:
+            a, b = list(kinds.values())[:2]
+            raise ValueError(f"the cell {_cell_label(key)} mixes records of different resolved settings "
+                             f"({_where(a)} and {_where(b)}: {_settings_difference(a['settings'], b['settings'])}); "
+                             f"report them separately")
+
+
+def _settings_difference(a, b, prefix: str = "") -> str:
+    if isinstance(a, dict) and isinstance(b, dict):
+        for k in sorted(set(a) | set(b)):
+            if a.get(k) != b.get(k):
+                return _settings_difference(a.get(k), b.get(k), f"{prefix}{k}.")
+    return f"{prefix.rstrip('.')} {a!r} vs {b!r}"
+
+
+def _cell_label(key: tuple) -> str:
+    scope, task, planner, budget = key
+    where = f"{_task_label(task)}, {PLANNER_LABEL.get(planner, planner)}, " + ("–" if budget is None else f"{budget}")
+    return f"({where}{', ' + scope if scope else ''})"
 
 
 def mean_se(values: Sequence[float]) -> tuple[float, float, int]:
@@ -252,11 +333,33 @@ def split_scope(records: list[dict]) -> tuple[list[dict], list[dict]]:
     return [r for r in records if r.get("scope") not in ("first_step", "agreement")], first
 
 
+def sources_table(records: list[dict]) -> str:
+    """Every cell's records: how many, from which files (``_file``, as given)."""
+    lines = ["| Records | Task | Planner | Calls | n | Files |", "|---|---|---|---|---|---|"]
+    groups = _group(records, _cell_key)
+    order = {p: i for i, p in enumerate(_planners_present(records))}
+    tasks = _task_order(_task_key(r) for r in records)
+    scopes = {None: 0, "first_step": 1, "agreement": 2}
+    for key in sorted(groups, key=lambda k: (scopes.get(k[0], 3), str(k[0]), tasks.index(k[1]), order[k[2]],
+                                              -1 if k[3] is None else k[3])):
+        scope, task, planner, budget = key
+        files = collections.Counter(r.get("_file", "(given records)") for r in groups[key])
+        listed = ", ".join(f"{name} ({n})" for name, n in files.items())
+        label = {None: "episodes", "first_step": "first step"}.get(scope, scope)
+        lines.append(f"| {label} | {_task_label(task)} | {PLANNER_LABEL.get(planner, planner)} | "
+                     f"{'–' if budget is None else budget} | {len(groups[key])} | {listed} |")
+    return "\n".join(lines)
+
+
 def full_report(records: list[dict], score: str = "total_reward") -> str:
     """Scores (``score``, see :data:`SCORES`) and timing from whole episodes; the depth
     table from first-step-only records where there are any, else from the whole episodes'
-    first steps; the depth measures and the agreement tables where records carry them."""
+    first steps; the depth measures and the agreement tables where records carry them;
+    the records of every cell. Refuses duplicates and cells of mixed settings (see the
+    module docstring)."""
     _score_of(score)
+    check_duplicates(records)
+    check_settings(records)
     episodes, first_steps = split_scope(records)
     parts = []
     if episodes:
@@ -274,6 +377,8 @@ def full_report(records: list[dict], score: str = "total_reward") -> str:
     if any(not _is_policy(r) for r in episodes):
         parts += ["", "## Planning time per simulation (ms, per episode, lockstep batches)",
                   timing_table(episodes)]
+    if records:
+        parts += ["", "## Records of every cell (files and counts)", sources_table(records)]
     return "\n".join(parts).strip("\n")
 
 
@@ -285,7 +390,11 @@ def main(argv: Sequence[str] | None = None) -> int:
                         help="the score table's figure: total_reward (Table 1), discounted_return (the "
                              "authors' protocol) or loss = -total reward (Table 2)")
     args = parser.parse_args(argv)
-    text = full_report(load_records(args.jsonl), score=args.score)
+    try:
+        text = full_report(load_records(args.jsonl), score=args.score)
+    except (ValueError, OSError) as err:
+        print(f"report: error: {err}", file=sys.stderr)
+        return 2
     print(text)
     if args.out:
         with open(args.out, "w") as f:

@@ -1,5 +1,8 @@
 """experiments.report against NumPy means and standard errors of synthetic records."""
 
+import json
+import re
+
 import numpy as np
 import pytest
 
@@ -108,7 +111,7 @@ def test_depth_and_timing_tables_cells_in_their_row_and_column():
     sections = report.full_report(episodes + first).split("## ")
     titles = [part.splitlines()[0] for part in sections[1:]]
     assert [t.split(" (")[0] for t in titles] == ["Scores", "Max tree depth of the first planning step",
-                                                  "Planning time per simulation"]
+                                                  "Planning time per simulation", "Records of every cell"]
     depth, timing = parse_table(sections[2]), parse_table(sections[3])
     assert list(depth) == list(timing) == [f"{g}×{g}" for g in GRIDS]
     for grid in GRIDS:
@@ -189,7 +192,7 @@ def test_depth_measures_and_agreement_tables():
     assert "Scores" not in text  # neither kind is a whole episode
     headings = [line for line in text.splitlines() if line.startswith("## ")]
     assert [h.split(" (")[0].split(" of")[0] for h in headings] == ["## Max tree depth", "## Depth measures",
-                                                                     "## Agreement"]
+                                                                     "## Agreement", "## Records"]
     table = report.depth_measures_table(depth_records)
     pomcp = [line for line in table.splitlines() if "| POMCP |" in line][0]
     heights = [r["depth"]["authors_height"] for r in depth_records
@@ -229,3 +232,78 @@ def test_report_command_line_score_option(tmp_path, capsys):
     assert report.main([str(path), "--score", "loss", "--out", str(tmp_path / "t.md")]) == 0
     printed = capsys.readouterr().out
     assert "loss = −total reward" in printed and (tmp_path / "t.md").read_text().strip() == printed.strip()
+
+
+# ---------------------------------------------------------------------- issue 9: what adds up
+def _write_jsonl(path, records, tail=b""):
+    with open(path, "wb") as f:
+        f.write(b"".join(json.dumps(r).encode() + b"\n" for r in records) + tail)
+    return str(path)
+
+
+def _point_records(n, **task):
+    return [{"sweep": "s", "runner": "experiments.runner:run", "task": {"name": "sensor_placement", "grid": 25, **task},
+             "planner": {"name": "pomcp"}, "budget": 100, "seed": seed, "total_reward": float(seed),
+             "planning_time_s": [0.1], "simulations": [100], "first_step": {"max_depth": 1}}
+            for seed in range(n)]
+
+
+def test_a_file_given_twice_is_refused(tmp_path):
+    """It used to double n and shrink the SE."""
+    path = _write_jsonl(tmp_path / "a.jsonl", _point_records(5))
+    records = report.load_records([path, path])
+    with pytest.raises(ValueError, match=r"^5 duplicate record\(s\), e\.g\. point [0-9a-f]{16} seed 0 in "
+                                         rf"{re.escape(path)} line 1 and {re.escape(path)} line 1"):
+        report.full_report(records)
+    assert report.main([path, path]) == 2
+    assert "| 25×25 | 100 | 2.00 ± 0.71 (n=5) |" in report.full_report(report.load_records([path]))
+
+
+def test_the_same_seed_of_another_runner_or_scope_is_not_a_duplicate():
+    whole = _point_records(2)
+    first = [{**r, "runner": "experiments.runner:run_first_step", "scope": "first_step"} for r in whole]
+    report.check_duplicates(whole + first)
+
+
+def test_a_torn_last_line_is_skipped_as_the_sweep_skips_it(tmp_path, capsys):
+    path = _write_jsonl(tmp_path / "a.jsonl", _point_records(4), tail=b'{"sweep": "s", "task": {"na')
+    records = report.load_records([path])
+    assert [r["seed"] for r in records] == [0, 1, 2, 3]
+    assert f"skipped the partial last line 5 of {path}" in capsys.readouterr().err
+    broken = tmp_path / "b.jsonl"
+    broken.write_bytes(open(path, "rb").read().replace(b"\n", b"\nnot json\n", 1))
+    with pytest.raises(ValueError, match=rf"{re.escape(str(broken))}: line 2 is not a JSON object"):
+        report.load_records([str(broken)])
+
+
+def test_a_cell_of_mixed_resolved_settings_is_refused_and_legacy_records_join():
+    """Records of one task dict run under two defaults (two reward definitions) shared a cell."""
+    settings = {"task": {"place_cost": 1.0}, "planner": {"c": 1.0}}
+    a = [{**r, "settings": settings} for r in _point_records(3)]
+    b = [{**r, "seed": r["seed"] + 3, "settings": {**settings, "task": {"place_cost": 0.0}}} for r in _point_records(3)]
+    legacy = [{**r, "seed": r["seed"] + 6} for r in _point_records(3)]
+    text = report.full_report(a + legacy)
+    assert "(n=6)" in text
+    with pytest.raises(ValueError, match=r"the cell \(25×25, POMCP, 100\) mixes records of different resolved settings "
+                                         r"\(a given record and a given record: task\.place_cost 1\.0 vs 0\.0\)"):
+        report.full_report(a + b + legacy)
+
+
+def test_different_task_settings_are_different_rows():
+    """The full point identity: task settings, planner settings, budget (held before issue 9)."""
+    records = _point_records(3) + [{**r, "task": {**r["task"], "place_cost": 0.0}, "total_reward": 10.0 + r["seed"]}
+                                   for r in _point_records(4)]
+    table = parse_table(report.score_table(records))
+    assert table["25×25 | 100"]["POMCP"] == _expected([0.0, 1.0, 2.0])
+    assert table["25×25, place_cost=0.0 | 100"]["POMCP"] == _expected([10.0, 11.0, 12.0, 13.0])
+
+
+def test_the_report_names_the_files_and_counts_of_every_cell(tmp_path):
+    one = _write_jsonl(tmp_path / "one.jsonl", _point_records(3))
+    two = _write_jsonl(tmp_path / "two.jsonl", [{**r, "seed": r["seed"] + 3} for r in _point_records(2)]
+                       + [{**r, "planner": {"name": "greedy"}, "budget": 1} for r in _point_records(4)])
+    text = report.full_report(report.load_records([one, two]))
+    section = text[text.index("## Records of every cell"):].splitlines()
+    assert section[1] == "| Records | Task | Planner | Calls | n | Files |"
+    assert section[3:] == [f"| episodes | 25×25 | POMCP | 100 | 5 | {one} (3), {two} (2) |",
+                           f"| episodes | 25×25 | Greedy | – | 4 | {two} (4) |"]
