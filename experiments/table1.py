@@ -7,9 +7,10 @@ The full run is two resumable sweeps (``experiments/specs/table1.json`` for the 
 planners x grids x budgets, ``table1_greedy.json`` for Greedy, which does not search) into
 ``results/table1/``; killed and restarted, it continues where it stopped. ``--quick``
 runs grid 25, 100 simulator calls per step and ``--seeds`` seeds (default 4) of all four
-planners into a temporary directory and prints the same table. After the sweeps, it
-prints the report of :mod:`experiments.report` (scores, first-step tree depth when the
-budget 500 is present, and time per simulation).
+planners and prints the same table; its records go to ``--out-dir`` (kept) or to a
+temporary folder that is removed afterwards. After the sweeps, it prints the report of
+:mod:`experiments.report` (scores, first-step tree depth when the budget 500 is present,
+and time per simulation) and where the records are.
 """
 
 from __future__ import annotations
@@ -18,15 +19,17 @@ import argparse
 import copy
 import json
 import os
+import shutil
 import sys
 import tempfile
 
 from experiments import report
-from pajax.sweep import parse_spec, run_sweep
+from pajax.sweep import parse_spec, run_sweep, spec_root
 
 __all__ = ["main", "quick_specs", "full_specs"]
 
 SPEC_DIR = os.path.join(os.path.dirname(__file__), "specs")
+ROOT = spec_root(os.path.join(SPEC_DIR, "table1.json"))  # where the specs' relative outputs live
 
 
 def _load(name: str) -> dict:
@@ -63,17 +66,24 @@ def main(argv=None) -> int:
     parser.add_argument("--address", help="Ray cluster address")
     parser.add_argument("--no-progress", action="store_true")
     args = parser.parse_args(argv)
+    temporary = args.quick and not args.out_dir
     if args.quick:
         out_dir = args.out_dir or tempfile.mkdtemp(prefix="pajax-table1-")
-        specs = quick_specs(out_dir, args.seeds)
+        specs = [parse_spec(raw) for raw in quick_specs(out_dir, args.seeds)]
     else:
-        specs = full_specs()
-    for raw in specs:
-        os.makedirs(os.path.dirname(os.path.abspath(raw["output"])), exist_ok=True)
-        run_sweep(parse_spec(raw), backend=args.backend, address=args.address,
-                  progress=not args.no_progress)
-    records = report.load_records(spec["output"] for spec in specs)
-    print(report.full_report(records))
+        specs = [parse_spec(raw, root=ROOT) for raw in full_specs()]
+    try:
+        for spec in specs:
+            run_sweep(spec, backend=args.backend, address=args.address, progress=not args.no_progress)
+        print(report.full_report(report.load_records(spec.output for spec in specs)))
+    finally:
+        if temporary:
+            shutil.rmtree(out_dir, ignore_errors=True)
+    if temporary:
+        print(f"\nThe records were written to a temporary folder, {out_dir}, now removed "
+              f"(--out-dir DIR keeps them).")
+    else:
+        print("\nRecords: " + ", ".join(spec.output for spec in specs))
     return 0
 
 
