@@ -17,7 +17,7 @@ import numpy as np
 
 from pajax.checks import MAX_SEED, check, check_int
 from pajax.search import device, plan
-from pajax.search.inputs import finite_flag
+from pajax.search.inputs import checked_values, finite_flag
 from pajax.search.stats import SearchStats
 
 __all__ = ["EpisodeRecord", "env_calls", "episode_keys", "fold_keys", "policy_call", "run_episodes"]
@@ -122,12 +122,12 @@ class _Checks:
             return f"episode(s) {bad.tolist()}"
         return f"episode(s) {bad.tolist()} (seed(s) {self.seeds[bad].tolist()})"
 
-    def finite(self, alive, t: int, what: tuple[str, ...], *trees) -> None:
+    def finite(self, alive, when: str, what: tuple[str, ...], *trees) -> None:
         """Each of ``trees`` ([B] batched) is finite in every ``alive`` episode."""
         flags = np.asarray(device.vmapped(self.problem, _finite_flags, (0,) * len(trees))(*trees))
         for i, name in enumerate(what):
             bad = np.flatnonzero(alive & ~flags[:, i])
-            check(bad.size == 0, name, f"contains NaN or inf in {self._episodes(bad)} at step {t}")
+            check(bad.size == 0, name, f"contains NaN or inf in {self._episodes(bad)} {when}")
 
     def rewards(self, alive, t: int, rewards) -> None:
         bad = np.flatnonzero(alive & ~np.isfinite(rewards))
@@ -186,7 +186,7 @@ def run_episodes(problem, config, keys_or_seeds, max_steps: int, *, keep_tree: b
     checks = _Checks(problem, keys_or_seeds)
     reset, env_step, update_belief = env_calls(problem)
     env_state, belief = reset(fold_keys(keys, 0))
-    checks.finite(np.ones(batch, bool), 0, ("belief",), belief)
+    checks.finite(np.ones(batch, bool), "after reset", ("belief",), belief)
     done = np.zeros(batch, bool)
     records = [EpisodeRecord(0.0, 0.0, 0, [], [], [], []) for _ in range(batch)]
     discount = float(problem.discount)
@@ -194,19 +194,22 @@ def run_episodes(problem, config, keys_or_seeds, max_steps: int, *, keep_tree: b
         start = time.perf_counter()
         plan_keys = fold_keys(fold_keys(keys, 1), t)
         if is_policy:
-            actions, stats = config.act(problem, plan_keys, belief), [None] * batch
-            checks.policy_actions(~done, t, belief, actions)
+            with checked_values():
+                actions, stats = config.act(problem, plan_keys, belief), [None] * batch
         else:
             try:
-                actions, stats = plan(problem, config, plan_keys, belief, params=params, keep_tree=keep_tree,
-                                      active=~done)
+                with checked_values():  # checked after reset and after every update
+                    actions, stats = plan(problem, config, plan_keys, belief, params=params, keep_tree=keep_tree,
+                                          active=~done)
             except ValueError as err:
                 raise ValueError(f"{err} (run_episodes, step {t})") from err
         share = (time.perf_counter() - start) / max(int((~done).sum()), 1)
+        if is_policy:
+            checks.policy_actions(~done, t, belief, actions)
         step = env_step(fold_keys(fold_keys(keys, 2), t), env_state, jnp.asarray(actions))
         new_belief = update_belief(belief, jnp.asarray(actions), step.obs)
         rewards, finished = np.asarray(step.reward, np.float64), np.asarray(step.done, bool)
-        checks.finite(~done, t, ("obs", "belief"), step.obs, new_belief)
+        checks.finite(~done, f"at step {t}", ("obs", "belief"), step.obs, new_belief)
         checks.rewards(~done, t, rewards)
         alive = jnp.asarray(~done)
         env_state = _where_rows(alive, step.env_state, env_state)

@@ -9,6 +9,9 @@ episodes at fault).
 
 from __future__ import annotations
 
+import contextlib
+import contextvars
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -16,7 +19,22 @@ import numpy as np
 from pajax.checks import check
 from pajax.search import device
 
-__all__ = ["check_active", "check_beliefs", "check_keys", "check_plan_inputs", "finite_flag"]
+__all__ = ["check_active", "check_beliefs", "check_keys", "check_plan_inputs", "checked_values", "finite_flag"]
+
+_VALUES_CHECKED = contextvars.ContextVar("pajax_belief_values_checked", default=False)
+
+
+@contextlib.contextmanager
+def checked_values():
+    """Inside this context the beliefs' values count as checked: :func:`check_beliefs`
+    checks their structure, shapes and dtypes only. For callers that have just checked
+    them (``run_episodes`` checks every updated belief), so that a large belief is not
+    scanned twice per step."""
+    token = _VALUES_CHECKED.set(True)
+    try:
+        yield
+    finally:
+        _VALUES_CHECKED.reset(token)
 
 
 def finite_flag(tree) -> jax.Array:
@@ -88,6 +106,8 @@ def check_beliefs(problem, keys, beliefs, active=None) -> None:
     """B beliefs for ``problem``: structure, shapes and dtype kinds of its ``reset`` belief,
     no NaN or inf in an active episode, and the problem's own ``check_beliefs``."""
     _check_structure(problem, keys, beliefs)
+    if _VALUES_CHECKED.get():
+        return
     ok = np.asarray(device.vmapped(problem, _finite, (0,))(beliefs))
     mask = np.ones(len(keys), bool) if active is None else np.asarray(active, bool)
     bad = np.flatnonzero(mask & ~ok)
