@@ -808,14 +808,19 @@ def _start_and_signal(command, env, calls_file, sig, delay):
     return process.returncode, err.decode()
 
 
-def test_sigterm_exits_143_and_the_sweep_resumes(tmp_path, toy_dir, toy, calls_file):
+@pytest.mark.parametrize("sig, code, line", [
+    (signal.SIGTERM, 143, "pajax-sweep: terminated (SIGTERM); run again to resume"),
+    (signal.SIGINT, 130, "pajax-sweep: interrupted; run again to resume"),
+])
+def test_sigterm_and_sigint_exit_as_documented_and_the_sweep_resumes(tmp_path, toy_dir, toy, calls_file, sig, code,
+                                                                      line):
     """SIGTERM used to kill the process (no message; returncode -15, 143 in a shell)."""
     raw = make_raw(tmp_path, tasks=[{"name": "grid", "sleep": 0.3}], planners=[{"name": "pomcp"}], budgets=[10])
     spec_path = write_spec(tmp_path, raw)
     env = subprocess_env(toy_dir, calls_file)
-    code, err = _start_and_signal(sweep_command(spec_path), env, calls_file, signal.SIGTERM, 0.05)
-    assert code == 143
-    assert err.strip().splitlines()[-1] == "pajax-sweep: terminated (SIGTERM); run again to resume"
+    returned, err = _start_and_signal(sweep_command(spec_path), env, calls_file, sig, 0.05)
+    assert returned == code
+    assert err.strip().splitlines()[-1] == line
     done = subprocess.run(sweep_command(spec_path), env=env, capture_output=True)
     assert done.returncode == 0, done.stderr.decode()
     check_exactly_once(read_records(raw["output"]), raw, toy)

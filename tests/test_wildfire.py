@@ -757,9 +757,10 @@ def test_table2_specs_are_the_papers_grid():
         assert spec.seeds == tuple(range(100))
         sweep.check_points(spec, sweep.grid_points(spec))
     assert [p["name"] for p in main.planners] == ["pa_pomcpow", "pomcpow", "pomcp"]
-    assert main.budgets == BUDGETS and main.batch_size == 32 and main.output == "results/table2/table2.jsonl"
+    results = root.parents[1] / "results" / "table2"  # relative outputs: the repository's results/
+    assert main.budgets == BUDGETS and main.batch_size == 32 and main.output == str(results / "table2.jsonl")
     assert [p["name"] for p in expert.planners] == ["expert"] and expert.budgets == (1,)
-    assert expert.output.startswith("results/table2/")
+    assert expert.output.startswith(f"{results}/")
 
 
 # --------------------------------------------------------------------------- smoke
