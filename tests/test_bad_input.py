@@ -220,6 +220,22 @@ def test_sensor_env_step_rejects_a_blocked_cell():
     problem.env_step(None, env_state, jnp.int32(0))  # a free cell is fine
 
 
+def test_update_belief_under_jit_turns_an_impossible_observation_into_nan():
+    """Under vmap an out-of-range observation was clamped (Tiger) or read as a value of
+    2e8 (the sensor task's code 2**31 - 1), silently."""
+    from pajax.episodes import env_calls
+
+    _, _, update = env_calls(Tiger())
+    out = np.asarray(update(jnp.full((2, 2), 0.5), jnp.zeros(2, jnp.int32), jnp.array([1, 5], jnp.int32)))
+    assert np.all(np.isfinite(out[0])) and np.all(np.isnan(out[1]))
+    sensor = SensorPlacement(height=5, width=5, length_scale=1.5, delta=1)
+    _, beliefs = jax.vmap(sensor.reset)(_keys(2))
+    _, _, update = env_calls(sensor)
+    out = update(beliefs, jnp.array([3, 4], jnp.int32), jnp.array([30, 2**31 - 1], jnp.int32))
+    mean = np.asarray(out.gp.mean)
+    assert np.all(np.isfinite(mean[0])) and not np.any(np.isfinite(mean[1]))
+
+
 def test_update_belief_rejects_an_observation_outside_its_set():
     with pytest.raises(ValueError, match=r"^obs must be 0 \(hear left\) or 1 \(hear right\), got 5"):
         Tiger().update_belief(jnp.full((2,), 0.5), 0, 5)

@@ -110,7 +110,10 @@ class Tiger(Problem):
         posterior = belief * likelihood
         posterior = posterior / jnp.sum(posterior)
         opened = (action == OPEN_LEFT) | (action == OPEN_RIGHT)
-        return jnp.where(opened, jnp.full((2,), 0.5, belief.dtype), posterior)
+        updated = jnp.where(opened, jnp.full((2,), 0.5, belief.dtype), posterior)
+        if is_concrete(obs):
+            return updated
+        return jnp.where((obs == 0) | (obs == 1), updated, jnp.nan)  # inside jit: a bad obs gives a NaN belief
 
     # ------------------------------------------------------------------ planning model
     def sample_state(self, key: PRNGKey, ctx: Array) -> Array:

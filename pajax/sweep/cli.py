@@ -9,8 +9,9 @@ Command line (also the ``pajax-sweep`` script)::
 
 Exit codes: 0 done; 1 a runner failed (its traceback, then one line); 2 the spec, an
 argument, the output or the backend cannot be used (one line naming the cause; nothing
-ran); 3 the output is locked by another running sweep; 130 interrupted (SIGINT, Ctrl-C);
-143 terminated (SIGTERM). After 1, 130 or 143, run again to resume.
+ran, or, for a failed write, the batches before it are kept); 3 the output is locked by
+another running sweep; 130 interrupted (SIGINT, Ctrl-C); 143 terminated (SIGTERM). After
+1, 130 or 143, run again to resume.
 """
 
 from __future__ import annotations
@@ -58,8 +59,9 @@ resuming: killed at any moment (even SIGKILL) and run again, a sweep repairs a p
 
 exit codes: 0 done; 1 a runner failed (traceback, then one line); 2 the spec, an argument,
   the output (a folder, no permission, a corrupt line, a failed write) or the backend
-  (nobody at the Ray address) cannot be used: one line, nothing ran; 3 locked;
-  130 interrupted (SIGINT); 143 terminated (SIGTERM). After 1, 130, 143: run again.
+  (nobody at the Ray address) cannot be used: one line naming the cause (nothing ran, or,
+  for a failed write, the batches before it are kept); 3 locked; 130 interrupted
+  (SIGINT); 143 terminated (SIGTERM). After 1, 130, 143: run again to resume.
 """
 
 

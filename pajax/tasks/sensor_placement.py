@@ -341,7 +341,10 @@ class SensorPlacement(Problem):
         if is_concrete(obs):
             check(-limit <= int(obs) <= limit, "obs", f"must be a code in [{-limit}, {limit}], got {int(obs)}")
         cell, place = self.split_action(action)
-        gp = gpb.condition(belief.gp, cell, self._value(obs))
+        value = self._value(obs)
+        if not is_concrete(obs):  # inside jit: a code no observation can have makes the belief NaN
+            value = jnp.where(jnp.abs(obs) <= limit, value, jnp.nan)
+        gp = gpb.condition(belief.gp, cell, value)
         return belief.replace(
             gp=gp,
             blocked=belief.blocked | (place & self._near(cell)),
