@@ -502,10 +502,11 @@ def test_sample_state_draws_the_wind_from_the_belief(small):
     assert np.all(np.asarray(states.cells) == np.asarray(belief.cells)[None])
 
 
-def _np_rollout(problem, state, noise, steps):
+def _np_rollout(problem, state, noise, steps, policy=None):
     """(return, ambiguous) of a rollout given its draws (float64 NumPy, written from the
     docstring of Wildfire.rollout_given): step t clears around the (bits[t] mod n)-th of
-    the n valid cells, each cell keeps its uniform and survival across steps."""
+    the n valid cells (or ``policy(fuel, burning, counters)``'s cell), each cell keeps its
+    uniform and survival across steps."""
     h, w = problem.height, problem.width
     zones = _np_corner_zones(h, w, problem.zone_size)
     keepout = zones.any(0)
@@ -521,7 +522,8 @@ def _np_rollout(problem, state, noise, steps):
         if not counters.any():
             break
         valid = np.flatnonzero(~burning & ~keepout)
-        r, c = divmod(int(valid[int(bits[t]) % len(valid)]), w)
+        cell = valid[int(bits[t]) % len(valid)] if policy is None else policy(fuel, burning, counters)
+        r, c = divmod(int(cell), w)
         window = (np.abs(rows - r) <= problem.clear_radius) & (np.abs(cols - c) <= problem.clear_radius)
         if problem.clear_timing == "before":
             fuel[window & ~keepout & ~burning] = 0
@@ -567,6 +569,48 @@ def test_rollout_given_its_draws_matches_a_numpy_rollout(timing):
     # The rollout ends at a terminal state: zero counters give 0 whatever the steps.
     noise = noise_of(jax.random.key(0), 19)
     assert float(given(noise, state.replace(counters=jnp.zeros(4, jnp.int32)), jnp.int32(19))) == 0.0
+
+
+def test_expert_rollout_follows_the_expert():
+    """rollout_policy="expert": each rollout step clears where expert_action (tested on
+    hand-built states below) points on the rollout's own maps and counters; the rest of
+    the rollout is the NumPy reference's."""
+    problem = Wildfire(**SMALL, rollout_policy="expert")
+    expert = jax.jit(lambda cells, counters: expert_action(problem, WildfireState(
+        cells=cells, wind=jnp.zeros(2, jnp.float32), counters=counters)))
+
+    def policy(fuel, burning, counters):
+        cells = encode_cells(jnp.asarray(fuel, jnp.uint8), jnp.asarray(burning))
+        return int(expert(cells, jnp.asarray(counters, jnp.int32)))
+
+    env, belief = _jit(problem, "reset")(jax.random.key(9))
+    state = _jit(problem, "step")(jax.random.key(1), belief, env, jnp.int32(40)).state
+    noise_of = jax.jit(problem.rollout_noise, static_argnums=1)
+    given = jax.jit(problem.rollout_given)
+    checked, differs = 0, 0
+    for i in range(6):
+        noise = noise_of(jax.random.key(200 + i), 19)
+        ref, ambiguous = _np_rollout(problem, state, noise, 19, policy)
+        rand, _ = _np_rollout(problem, state, noise, 19)
+        if ambiguous:
+            continue
+        checked += 1
+        differs += rand != pytest.approx(ref, abs=1e-3)
+        assert float(given(noise, state, jnp.int32(19))) == pytest.approx(ref, rel=1e-5, abs=1e-3), i
+    assert checked >= 4 and differs >= 1  # the Expert's rollouts are not the random ones
+
+
+def test_obs_key_resolution_rerounds_the_wind_codes(default):
+    coarse = Wildfire(obs_key_resolution=0.25)
+    cells = jnp.zeros((40, 40), jnp.uint8)
+    obs = np.asarray(default.encode_obs(jnp.asarray([37, -13], jnp.int32), jnp.float32(0.3),
+                                        jnp.zeros(4, jnp.int32), cells))
+    assert default.obs_key(obs) == (37, -13)
+    assert coarse.obs_key(obs) == (1, -1)  # 0.37 / 0.25 = 1.48, -0.13 / 0.25 = -0.52
+    with pytest.raises(ValueError, match="obs_key_resolution"):
+        Wildfire(obs_key_resolution=0.001)
+    with pytest.raises(ValueError, match="rollout_policy"):
+        Wildfire(rollout_policy="greedy")
 
 
 def test_rollout_has_the_law_of_the_generic_rollout(small):

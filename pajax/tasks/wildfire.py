@@ -119,6 +119,7 @@ __all__ = [
 STENCILS = ("full", "authors")
 NOISE_DIRECTIONS = ("paper", "authors")
 CLEAR_TIMINGS = ("after", "before")
+ROLLOUT_POLICIES = ("random", "expert")
 NUM_ZONES = 4
 HEADER_BYTES = 28  # seven int32: wind codes [2], sigma bits, counters [4]
 _BURN_BIT = 128
@@ -276,6 +277,14 @@ class Wildfire(Problem):
     noise_gain: float = 1.0  # authors: the ramp's height (clamp's upper bound 2 is never hit)
     noise_range: float = 20.0  # authors: the ramp's length in cells
     obs_resolution: float = 0.01  # authors: round(ow, digits=2)
+    # The tree's observation key: the measurement rounded to this (None: obs_resolution,
+    # the authors' key, under which two simulations almost never share a wind code).
+    # An analysis option (README, "Wildfire"); the measurement itself keeps obs_resolution.
+    obs_key_resolution: float | None = None
+    # The leaf estimate's policy: "random" (uniformly random valid cells, the reference
+    # solvers' and the authors' rollouts) or "expert" (expert_action on the rollout's own
+    # state): an analysis option (README, "Wildfire").
+    rollout_policy: str = "random"
     gamma: float = 0.99  # authors: POMDPs.discount(::WildfirePOMDP) = 0.99
     # Chosen because nearer the fire and nearer a live zone must score higher (so both are
     # negative), and equal weights per cell match the authors' score mu + c sig with
@@ -323,8 +332,12 @@ class Wildfire(Problem):
         for name in ("theta", "beta"):
             if not math.isfinite(getattr(self, name)):
                 raise ValueError(f"{name}: expected a finite value, got {getattr(self, name)!r}")
+        key_res = self.obs_key_resolution
+        if key_res is not None and not (math.isfinite(key_res) and key_res >= self.obs_resolution):
+            raise ValueError(f"obs_key_resolution: expected None or a finite value >= obs_resolution "
+                             f"({self.obs_resolution}), got {key_res!r}")
         for name, allowed in (("stencil", STENCILS), ("noise_direction", NOISE_DIRECTIONS),
-                              ("clear_timing", CLEAR_TIMINGS)):
+                              ("clear_timing", CLEAR_TIMINGS), ("rollout_policy", ROLLOUT_POLICIES)):
             if getattr(self, name) not in allowed:
                 raise ValueError(f"{name}: expected one of {allowed}, got {getattr(self, name)!r}")
 
@@ -652,9 +665,13 @@ class Wildfire(Problem):
         return jnp.exp(-0.5 * err2 / var) / (2.0 * jnp.pi * var)
 
     def obs_key(self, obs: np.ndarray) -> tuple[int, int]:
-        """The two wind codes (measurement / 0.01): the tree branches on the wind only."""
+        """The two wind codes (measurement / obs_resolution, or re-rounded to
+        ``obs_key_resolution``): the tree branches on the wind only."""
         header = np.frombuffer(np.ascontiguousarray(np.asarray(obs, np.uint8)[:8]).tobytes(), np.int32)
-        return int(header[0]), int(header[1])
+        if self.obs_key_resolution is None:
+            return int(header[0]), int(header[1])
+        scale = self.obs_resolution / self.obs_key_resolution
+        return tuple(int(k) for k in np.round(header.astype(np.float64) * scale))
 
     def _kth_valid(self, burning: Array, k: Array) -> Array:
         """The ``k``-th valid cell in row-major order (``k`` below the number of valid cells).
@@ -695,7 +712,8 @@ class Wildfire(Problem):
         )
 
     def rollout_given(self, noise: RolloutNoise, state: WildfireState, steps: Array) -> Array:
-        """The discounted return of uniformly random valid actions from ``state`` for at most
+        """The discounted return of the rollout policy (uniformly random valid actions, or
+        the Expert's under ``rollout_policy="expert"``) from ``state`` for at most
         ``steps`` steps (fewer if it turns terminal), given the rollout's draws ``noise``.
 
         Step ``t``'s action is the ``(action_bits[t] mod n)``-th of the ``n`` valid cells
@@ -715,8 +733,7 @@ class Wildfire(Problem):
 
         def body(carry):
             t, fuel, burning, wind, counters, survival, ret, disc = carry
-            count = jnp.maximum(self._count_valid(burning), 1).astype(jnp.uint32)
-            action = self._kth_valid(burning, (noise.action_bits[t] % count).astype(jnp.int32))
+            action = self._rollout_cell(noise.action_bits[t], fuel, burning, wind, counters)
             if self.clear_timing == "before":
                 fuel = self.clear(fuel, burning, action)
             fuel, burning, wind, survival = self._substeps(fuel, burning, wind, uniforms, survival,
@@ -731,6 +748,15 @@ class Wildfire(Problem):
         init = (jnp.int32(0), fuel, burning, jnp.asarray(state.wind, jnp.float32), state.counters,
                 jnp.ones(uniforms.shape, jnp.float32), jnp.float32(0.0), jnp.float32(1.0))
         return jax.lax.while_loop(cond, body, init)[6]
+
+    def _rollout_cell(self, bits: Array, fuel: Array, burning: Array, wind: Array, counters: Array) -> Array:
+        """One rollout step's action: the ``(bits mod n)``-th of the ``n`` valid cells, or
+        the Expert's cell on the rollout's state (``rollout_policy="expert"``)."""
+        if self.rollout_policy == "expert":
+            return expert_action(self, WildfireState(cells=encode_cells(fuel, burning), wind=wind,
+                                                     counters=counters))
+        count = jnp.maximum(self._count_valid(burning), 1).astype(jnp.uint32)
+        return self._kth_valid(burning, (bits % count).astype(jnp.int32))
 
     def rollout(self, key: PRNGKey, ctx, state: WildfireState, steps: Array, max_steps: int) -> Array:
         """:meth:`Problem.rollout`'s return, in law: :meth:`rollout_given` of
@@ -813,7 +839,7 @@ class Wildfire(Problem):
 
 
 # ----------------------------------------------------------------------------- baseline
-def expert_action(problem: Wildfire, belief: WildfireBelief) -> Array:
+def expert_action(problem: Wildfire, belief: WildfireBelief | WildfireState) -> Array:
     """The paper's Expert: ring the live keep-out zone nearest the fire, then the next.
 
     A zone is *pending* while its counter is not 0 and its border ring
@@ -825,7 +851,8 @@ def expert_action(problem: Wildfire, belief: WildfireBelief) -> Array:
     closest zone"), and clears that zone's clearable ring cell nearest the fire (ties:
     lowest cell index); an action on a ring cell also clears its ring neighbours. Once no
     zone is pending, it clears the fuelled valid cell nearest the fire; failing that, the
-    first valid cell. A function of the belief only (no memory); ``[]`` int32.
+    first valid cell. A function of the belief only (no memory; it reads ``cells`` and
+    ``counters``, so a state serves as well, as in ``rollout_policy="expert"``); ``[]`` int32.
     """
     fuel, burning = decode_cells(belief.cells)
     d_f, any_fire = problem.fire_distances(belief.cells)
