@@ -18,11 +18,12 @@ their figure is the same for every budget. Every figure is computed from the rec
 nothing is typed in. The last table lists, for every cell, how many records it holds
 from which file.
 
-What the report refuses (ValueError, naming the records): a (point, seed) twice (e.g. a
-file given twice, or two sweeps' outputs of the same point; runner and scope are part of
-the key), and a cell whose records carry different resolved ``settings`` (the same task
-and planner dicts run with different defaults or code settings; records without
-``settings``, written before records held them, join any cell). A torn last line of a
+Each (point, seed) counts once (runner and scope are part of the key): a repeat holding
+the same episode (a file given twice, two sweeps that ran one point) is dropped with a
+warning; what the report refuses (ValueError, naming the records): a repeat holding a
+different episode, and a cell whose records carry different resolved ``settings`` (the
+same task and planner dicts run with different defaults or code settings; records
+without ``settings``, written before records held them, join any cell). A torn last line of a
 file (a sweep was killed mid-write, or is writing) is skipped with a warning, as the sweep
 skips it; a bad line inside a file is an error.
 """
@@ -39,7 +40,7 @@ from collections.abc import Iterable, Sequence
 from experiments import registry
 from pajax.sweep import point_id
 
-__all__ = ["SCORES", "agreement_table", "check_duplicates", "check_settings", "depth_measures_table", "depth_table",
+__all__ = ["SCORES", "agreement_table", "drop_duplicates", "check_settings", "depth_measures_table", "depth_table",
            "full_report", "load_records", "mean_se", "score_table", "sources_table", "split_scope", "timing_table"]
 
 # The score a table reports: its title (what it measures) and its value of one record.
@@ -87,22 +88,35 @@ def _where(record: dict) -> str:
     return f"{record.get('_file', 'records')} line {record['_line']}" if "_line" in record else "a given record"
 
 
-def check_duplicates(records: list[dict]) -> None:
-    """ValueError if a (runner, scope, point, seed) appears twice (see the module docstring)."""
-    seen: dict[tuple, dict] = {}
-    clashes = []
+_BOOKKEEPING = {"sweep", "timestamp", "host", "pajax_version", "code", "settings", "allow_mixed", "_file", "_line"}
+
+
+def _episode(record: dict) -> dict:
+    """What a record says about its episode: everything but bookkeeping and timings."""
+    return {k: v for k, v in record.items() if k not in _BOOKKEEPING and "time" not in k}
+
+
+def drop_duplicates(records: list[dict]) -> list[dict]:
+    """Each (runner, scope, point, seed) once: a repeat holding the same episode (a file
+    given twice, two sweeps that ran one point) is dropped with a warning on stderr; a
+    repeat holding a different episode is a ValueError naming both records."""
+    kept: dict[tuple, dict] = {}
+    dropped = []
     for r in records:
         point = r.get("point") or point_id(r["task"], r["planner"], r["budget"])
         key = (r.get("runner"), r.get("scope"), point, r.get("seed"))
-        if key in seen:
-            clashes.append((key, seen[key], r))
-        else:
-            seen[key] = r
-    if clashes:
-        (_, _, point, seed), first, again = clashes[0]
-        raise ValueError(f"{len(clashes)} duplicate record(s), e.g. point {point} seed {seed} in {_where(first)} and "
-                         f"{_where(again)} (a file given twice? two outputs of one sweep point?); each (point, seed) "
-                         f"may appear once")
+        first = kept.setdefault(key, r)
+        if first is r:
+            continue
+        if _episode(first) != _episode(r):
+            raise ValueError(f"point {point} seed {r.get('seed')} has two different episodes, in {_where(first)} and "
+                             f"{_where(r)}; each (point, seed) may appear once")
+        dropped.append((first, r))
+    if dropped:
+        first, again = dropped[0]
+        print(f"report: counted {len(dropped)} repeated record(s) once (the same episodes), e.g. point "
+              f"{again.get('point')} seed {again.get('seed')}: {_where(first)} and {_where(again)}", file=sys.stderr)
+    return list(kept.values())
 
 
 def _cell_key(r: dict) -> tuple:
@@ -355,10 +369,10 @@ def full_report(records: list[dict], score: str = "total_reward") -> str:
     """Scores (``score``, see :data:`SCORES`) and timing from whole episodes; the depth
     table from first-step-only records where there are any, else from the whole episodes'
     first steps; the depth measures and the agreement tables where records carry them;
-    the records of every cell. Refuses duplicates and cells of mixed settings (see the
-    module docstring)."""
+    the records of every cell. Counts a repeated (point, seed) once and refuses
+    contradictory repeats and cells of mixed settings (see the module docstring)."""
     _score_of(score)
-    check_duplicates(records)
+    records = drop_duplicates(records)
     check_settings(records)
     episodes, first_steps = split_scope(records)
     parts = []

@@ -255,7 +255,7 @@ def test_update_belief_rejects_an_observation_outside_its_set():
     (lambda: Tiger(rollout_listen=1), "rollout_listen"), (lambda: Tiger(tiger_reward=np.inf), "tiger_reward"),
     (lambda: LightDark(radius=2.5), "radius"), (lambda: LightDark(gamma="0.9"), "gamma"),
     (lambda: Wildfire(height=40.0), "height"), (lambda: Wildfire(fire_size=True), "fire_size"),
-    (lambda: Wildfire(theta="-1"), "theta"),
+    (lambda: Wildfire(theta="-1"), "theta"), (lambda: Wildfire(obs_key_resolution=True), "obs_key_resolution"),
 ])
 def test_problems_reject_wrong_types(make, field):
     with pytest.raises(ValueError, match=f"^{field}"):

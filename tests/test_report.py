@@ -248,21 +248,30 @@ def _point_records(n, **task):
             for seed in range(n)]
 
 
-def test_a_file_given_twice_is_refused(tmp_path):
+def test_a_file_given_twice_counts_each_episode_once(tmp_path, capsys):
     """It used to double n and shrink the SE."""
     path = _write_jsonl(tmp_path / "a.jsonl", _point_records(5))
-    records = report.load_records([path, path])
-    with pytest.raises(ValueError, match=r"^5 duplicate record\(s\), e\.g\. point [0-9a-f]{16} seed 0 in "
-                                         rf"{re.escape(path)} line 1 and {re.escape(path)} line 1"):
-        report.full_report(records)
-    assert report.main([path, path]) == 2
-    assert "| 25×25 | 100 | 2.00 ± 0.71 (n=5) |" in report.full_report(report.load_records([path]))
+    once = report.full_report(report.load_records([path]))
+    assert "| 25×25 | 100 | 2.00 ± 0.71 (n=5) |" in once and capsys.readouterr().err == ""
+    assert report.full_report(report.load_records([path, path])) == once
+    assert re.search(rf"counted 5 repeated record\(s\) once .*{re.escape(path)} line 1 and {re.escape(path)} line 1",
+                     capsys.readouterr().err)
 
 
-def test_the_same_seed_of_another_runner_or_scope_is_not_a_duplicate():
+def test_a_point_and_seed_with_two_different_episodes_is_refused(tmp_path):
+    one = _write_jsonl(tmp_path / "a.jsonl", _point_records(3))
+    other = _write_jsonl(tmp_path / "b.jsonl", [{**r, "total_reward": r["total_reward"] + 1.0}
+                                                for r in _point_records(1)])
+    with pytest.raises(ValueError, match=rf"^point [0-9a-f]{{16}} seed 0 has two different episodes, in "
+                                         rf"{re.escape(one)} line 1 and {re.escape(other)} line 1"):
+        report.full_report(report.load_records([one, other]))
+    assert report.main([one, other]) == 2
+
+
+def test_the_same_seed_of_another_runner_or_scope_is_not_a_repeat():
     whole = _point_records(2)
     first = [{**r, "runner": "experiments.runner:run_first_step", "scope": "first_step"} for r in whole]
-    report.check_duplicates(whole + first)
+    assert len(report.drop_duplicates(whole + first)) == 4
 
 
 def test_a_torn_last_line_is_skipped_as_the_sweep_skips_it(tmp_path, capsys):

@@ -338,7 +338,7 @@ class Wildfire(Problem):
             if not math.isfinite(getattr(self, name)):
                 raise ValueError(f"{name}: expected a finite value, got {getattr(self, name)!r}")
         key_res = self.obs_key_resolution
-        if key_res is not None and not (math.isfinite(key_res) and key_res >= self.obs_resolution):
+        if key_res is not None and not (check_number(key_res, "obs_key_resolution") >= self.obs_resolution):
             raise ValueError(f"obs_key_resolution: expected None or a finite value >= obs_resolution "
                              f"({self.obs_resolution}), got {key_res!r}")
         for name, allowed in (("stencil", STENCILS), ("noise_direction", NOISE_DIRECTIONS),
