@@ -5,3 +5,76 @@ os.environ.setdefault("XLA_FLAGS", "--xla_force_host_platform_device_count=1")
 import jax  # noqa: E402
 
 jax.config.update("jax_numpy_rank_promotion", "raise")
+
+
+# Mutation testing (mutmut; [tool.mutmut] in pyproject.toml, docs/test_mutations.md). mutmut
+# runs the suite once with MUTANT_UNDER_TEST=stats to learn which tests call each function,
+# then forks one process per mutant (MUTANT_UNDER_TEST=<module>.<mutant>) from that process.
+# Code under jit runs only while it is traced, so compiled functions must not outlive a test
+# there: in the stats run a test that hits the compile cache would not be recorded as a
+# caller, and in a mutant's process a compiled original would hide the mutant.
+_MUTMUT_MODES = {"", "stats", "fail", "list_all_tests", "mutant_generation"}
+
+# Mutants in these modules are plain host Python, never traced: their processes keep the
+# compiled functions inherited from mutmut's clean run, which runs every selected test once
+# without clearing (much faster, and no mutant is hidden).
+_HOST_ONLY = ("pajax.search.tree.", "pajax.search.pomcp.", "pajax.search.pomcpow.", "pajax.search.stats.",
+              "pajax.search.config.")
+
+
+# The tests a mutant of each module is run against: the files that test that module (mutmut
+# picks, among them, the tests that call the mutated function, fastest first, and stops at
+# the first failure). Long end-to-end tests elsewhere would make every surviving mutant cost
+# minutes; first match wins.
+_MUTATION_TESTS = {
+    "pajax.search.tree.": ("test_tree.py", "test_search_whitebox.py", "test_search.py"),
+    "pajax.search.prioritized.": ("test_pa_widening.py", "test_search.py", "test_params.py", "test_parts.py"),
+    "pajax.search.selection.": ("test_pa_widening.py", "test_search.py", "test_params.py", "test_parts.py"),
+    "pajax.search.": ("test_search_whitebox.py", "test_search.py", "test_tree.py", "test_search_light_dark.py",
+                      "test_parts.py", "test_params.py", "test_pa_widening.py"),
+    "pajax.scoring.": ("test_scoring.py", "test_pa_widening.py"),
+    "pajax.beliefs.": ("test_gp.py", "test_gp_fit.py", "test_gaussian.py", "test_kernels.py"),
+    "pajax.tasks.": ("test_sensor_placement.py", "test_wildfire.py"),
+}
+
+
+def _clear_compiled():
+    """Forget every compiled function and every cache that holds a result of pajax code."""
+    import functools
+    import gc
+
+    from pajax.beliefs.gp import field
+    from pajax.search import device
+    from pajax.tasks import SensorPlacement, Wildfire
+
+    jax.clear_caches()
+    device._CACHE.clear()
+    field._cached_embedding.cache_clear()
+    for obj in gc.get_objects():
+        if isinstance(obj, (SensorPlacement, Wildfire)):
+            for name, attr in vars(type(obj)).items():
+                if isinstance(attr, functools.cached_property):
+                    obj.__dict__.pop(name, None)
+
+
+def pytest_sessionstart(session):
+    mutant = os.environ.get("MUTANT_UNDER_TEST", "")
+    if mutant not in _MUTMUT_MODES and not mutant.startswith(_HOST_ONLY):
+        _clear_compiled()
+
+
+def pytest_runtest_setup(item):
+    if os.environ.get("MUTANT_UNDER_TEST") == "stats":
+        _clear_compiled()
+
+
+def pytest_collection_modifyitems(config, items):
+    mutant = os.environ.get("MUTANT_UNDER_TEST", "")
+    if mutant in _MUTMUT_MODES:
+        return
+    files = next((f for prefix, f in _MUTATION_TESTS.items() if mutant.startswith(prefix)), None)
+    if files is None:
+        return
+    keep = [item for item in items if item.path.name in files]
+    config.hook.pytest_deselected(items=[item for item in items if item.path.name not in files])
+    items[:] = keep
