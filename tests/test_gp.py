@@ -50,6 +50,15 @@ def gp():
     )
 
 
+def test_predict_names_a_bad_cell(gp):
+    belief = gpm.init_belief(gp, 5)
+    n = gp.num_cells
+    with pytest.raises(ValueError, match=rf"^cell must lie in \[0, {n}\), got {n}$"):
+        gpm.predict(belief, jnp.int32(n))
+    with pytest.raises(ValueError, match=r"^cell must have 0 dimension\(s\), got shape \(1,\)$"):
+        gpm.predict(belief, jnp.zeros(1, jnp.int32))
+
+
 @pytest.mark.parametrize("name", NAMES)
 def test_posterior_mean_var_matches_numpy_solve(name):
     gp = gpm.grid_gp(

@@ -7,6 +7,7 @@ overrides to the scoring as traced arrays; a problem's array-valued fields are d
 from __future__ import annotations
 
 import dataclasses
+import re
 
 import chex
 import jax
@@ -97,19 +98,28 @@ def test_params_none_is_the_config_compiled_in():
     np.testing.assert_array_equal(a, b)
 
 
-@pytest.mark.parametrize("params, field", [
-    (PAParams(lambdas=np.asarray([0.0, 1.0, 2.0])), "params.lambdas"),  # config has 2
-    (PAParams(lambdas=np.asarray([0.0, -1.0])), "params.lambdas"),
-    (PAParams(lambdas=np.asarray([0.0, np.nan])), "params.lambdas"),
-    (PAParams(reward_weight=np.asarray([1.0, 2.0])), "params.reward_weight"),
-    (PAParams(info_weight=np.inf), "params.info_weight"),
-    (PAParams(task=[1, 2]), "params.task"),
-    ({"lambdas": [0.0, 1.0]}, "params"),
+@pytest.mark.parametrize("params, message", [
+    (PAParams(lambdas=np.asarray([0.0, 1.0, 2.0])), "params.lambdas must have shape (2,), got (3,)"),  # config: 2
+    (PAParams(lambdas=np.asarray([0.0, -1.0])), "params.lambdas must be >= 0, got [ 0. -1.]"),
+    (PAParams(lambdas=np.asarray([0, -1])), "params.lambdas must be >= 0, got [ 0. -1.]"),  # ints: as float64
+    (PAParams(lambdas=np.asarray([0.0, np.nan])), "params.lambdas must be finite, got [ 0. nan]"),
+    (PAParams(reward_weight=np.asarray([1.0, 2.0])), "params.reward_weight must have shape (), got (2,)"),
+    (PAParams(info_weight=np.inf), "params.info_weight must be finite, got inf"),
+    (PAParams(task=[1, 2]), "params.task must be a dict of field overrides, got [1, 2]"),
+    ({"lambdas": [0.0, 1.0]}, "params must be a PAParams, got dict"),
 ])
-def test_bad_params_name_the_field(params, field):
+def test_bad_params_name_the_field(params, message):
     config = PAPOMCPOWConfig(tree_queries=5, lambdas=(0.0, 1.0))
-    with pytest.raises(ValueError, match=field):
+    with pytest.raises(ValueError, match=f"^{re.escape(message)}$"):  # the whole message
         plan(Tiger(), config, _keys(), _belief(), params=params)
+
+
+def test_checked_params_are_float32_whatever_their_input_type():
+    config = PAPOMCPOWConfig(tree_queries=5, lambdas=(0.0, 1.0))
+    checked = config.check_params(PAParams(lambdas=np.asarray([0, 2]), reward_weight=1, info_weight=np.float64(0.5)))
+    for value, expected in [(checked.lambdas, [0.0, 2.0]), (checked.reward_weight, 1.0), (checked.info_weight, 0.5)]:
+        assert value.dtype == jnp.float32  # one compiled signature for ints, floats and float64
+        np.testing.assert_array_equal(value, expected)
 
 
 def test_unknown_task_field_is_named():

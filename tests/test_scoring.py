@@ -502,7 +502,22 @@ def test_bad_input_raises_naming_the_argument():
      "temperature must be a scalar, got shape (2,)"),
 ])
 def test_shape_errors_name_the_argument(call, message):
-    with pytest.raises(ValueError, match=re.escape(message)):
+    with pytest.raises(ValueError, match=f"^{re.escape(message)}$"):  # the whole message
+        call()
+
+
+@pytest.mark.parametrize("call, message", [
+    (lambda: sc.priority_order(terms_of(np.zeros(3), np.zeros(3)), -1.0),
+     "lam must be non-negative (the paper's Lambda is non-negative)"),
+    (lambda: sc.expected_reward_linear(jnp.ones(2), jnp.ones(3), jnp.ones(3)),
+     "mean must be [D], a_matrix [A, D] and offset [A]"),
+    (lambda: sc.expected_reward_linear(jnp.ones(2), jnp.ones((3, 2)), jnp.ones((3, 1))),
+     "mean must be [D], a_matrix [A, D] and offset [A]"),
+    (lambda: sc.expected_reward_linear(jnp.asarray([1.0, np.nan]), jnp.ones((3, 2)), jnp.ones(3)),
+     "mean contains NaN or inf"),
+])
+def test_value_errors_name_the_argument(call, message):
+    with pytest.raises(ValueError, match=f"^{re.escape(message)}$"):
         call()
 
 

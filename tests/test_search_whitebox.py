@@ -25,7 +25,7 @@ from pajax.problems import LightDark, Tiger
 from pajax.problems.light_dark import DECLARE
 from pajax.search import POMCPConfig, POMCPOWConfig, plan
 from pajax.search.pomcp import pomcp_best_action, pomcp_select
-from pajax.search.pomcpow import max_ucb, pomcpow_best_action, widening_allowed
+from pajax.search.pomcpow import _ucb_2020, max_ucb, pomcpow_best_action, widening_allowed
 from pajax.search.tree import HostRandom, Tree
 
 
@@ -105,6 +105,32 @@ def test_max_ucb_breaks_exact_ties_uniformly():
     untried = make_tree([(0, 3, 1.0), (1, 0, 0.0), (2, 0, 0.0)], 3)  # two untried: +inf ties
     counts = np.bincount([max_ucb(untried, 0, 1.0, HostRandom([s])) for s in range(2000)], minlength=3)
     assert chi_square_ok(counts, [0, 1, 1])
+
+
+def test_ucb_2020_rule_hand_computed():
+    # POMCPOW.jl's MaxUCB before PR #31 (algorithms.md 1.6): an untried child scores its v
+    # while ln N(h) <= 0, +inf once ln N(h) > 0 (or if v = -inf), a tried child its UCB.
+    assert _ucb_2020(0.5, 0, 0.0, 1.0) == 0.5  # N(h) = 1: ln N = 0
+    assert _ucb_2020(0.5, 0, 0.5, 1.0) == math.inf  # 0 < ln N < 1
+    assert _ucb_2020(-math.inf, 0, 1.0, 1.0) == math.inf
+    assert _ucb_2020(-math.inf, 0, 0.0, 1.0) == -math.inf  # the first rule wins
+    assert _ucb_2020(-math.inf, 3, 1.0, 1.0) == -math.inf  # tried: -inf + UCB term
+    assert math.isnan(_ucb_2020(2.0, 0, 1.0, 0.0))  # c = 0: v + 0 * inf
+    # 1 + 2 sqrt(ln 20 / 4) = 1 + 2 sqrt(0.748933) = 2.730818
+    assert _ucb_2020(1.0, 4, math.log(20), 2.0) == pytest.approx(2.730818, abs=1e-6)
+
+
+def test_max_ucb_2020_rule_prefers_a_tried_child_on_the_second_visit():
+    # N(h) = 1: the untried child scores its v = 0, below the tried child's 0.4 (today's
+    # rule: +inf, the untried child); N(h) = 2: the untried child scores +inf under both.
+    tree = make_tree([(0, 1, 0.4), (1, 0, 0.0)], 1)
+    assert max_ucb(tree, 0, 1.0, HostRandom([0]), untried_2020=True) == 0
+    assert max_ucb(tree, 0, 1.0, HostRandom([0]), untried_2020=False) == 1
+    tree.total_n[0] = 2
+    assert max_ucb(tree, 0, 1.0, HostRandom([0]), untried_2020=True) == 1
+    # every child tried, N = 20: the same UCB as today's rule (1.8119 beats 1.7239, 1.5473)
+    tree = make_tree([(0, 10, 1.0), (1, 2, 0.5), (2, 8, 1.2)], 20)
+    assert max_ucb(tree, 0, 1.0, HostRandom([0]), untried_2020=True) == 2
 
 
 # ------------------------------------------------------------------ BasicPOMCP UCB

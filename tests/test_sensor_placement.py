@@ -227,7 +227,9 @@ def test_obs_weight_is_exact_match(problem):
 
 def test_greedy_places_at_best_unblocked_mean(problem):
     _, belief = problem.reset(jax.random.key(11))
-    action = int(greedy_action(problem, belief))
+    raw = greedy_action(problem, belief)
+    assert raw.dtype == jnp.int32 and raw.shape == ()  # an action id, not a float
+    action = int(raw)
     mean = np.asarray(belief.gp.mean)
     assert action < problem.num_cells and action == int(np.argmax(mean))
     belief = belief.replace(blocked=belief.blocked.at[action].set(True))
