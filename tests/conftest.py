@@ -9,18 +9,12 @@ jax.config.update("jax_numpy_rank_promotion", "raise")
 
 # Mutation testing (mutmut; [tool.mutmut] in pyproject.toml, docs/test_mutations.md). mutmut
 # runs the suite once with MUTANT_UNDER_TEST=stats to learn which tests call each function,
-# then forks one process per mutant (MUTANT_UNDER_TEST=<module>.<mutant>) from that process.
-# Code under jit runs only while it is traced, so compiled functions must not outlive a test
-# there: in the stats run a test that hits the compile cache would not be recorded as a
-# caller, and in a mutant's process a compiled original would hide the mutant.
+# then one process per mutant (MUTANT_UNDER_TEST=<module>.<mutant>), forked from a server
+# that has imported the libraries but run no JAX code. Code under jit runs only while it is
+# traced, so compiled functions must not outlive a test in the stats run (a test that hits
+# the compile cache would not be recorded as a caller), nor reach a mutant's process (a
+# compiled original would hide the mutant).
 _MUTMUT_MODES = {"", "stats", "fail", "list_all_tests", "mutant_generation"}
-
-# Mutants in these modules are plain host Python, never traced: their processes keep the
-# compiled functions inherited from mutmut's clean run, which runs every selected test once
-# without clearing (much faster, and no mutant is hidden).
-_HOST_ONLY = ("pajax.search.tree.", "pajax.search.pomcp.", "pajax.search.pomcpow.", "pajax.search.stats.",
-              "pajax.search.config.")
-
 
 # The tests a mutant of each module is run against: the files that test that module (mutmut
 # picks, among them, the tests that call the mutated function, fastest first, and stops at
@@ -59,7 +53,7 @@ def _clear_compiled():
 
 def pytest_sessionstart(session):
     mutant = os.environ.get("MUTANT_UNDER_TEST", "")
-    if mutant not in _MUTMUT_MODES and not mutant.startswith(_HOST_ONLY):
+    if mutant not in _MUTMUT_MODES:
         _clear_compiled()
 
 

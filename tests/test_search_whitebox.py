@@ -109,7 +109,7 @@ def test_max_ucb_breaks_exact_ties_uniformly():
 
 def test_ucb_2020_rule_hand_computed():
     # POMCPOW.jl's MaxUCB before PR #31 (algorithms.md 1.6): an untried child scores its v
-    # while ln N(h) <= 0, +inf once ln N(h) > 0 (or if v = -inf), a tried child its UCB.
+    # while ln N(h) <= 0, then +inf if v = -inf, else v + c * inf; a tried child its UCB.
     assert _ucb_2020(0.5, 0, 0.0, 1.0) == 0.5  # N(h) = 1: ln N = 0
     assert _ucb_2020(0.5, 0, 0.5, 1.0) == math.inf  # 0 < ln N < 1
     assert _ucb_2020(-math.inf, 0, 1.0, 1.0) == math.inf
