@@ -20,7 +20,6 @@ line (figures in ms per simulation per episode, the 1-minute load average beside
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
 import os
 import statistics
@@ -28,8 +27,9 @@ import time
 
 import jax
 
+from experiments import profiling
 from experiments.wildfire_config import BUDGETS, make_planner, make_problem
-from pajax.search import driver, plan
+from pajax.search import plan
 
 __all__ = ["PLANNERS", "main", "ms_per_simulation", "profile_parts"]
 
@@ -59,52 +59,11 @@ def ms_per_simulation(problem, planners, batch: int, queries: int, repeats: int)
     return {name: 1e3 * statistics.median(t) / (queries * batch) for name, t in times.items()}
 
 
-@contextlib.contextmanager
-def _timed_device_calls(totals: dict):
-    """Wraps the lockstep search's batched model calls (sample, step, rollout) with timers
-    that wait for their results."""
-    original_init = driver._Lockstep.__init__
-
-    def timer(name, fn):
-        def call(*args):
-            start = time.perf_counter()
-            out = jax.block_until_ready(fn(*args))
-            totals[name] = totals.get(name, 0.0) + time.perf_counter() - start
-            return out
-        return call
-
-    def init(self, *args, **kwargs):
-        original_init(self, *args, **kwargs)
-        self.sample, self.step = timer("sample", self.sample), timer("step", self.step)
-        if self.rollout is not None:
-            self.rollout = timer("rollout", self.rollout)
-
-    driver._Lockstep.__init__ = init
-    try:
-        yield totals
-    finally:
-        driver._Lockstep.__init__ = original_init
-
-
 def profile_parts(problem, planner: str, batch: int, queries: int) -> dict[str, float]:
-    """One warm planning step split by part, ms per simulation per episode: ``sample``,
-    ``step``, ``rollout`` (the batched model calls, waited for), ``scoring`` (PA-POMCPOW's
-    node scorings, the roots' included: its ``scoring_time_s``), ``host`` (the rest: trees,
-    row stores, gathers, transfers) and ``total``."""
-    config = make_planner(planner, queries)
-    beliefs = _setup(problem, batch)
-    plan(problem, config, jax.random.split(jax.random.key(1), batch), beliefs)  # compile
-    totals: dict[str, float] = {}
-    with _timed_device_calls(totals):
-        start = time.perf_counter()
-        _, stats = plan(problem, config, jax.random.split(jax.random.key(2), batch), beliefs)
-        total = time.perf_counter() - start
-    totals["scoring"] = float(getattr(stats[0], "scoring_time_s", None) or 0.0)
-    scale = 1e3 / (queries * batch)
-    parts = {name: totals.get(name, 0.0) * scale for name in ("sample", "step", "rollout", "scoring")}
-    parts["host"] = total * scale - sum(parts.values())
-    parts["total"] = total * scale
-    return parts
+    """One warm planning step split by part, ms per simulation per episode
+    (:func:`experiments.profiling.profile_parts`: ``sample``, ``step``, ``rollout``,
+    ``scoring``, ``host``, ``total``)."""
+    return profiling.profile_parts(problem, make_planner(planner, queries), _setup(problem, batch), queries)
 
 
 def main(argv=None) -> int:
@@ -147,7 +106,7 @@ def main(argv=None) -> int:
         print("|---|---|---|---|---|---|---|")
         for name in PLANNERS:
             parts = profile_parts(problem, name, big, queries)
-            figures[f"profile_{name}_B{big}_ms"] = parts
+            figures[f"profile_{name}_B{big}_ms"] = {k: parts[k] for k in profiling.PARTS}
             cells = " | ".join(f"{parts[k]:.3f}" for k in ("sample", "step", "rollout", "scoring", "host", "total"))
             print(f"| {name} | {cells} |", flush=True)
     figures.update(queries=queries, repeats=repeats, batches=batches, task=task or "default 40x40",

@@ -1,0 +1,74 @@
+"""One planning step split by part, for the benchmarks' ``--profile``.
+
+The lockstep search's batched model calls (root sampling, the generative step, the
+rollout) are wrapped with timers that wait for their results; PA-POMCPOW's scoring time
+is its own ``scoring_time_s``; the rest is the host (trees, row stores, gathers,
+transfers, dispatch).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import time
+
+import jax
+
+from pajax.search import driver, plan
+
+__all__ = ["PARTS", "profile_parts", "timed_device_calls"]
+
+PARTS = ("sample", "step", "rollout", "scoring", "host", "total")
+
+
+@contextlib.contextmanager
+def timed_device_calls(totals: dict, counts: dict | None = None):
+    """Wraps the lockstep search's batched model calls (sample, step, rollout) with timers
+    that wait for their results; adds seconds (and call counts) into ``totals``."""
+    original_init = driver._Lockstep.__init__
+    counts = {} if counts is None else counts
+
+    def timer(name, fn):
+        def call(*args):
+            start = time.perf_counter()
+            out = jax.block_until_ready(fn(*args))
+            totals[name] = totals.get(name, 0.0) + time.perf_counter() - start
+            counts[name] = counts.get(name, 0) + 1
+            return out
+        return call
+
+    def init(self, *args, **kwargs):
+        original_init(self, *args, **kwargs)
+        self.sample, self.step = timer("sample", self.sample), timer("step", self.step)
+        if self.rollout is not None:
+            self.rollout = timer("rollout", self.rollout)
+
+    driver._Lockstep.__init__ = init
+    try:
+        yield totals
+    finally:
+        driver._Lockstep.__init__ = original_init
+
+
+def profile_parts(problem, config, beliefs, queries: int) -> dict[str, float]:
+    """One warm planning step of ``config`` for the ``[B]`` ``beliefs``, split by part (see
+    the module docstring): ms per simulation per episode for each of :data:`PARTS`, and
+    the calls per simulation of each batched call (``calls_sample``, ... ``calls_scoring``)."""
+    batch = len(jax.tree_util.tree_leaves(beliefs)[0])
+    plan(problem, config, jax.random.split(jax.random.key(1), batch), beliefs)  # compile
+    totals: dict[str, float] = {}
+    counts: dict[str, int] = {}
+    with timed_device_calls(totals, counts):
+        start = time.perf_counter()
+        _, stats = plan(problem, config, jax.random.split(jax.random.key(2), batch), beliefs)
+        total = time.perf_counter() - start
+    first = next(s for s in stats if s is not None)
+    totals["scoring"] = float(getattr(first, "scoring_time_s", None) or 0.0)
+    counts["scoring"] = int(getattr(first, "scoring_calls", None) or 0)
+    scale = 1e3 / (queries * batch)
+    parts = {name: totals.get(name, 0.0) * scale for name in ("sample", "step", "rollout", "scoring")}
+    parts["host"] = total * scale - sum(parts.values())
+    parts["total"] = total * scale
+    for name in ("sample", "step", "rollout", "scoring"):
+        parts[f"calls_{name}"] = counts.get(name, 0) / queries
+    parts["scored_nodes"] = sum(s.scored_nodes for s in stats if s is not None and s.scored_nodes is not None)
+    return parts
