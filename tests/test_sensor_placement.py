@@ -139,6 +139,26 @@ def test_valid_actions_match_brute_force(problem):
     np.testing.assert_array_equal(np.asarray(terms.valid), expected)
 
 
+@pytest.mark.parametrize("height,width,delta", [(5, 7, 1), (7, 4, 2), (3, 3, 0)])
+def test_path_exclusion_matches_brute_force_on_non_square_grids(height, width, delta):
+    """valid_actions and the score terms' mask exclude the Chebyshev squares of the
+    sensors placed along a path (masked slots and observe steps excluded)."""
+    problem = SensorPlacement(height=height, width=width, length_scale=1.5, delta=delta, horizon=6,
+                              max_observations=12, path_capacity=6, num_initial=1)
+    _, belief = problem.reset(jax.random.key(4))
+    rng = np.random.default_rng(height * 10 + width)
+    for _ in range(5):
+        cells = rng.integers(0, problem.num_cells, 6)
+        placed, used = rng.uniform(size=6) < 0.6, int(rng.integers(0, 7))
+        state = problem.empty_path().replace(
+            cells=jnp.asarray(cells, jnp.int32), placed=jnp.asarray(placed),
+            mask=jnp.asarray(np.arange(6) < used), count=jnp.int32(used))
+        blocked = _chebyshev_blocked(problem, cells[:used][placed[:used]])
+        expected = np.concatenate([~blocked, ~blocked])
+        np.testing.assert_array_equal(np.asarray(problem.valid_actions(belief, state)), expected)
+        np.testing.assert_array_equal(np.asarray(problem.score_terms(belief, state).valid), expected)
+
+
 def test_rollout_action_is_uniform_over_valid(problem):
     _, belief = problem.reset(jax.random.key(4))
     state = problem.sample_state(jax.random.key(0), belief)

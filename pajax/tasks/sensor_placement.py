@@ -242,10 +242,18 @@ class SensorPlacement(Problem):
         return self._within_delta(jnp.arange(self.num_cells, dtype=jnp.int32), cell)
 
     def _near_path_sensors(self, path: SensorPath) -> Array:
-        """[N] bool cells within delta of a sensor placed along ``path``."""
-        all_cells = jnp.arange(self.num_cells, dtype=jnp.int32)
-        near = self._within_delta(all_cells[:, None], path.cells[None, :])
-        return jnp.any(near & (path.placed & path.mask)[None, :], axis=1)
+        """[N] bool cells within delta of a sensor placed along ``path``.
+
+        Each sensor's exclusion is a square, the outer product of a row band and a column
+        band, so the union is ``[H, K] @ [K, W] > 0`` of 0/1 masks (counts of at most K:
+        exact), O((H + W) K + H W K) without an integer division per cell and sensor.
+        """
+        rows, cols = jnp.divmod(path.cells, self.width)
+        placed = path.placed & path.mask
+        row_band = jnp.abs(jnp.arange(self.height, dtype=jnp.int32)[:, None] - rows[None, :]) <= self.delta
+        col_band = jnp.abs(jnp.arange(self.width, dtype=jnp.int32)[None, :] - cols[:, None]) <= self.delta
+        count = (row_band & placed[None, :]).astype(jnp.float32) @ col_band.astype(jnp.float32)
+        return (count > 0).reshape(self.num_cells)
 
     def _cell_blocked_on_path(self, path: SensorPath, cell: Array) -> Array:
         """[] bool: is ``cell`` within delta of a sensor placed along ``path``?"""
@@ -394,6 +402,8 @@ class SensorPlacement(Problem):
         rollout), but instead of re-factorising the path's K x K innovation covariance
         at every step it carries the path's :class:`pajax.beliefs.gp.PathFactor` and
         extends it by one point per draw (:func:`pajax.beliefs.gp.path_factor_extend`).
+        A ``while_loop`` that stops once the rollout is dead (terminal or ``steps`` run):
+        the steps a scan would run after that add exactly nothing.
         """
         gp = ctx.gp
         factor = gpb.path_factor(gp, state.cells, self._path_values(state), state.mask)
@@ -420,9 +430,18 @@ class SensorPlacement(Problem):
             return (path, factor, ret, disc * self.discount, alive), None
 
         live = jnp.arange(max_steps) < steps
-        init = (state, factor, jnp.float32(0.0), jnp.float32(1.0), True)
-        carry, _ = jax.lax.scan(body, init, (jax.random.split(key, max_steps), live))
-        return carry[2]
+        keys = jax.random.split(key, max_steps)
+
+        def more(loop):  # a dead rollout adds nothing more: stop once it is dead
+            t, carry = loop
+            return (t < max_steps) & carry[4]
+
+        def next_step(loop):
+            t, carry = loop
+            return t + 1, body(carry, (keys[t], live[t]))[0]
+
+        init = (state, factor, jnp.float32(0.0), jnp.float32(1.0), jnp.asarray(True))
+        return jax.lax.while_loop(more, next_step, (jnp.int32(0), init))[1][2]
 
     # ------------------------------------------------------------------ PA-POMCPOW
     def root_node_belief(self, ctx: SensorBelief) -> SensorPath:
