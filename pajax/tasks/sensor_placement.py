@@ -402,8 +402,6 @@ class SensorPlacement(Problem):
         rollout), but instead of re-factorising the path's K x K innovation covariance
         at every step it carries the path's :class:`pajax.beliefs.gp.PathFactor` and
         extends it by one point per draw (:func:`pajax.beliefs.gp.path_factor_extend`).
-        A ``while_loop`` that stops once the rollout is dead (terminal or ``steps`` run):
-        the steps a scan would run after that add exactly nothing.
         """
         gp = ctx.gp
         factor = gpb.path_factor(gp, state.cells, self._path_values(state), state.mask)
@@ -430,18 +428,9 @@ class SensorPlacement(Problem):
             return (path, factor, ret, disc * self.discount, alive), None
 
         live = jnp.arange(max_steps) < steps
-        keys = jax.random.split(key, max_steps)
-
-        def more(loop):  # a dead rollout adds nothing more: stop once it is dead
-            t, carry = loop
-            return (t < max_steps) & carry[4]
-
-        def next_step(loop):
-            t, carry = loop
-            return t + 1, body(carry, (keys[t], live[t]))[0]
-
-        init = (state, factor, jnp.float32(0.0), jnp.float32(1.0), jnp.asarray(True))
-        return jax.lax.while_loop(more, next_step, (jnp.int32(0), init))[1][2]
+        init = (state, factor, jnp.float32(0.0), jnp.float32(1.0), True)
+        carry, _ = jax.lax.scan(body, init, (jax.random.split(key, max_steps), live))
+        return carry[2]
 
     # ------------------------------------------------------------------ PA-POMCPOW
     def root_node_belief(self, ctx: SensorBelief) -> SensorPath:
