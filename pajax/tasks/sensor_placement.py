@@ -259,10 +259,18 @@ class SensorPlacement(Problem):
         return self._within_delta(jnp.arange(self.num_cells, dtype=jnp.int32), cell)
 
     def _near_path_sensors(self, path: SensorPath) -> Array:
-        """[N] bool cells within delta of a sensor placed along ``path``."""
-        all_cells = jnp.arange(self.num_cells, dtype=jnp.int32)
-        near = self._within_delta(all_cells[:, None], path.cells[None, :])
-        return jnp.any(near & (path.placed & path.mask)[None, :], axis=1)
+        """[N] bool cells within delta of a sensor placed along ``path``.
+
+        Each sensor's exclusion is a square, the outer product of a row band and a column
+        band, so the union is ``[H, K] @ [K, W] > 0`` of 0/1 masks (counts of at most K:
+        exact), O((H + W) K + H W K) without an integer division per cell and sensor.
+        """
+        rows, cols = jnp.divmod(path.cells, self.width)
+        placed = path.placed & path.mask
+        row_band = jnp.abs(jnp.arange(self.height, dtype=jnp.int32)[:, None] - rows[None, :]) <= self.delta
+        col_band = jnp.abs(jnp.arange(self.width, dtype=jnp.int32)[None, :] - cols[:, None]) <= self.delta
+        count = (row_band & placed[None, :]).astype(jnp.float32) @ col_band.astype(jnp.float32)
+        return (count > 0).reshape(self.num_cells)
 
     def _cell_blocked_on_path(self, path: SensorPath, cell: Array) -> Array:
         """[] bool: is ``cell`` within delta of a sensor placed along ``path``?"""
