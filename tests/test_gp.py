@@ -122,6 +122,25 @@ def test_condition_path_matches_posterior_with_all_points(name):
     np.testing.assert_allclose(var, np.diag(want_cov), atol=2e-4)
 
 
+@pytest.mark.parametrize("name", NAMES)
+def test_path_mean_matches_posterior_mean_everywhere(name):
+    """The O(N (C + K)) mean of a path factor = the float64 posterior mean at every cell,
+    with a masked gap and a repeated cell in the path."""
+    gp = gpm.grid_gp(name, height=13, width=10, length_scale=3.0, noise_std=0.1)
+    cells, values = random_data(8, gp.num_cells, 19)
+    cells[14] = cells[13]
+    root = gpm.condition_many(gpm.init_belief(gp, 10), cells[:9], values[:9])
+    path_mask = np.array([1, 1, 0, 1, 1, 1, 0, 1, 0, 0], bool)
+    factor = gpm.path_factor(root, cells[9:], values[9:], path_mask)
+    mean = gpm.path_mean(root, factor, cells[9:], path_mask)
+    keep = np.concatenate([np.ones(9, bool), path_mask])
+    want_mean, _ = numpy_posterior(gp, cells[keep], values[keep])
+    np.testing.assert_allclose(mean, want_mean, atol=2e-4)
+    assert np.abs(want_mean - numpy_posterior(gp, cells[:9], values[:9])[0]).max() > 0.1  # the path matters
+    empty = gpm.path_factor(root, cells[9:], values[9:], np.zeros(10, bool))
+    np.testing.assert_allclose(gpm.path_mean(root, empty, cells[9:], np.zeros(10, bool)), root.mean, atol=1e-6)
+
+
 def test_path_conditional_matches_posterior_at_one_cell(gp):
     cells, values = random_data(6, gp.num_cells, 14)
     root = gpm.condition_many(gpm.init_belief(gp, 8), cells[:8], values[:8])

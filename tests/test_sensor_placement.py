@@ -1,5 +1,6 @@
 """The sensor-placement task against brute-force NumPy references."""
 
+import dataclasses
 import functools
 
 import jax
@@ -7,7 +8,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from pajax.tasks.sensor_placement import SensorPlacement, greedy_action
+from pajax.tasks.sensor_placement import SensorPath, SensorPlacement, greedy_action
 
 H = W = 6
 
@@ -238,7 +239,8 @@ def test_greedy_places_at_best_unblocked_mean(problem):
 @pytest.mark.parametrize(
     "field, value",
     [("height", 0), ("delta", -1), ("gamma", 1.5), ("kernel", "cubic"), ("score_form", "x"),
-     ("noise_std", -0.1), ("length_scale", 0.0), ("num_initial", 50), ("rollout_actions", "some")],
+     ("noise_std", -0.1), ("length_scale", 0.0), ("num_initial", 50), ("rollout_actions", "some"),
+     ("leaf", "best")],
 )
 def test_bad_config_names_the_field(field, value):
     with pytest.raises(ValueError, match=field):
@@ -278,6 +280,132 @@ def test_incremental_rollout_matches_the_generic_rollout(problem):
         assert np.any(one != 0.0)  # some first steps placed a sensor
         assert np.any(np.asarray(rollout(keys, belief, jnp.int32(1))) != a)  # uncapped: later steps count
         np.testing.assert_array_equal(np.asarray(rollout(keys, done, jnp.int32(6))), 0.0)
+
+
+def _path(problem, cells, values, placed):
+    """A SensorPath of ``path_capacity`` slots holding the given points (values on the grid
+    of the observation resolution)."""
+    k, n = problem.path_capacity, len(cells)
+    pad = lambda x, dtype: jnp.asarray(np.concatenate([np.asarray(x, dtype), np.zeros(k - n, dtype)]))  # noqa: E731
+    codes = np.round(np.asarray(values, np.float64) / problem.obs_resolution)
+    return SensorPath(cells=pad(cells, np.int32), codes=pad(codes, np.int32), placed=pad(placed, bool),
+                      mask=jnp.asarray(np.arange(k) < n), count=jnp.int32(n))
+
+
+def _np_belief_posterior(problem, belief, cells, values):
+    """float64 mean [N] and covariance [N, N] given the belief's data and more points."""
+    n = int(belief.gp.count)
+    all_cells = np.concatenate([np.asarray(belief.gp.cells[:n]), np.asarray(cells, int)]).astype(int)
+    all_values = np.concatenate([np.asarray(belief.gp.values[:n], np.float64), np.asarray(values, np.float64)])
+    return _np_posterior(problem, all_cells, all_values, np.arange(problem.num_cells))
+
+
+def _np_leaf_value(problem, belief, cells, values, placed, steps, exclusion=True):
+    """The "value" leaf estimate by brute force: the float64 posterior, then a greedy loop."""
+    mean, _ = _np_belief_posterior(problem, belief, cells, values)
+    blocked = np.asarray(belief.blocked) | _chebyshev_blocked(problem, np.asarray(cells)[np.asarray(placed, bool)])
+    h = min(steps, problem.horizon - int(belief.num_placed) - int(np.sum(placed)),
+            problem.max_observations - int(belief.num_obs) - len(cells))
+    value = 0.0
+    for j in range(max(h, 0)):
+        gain = np.where(blocked, -np.inf, mean - problem.place_cost)
+        best = int(np.argmax(gain))
+        if gain[best] <= 0:
+            break
+        value += problem.gamma**j * gain[best]
+        blocked = blocked | (_chebyshev_blocked(problem, [best]) if exclusion else np.arange(len(blocked)) == best)
+    return value
+
+
+def test_value_leaf_matches_a_brute_force_greedy_sum(problem):
+    """``leaf="value"``: the discounted sum of the best remaining posterior means minus the
+    cost, each outside delta of the earlier ones, capped by steps, placements and
+    observations left, against a float64 posterior and a Python loop."""
+    _, belief = problem.reset(jax.random.key(4))
+    cells, values, placed = [14, 3, 22], [2.0, 0.7, 1.6], [False, True, False]
+    state = _path(problem, cells, values, placed)
+    checked, excluded = 0, 0
+    for cost in (0.0, 1.0):
+        valued = dataclasses.replace(problem, leaf="value", horizon=5, place_cost=cost)
+        leaf = jax.jit(lambda ctx, steps, p=valued: p.rollout(jax.random.key(0), ctx, state, steps, 7))
+        for num_placed, num_obs, steps in [(0, 2, 7), (0, 2, 2), (0, 2, 1), (0, 2, 0), (3, 2, 7), (0, 7, 7),
+                                           (4, 2, 7)]:
+            ctx = belief.replace(num_placed=jnp.int32(num_placed), num_obs=jnp.int32(num_obs))
+            got = float(leaf(ctx, jnp.int32(steps)))
+            want = _np_leaf_value(valued, ctx, cells, values, placed, steps)
+            assert got == pytest.approx(want, abs=2e-4), (cost, num_placed, num_obs, steps)
+            checked += want > 0
+            excluded += abs(want - _np_leaf_value(valued, ctx, cells, values, placed, steps, exclusion=False)) > 1e-2
+    assert checked >= 8 and excluded >= 2  # the cases value something, and the exclusion matters
+    # A terminal leaf (observation cap reached) is worth nothing.
+    full = belief.replace(num_obs=jnp.int32(problem.max_observations - 3))
+    assert float(dataclasses.replace(problem, leaf="value", place_cost=0.0).rollout(
+        jax.random.key(0), full, state, jnp.int32(7), 7)) == 0.0
+
+
+def _np_greedy_rollout(problem, belief, cells, values, placed, key, steps, max_steps, tested):
+    """The greedy rollout by brute force: at each step the float64 posterior given the belief
+    and the path so far, the valid cell of highest mean, place if mean > cost, and a draw
+    with the rollout's normal variate. Where two cells' means (or the mean and the cost, or
+    a value and a rounding edge) are within 1e-4, it follows ``tested`` (the actions and
+    codes under test) and counts the case. Returns (return, actions, codes, ambiguous)."""
+    cells, values, placed = list(cells), list(values), list(placed)
+    test_actions, test_codes = tested
+    n, res = problem.num_cells, problem.obs_resolution
+    ret, disc, actions, codes, ambiguous = 0.0, 1.0, [], [], 0
+    for t, key_t in enumerate(jax.random.split(key, max_steps)):
+        num_placed = int(belief.num_placed) + sum(placed)
+        if (t >= steps or num_placed >= problem.horizon or len(cells) >= problem.path_capacity
+                or int(belief.num_obs) + len(cells) >= problem.max_observations):
+            break
+        z = float(jax.random.normal(jax.random.split(key_t)[1], (), jnp.float32))
+        mean, cov = _np_belief_posterior(problem, belief, cells, values)
+        blocked = np.asarray(belief.blocked) | _chebyshev_blocked(problem, [c for c, p in zip(cells, placed) if p])
+        gain = np.where(blocked, -np.inf, mean - problem.place_cost)
+        cell, mine = int(np.argmax(gain)), int(test_actions[t]) % n
+        if cell != mine and gain[cell] - gain[mine] < 1e-4:
+            cell, ambiguous = mine, ambiguous + 1
+        place = bool(gain[cell] > 0)
+        if abs(gain[cell]) < 1e-4:
+            place, ambiguous = bool(test_actions[t] < n), ambiguous + 1
+        y = (mean[cell] + np.sqrt(cov[cell, cell] + problem.noise_std**2) * z) / res
+        code = int(np.clip(np.round(y), -30, 30))
+        if abs(abs(y - np.floor(y)) - 0.5) < 1e-3 and abs(int(test_codes[t]) - code) <= 1:
+            code, ambiguous = int(test_codes[t]), ambiguous + 1
+        ret += disc * (code * res - problem.place_cost if place else 0.0)
+        disc *= problem.gamma
+        actions.append(cell if place else cell + n)
+        codes.append(code)
+        cells, values, placed = cells + [cell], values + [code * res], placed + [place]
+    return ret, actions, codes, ambiguous
+
+
+def test_greedy_rollout_matches_a_brute_force_loop(problem):
+    """``leaf="greedy"``: the rollout's actions, draws and return against a Python loop that
+    conditions a float64 GP on the belief and the path at every step."""
+    _, belief = problem.reset(jax.random.key(6))
+    cells, values, placed = [9], [1.3], [False]
+    state = _path(problem, cells, values, placed)
+    keys = jax.random.split(jax.random.key(8), 12)
+    total_ambiguous, total_steps, kinds = 0, 0, set()
+    for cost, num_placed in ((1.0, 0), (0.0, 0), (0.0, 1)):
+        greedy = dataclasses.replace(problem, leaf="greedy", place_cost=cost)
+        ctx = belief.replace(num_placed=jnp.int32(num_placed))
+        trace = jax.jit(jax.vmap(lambda k: greedy.rollout_trace(k, ctx, state, jnp.int32(6), 7)))
+        rets, actions, codes = (np.asarray(x) for x in trace(keys))
+        np.testing.assert_array_equal(rets, np.asarray(jax.jit(jax.vmap(
+            lambda k: greedy.rollout(k, ctx, state, jnp.int32(6), 7)))(keys)))
+        for b, key in enumerate(keys):
+            want, want_actions, want_codes, ambiguous = _np_greedy_rollout(
+                greedy, ctx, cells, values, placed, key, 6, 7, (actions[b], codes[b]))
+            steps = len(want_actions)
+            np.testing.assert_array_equal(actions[b][:steps], want_actions)
+            np.testing.assert_array_equal(actions[b][steps:], -1)
+            np.testing.assert_array_equal(codes[b][:steps], want_codes)
+            assert rets[b] == pytest.approx(want, abs=1e-4)
+            total_ambiguous, total_steps = total_ambiguous + ambiguous, total_steps + steps
+            kinds |= {a < problem.num_cells for a in want_actions}
+    assert kinds == {True, False} and total_steps > 100 and total_ambiguous <= 3
 
 
 def test_reset_traces_on_a_fresh_small_grid():

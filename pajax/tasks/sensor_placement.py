@@ -51,6 +51,7 @@ __all__ = [
 
 SCORE_FORMS = ("paper", "authors")
 ROLLOUT_ACTIONS = ("valid", "all")
+LEAVES = ("random", "greedy", "value")
 _MAX_TRIES = 64  # rejection tries of the rollout policy before the exact fallback
 
 
@@ -136,6 +137,12 @@ class SensorPlacement(Problem):
       rollout_actions: the random rollout's actions: "valid" (uniform over the valid
         actions of the state) or "all" (uniform over all 2N actions, placements next to
         a sensor included, as the authors' rollouts drew them).
+      leaf: the leaf estimate every planner gets (:meth:`rollout`): "random" (a rollout
+        of ``rollout_action``, the reference solvers' default), "greedy" (a rollout that
+        acts at the valid cell of highest simulated posterior mean, conditioned on the
+        path's draws: it places there when that mean exceeds ``place_cost``, else only
+        observes it) or "value" (no rollout: the discounted sum of the best remaining
+        posterior means minus ``place_cost``, see :meth:`leaf_value`).
     """
 
     # The defaults are the sensor experiments' settings. Sources: the paper; the authors'
@@ -169,6 +176,10 @@ class SensorPlacement(Problem):
     # (RolloutEstimator(RandomSolver) with a NothingUpdater, so the policy sees no belief
     # and draws from actions(m)) drew from all 2N actions: rollout_actions="all".
     rollout_actions: str = "valid"
+    # The reference solvers' default leaf estimate: a uniform random rollout. "greedy" and
+    # "value" are ours (issue 12: random rollouts cannot value information and each random
+    # placement costs about 1, so the root Q of the searches is noise).
+    leaf: str = "random"
 
     def __post_init__(self):
         for name in ("height", "width", "horizon", "max_observations", "path_capacity",
@@ -186,6 +197,7 @@ class SensorPlacement(Problem):
               f"must be one of {SCORE_FORMS}, got {self.score_form!r}")
         check(self.rollout_actions in ROLLOUT_ACTIONS, "rollout_actions",
               f"must be one of {ROLLOUT_ACTIONS}, got {self.rollout_actions!r}")
+        check(self.leaf in LEAVES, "leaf", f"must be one of {LEAVES}, got {self.leaf!r}")
         self.prior  # validates kernel, noise_std
 
     # ------------------------------------------------------------------ static facts
@@ -385,16 +397,71 @@ class SensorPlacement(Problem):
         return action
 
     # ------------------------------------------------------------------ leaf estimate
+    def greedy_rollout_action(self, ctx: SensorBelief, path: SensorPath, factor: gpb.PathFactor) -> Array:
+        """The greedy rollout's action: the valid cell of highest posterior mean given the
+        root and the path (``factor`` is the path's), placed at when that mean exceeds
+        ``place_cost``, else observed. O(N (C + K)). Returns [] int32."""
+        mean = gpb.path_mean(ctx.gp, factor, path.cells, path.mask)
+        gain = jnp.where(self._valid_cells(ctx, path), mean - self.place_cost, -jnp.inf)
+        cell = jnp.argmax(gain).astype(jnp.int32)
+        return jnp.where(gain[cell] > 0.0, cell, cell + self.num_cells)
+
+    def leaf_value(self, ctx: SensorBelief, state: SensorPath, steps: Array) -> Array:
+        """The "value" leaf estimate of a state: ``sum_j gamma^j max(0, m_j - place_cost)``
+        over ``j < h``, where m_0 is the highest posterior mean (given the root and the
+        path) among the valid cells, m_1 the highest outside delta of m_0's cell, and so
+        on, and h = min(steps, placements left, observations left): placing at once at the
+        best cells the leaf's posterior knows, skipping those not worth the cost.
+        Deterministic, O(N (C + K) + horizon N). Returns [] float32."""
+        gp = ctx.gp
+        factor = gpb.path_factor(gp, state.cells, self._path_values(state), state.mask)
+        gain = gpb.path_mean(gp, factor, state.cells, state.mask) - self.place_cost
+        placed = ctx.num_placed + jnp.sum(state.placed & state.mask)
+        left = jnp.minimum(jnp.minimum(steps, self.horizon - placed),
+                           self.max_observations - ctx.num_obs - state.count)
+        left = jnp.where(self.is_terminal(ctx, state), 0, left)
+
+        def body(j, carry):
+            valid, value, disc = carry
+            masked = jnp.where(valid, gain, -jnp.inf)
+            best = jnp.argmax(masked)
+            take = (j < left) & (masked[best] > 0.0)
+            value = value + jnp.where(take, disc * masked[best], 0.0)
+            return valid & ~(take & self._near(best)), value, disc * jnp.float32(self.gamma)
+
+        init = (self._valid_cells(ctx, state), jnp.float32(0.0), jnp.float32(1.0))
+        return jax.lax.fori_loop(0, self.horizon, body, init)[1]
+
     def rollout(
         self, key: PRNGKey, ctx: SensorBelief, state: SensorPath, steps: Array, max_steps: int
     ) -> Array:
-        """Discounted return of the random rollout policy, O(C K + K^2) per step.
+        """The leaf estimate of ``leaf``: :meth:`leaf_value` for "value", else the
+        discounted return of :meth:`rollout_trace`. Returns [] float32."""
+        if self.leaf == "value":
+            return self.leaf_value(ctx, state, steps)
+        return self.rollout_trace(key, ctx, state, steps, max_steps)[0]
 
-        The same process as repeating ``rollout_action`` and ``step`` (the base class's
+    def rollout_trace(
+        self, key: PRNGKey, ctx: SensorBelief, state: SensorPath, steps: Array, max_steps: int
+    ) -> tuple[Array, Array, Array]:
+        """A rollout of ``rollout_action`` ("random") or :meth:`greedy_rollout_action`
+        ("greedy") for ``steps`` steps: (discounted return [], actions [max_steps],
+        observation codes [max_steps]; -1 and 0 after it stopped). O(C K + K^2) per step
+        plus the policy's cost (O(K) for random, O(N (C + K)) for greedy).
+
+        The same process as repeating the policy and ``step`` (the base class's
         rollout), but instead of re-factorising the path's K x K innovation covariance
         at every step it carries the path's :class:`pajax.beliefs.gp.PathFactor` and
         extends it by one point per draw (:func:`pajax.beliefs.gp.path_factor_extend`).
         """
+        if self.leaf == "greedy":
+            def policy(act_key, path, factor):
+                del act_key
+                return self.greedy_rollout_action(ctx, path, factor)
+        else:
+            def policy(act_key, path, factor):
+                del factor
+                return self.rollout_action(act_key, ctx, path)
         gp = ctx.gp
         factor = gpb.path_factor(gp, state.cells, self._path_values(state), state.mask)
         noise = gpb.path_noise_var(gp)
@@ -404,7 +471,7 @@ class SensorPlacement(Problem):
             key_t, live_t = xs
             act_key, draw_key = jax.random.split(key_t)
             alive = alive & live_t & ~self.is_terminal(ctx, path)
-            action = self.rollout_action(act_key, ctx, path)
+            action = policy(act_key, path, factor)
             cell, place = self.split_action(action)
             point = gpb.path_predict(gp, factor, path.cells, path.mask, cell, noise)
             code = self._code(gpb.sample_point(draw_key, gp, point))
@@ -417,12 +484,13 @@ class SensorPlacement(Problem):
                 lambda new, old: jnp.where(alive, new, old),
                 self._append(path, cell, code, place), path,
             )
-            return (path, factor, ret, disc * self.discount, alive), None
+            trace = (jnp.where(alive, action, -1), jnp.where(alive, code, 0))
+            return (path, factor, ret, disc * self.discount, alive), trace
 
         live = jnp.arange(max_steps) < steps
         init = (state, factor, jnp.float32(0.0), jnp.float32(1.0), True)
-        carry, _ = jax.lax.scan(body, init, (jax.random.split(key, max_steps), live))
-        return carry[2]
+        carry, (actions, codes) = jax.lax.scan(body, init, (jax.random.split(key, max_steps), live))
+        return carry[2], actions, codes
 
     # ------------------------------------------------------------------ PA-POMCPOW
     def root_node_belief(self, ctx: SensorBelief) -> SensorPath:

@@ -9,7 +9,8 @@ By concept:
 * :mod:`~pajax.beliefs.gp.path`: the belief plus the K points of one tree path
   (:func:`condition_path`, :func:`path_conditional`, :func:`sample_path_at`), and a
   path grown one point at a time (:class:`PathFactor`, :func:`path_factor`,
-  :func:`path_predict`, :func:`path_factor_extend`);
+  :func:`path_predict`, :func:`path_factor_extend`) and its mean everywhere
+  (:func:`path_mean`);
 * :mod:`~pajax.beliefs.gp.field`: one draw of the whole field (:func:`sample_field`);
 * :mod:`~pajax.beliefs.gp.fit`: hyperparameters by marginal likelihood (optax).
 
@@ -25,6 +26,7 @@ from pajax.beliefs.gp.path import (
     path_conditional,
     path_factor,
     path_factor_extend,
+    path_mean,
     path_noise_var,
     path_predict,
     sample_path_at,
@@ -60,6 +62,7 @@ __all__ = [
     "path_conditional",
     "path_factor",
     "path_factor_extend",
+    "path_mean",
     "path_noise_var",
     "path_predict",
     "posterior_mean_var",

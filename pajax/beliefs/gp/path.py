@@ -6,7 +6,8 @@ every cell in one rank-K block update (scoring a node); :func:`path_conditional`
 :func:`sample_path_at` the conditional at one cell (a simulation's next draw);
 :class:`PathFactor` with :func:`path_factor`, :func:`path_predict` and
 :func:`path_factor_extend` the same conditional for a path that grows one point at a
-time (a rollout), O(C K + K^2) per point.
+time (a rollout), O(C K + K^2) per point, and :func:`path_mean` the mean at every cell
+given such a path, O(N (C + K)) (a leaf's value heuristic, a greedy rollout).
 """
 
 from __future__ import annotations
@@ -37,6 +38,7 @@ __all__ = [
     "path_conditional",
     "path_factor",
     "path_factor_extend",
+    "path_mean",
     "path_noise_var",
     "path_predict",
     "sample_path_at",
@@ -286,3 +288,25 @@ def sample_path_at(
 def sample_point(key: PRNGKey, belief: GPBelief, point: PathPoint) -> Array:
     """A noisy observation ``y = f + eps`` from a :class:`PathPoint`'s conditional: []."""
     return _noisy_draw(key, belief, point.mean, point.var)
+
+
+def path_mean(belief: GPBelief, factor: PathFactor, cells: Array, mask: Array) -> Array:
+    """[N] latent mean at every cell given the belief and the path of ``factor``.
+
+    The mean of :func:`condition_path` without its variance, in O(N (C + K)) instead of
+    O(N C K): ``mean_b + Sigma_b(., Z) alpha`` with ``alpha = inv_chol^T whitened``, and
+    ``Sigma_b(., Z) alpha = K(., Z) alpha - F^T (F[:, Z] alpha)``.
+
+    Args:
+      belief: the root posterior.
+      factor: the path's :class:`PathFactor` (K slots).
+      cells: [K] int32 path cells.
+      mask: [K] bool, the path's used slots.
+    """
+    _check_cells("cells", cells, belief.var.shape[-1], ndim=1)
+    mask = _check_mask(mask, jnp.shape(cells))
+    alpha = jnp.where(mask, factor.inv_chol.T @ factor.whitened, 0.0)  # [K]
+    rows = jax.vmap(kernel_row, in_axes=(None, 0, None, None))(
+        belief.table, jnp.asarray(cells, jnp.int32), belief.height, belief.width
+    )  # [K, N]
+    return belief.mean + alpha @ rows - (factor.proj @ alpha) @ belief.factors
