@@ -84,16 +84,25 @@ def test_a_policy_checks_its_beliefs(sensor):
 
 
 # ---------------------------------------------------------------------- inside jit
-def test_condition_under_jit_turns_a_bad_cell_or_value_into_non_finite(sensor):
-    """Inside jit nothing can raise: an infinite value or an out-of-range cell (clamped by
-    the old code) leaves no finite entry in the posterior mean, which plan then rejects."""
+def _all_finite(tree) -> bool:
+    return all(np.all(np.isfinite(np.asarray(x))) for x in jax.tree_util.tree_leaves(tree)
+               if np.issubdtype(np.asarray(x).dtype, np.inexact))
+
+
+def test_condition_under_jit_marks_a_bad_cell_or_value(sensor):
+    """Inside jit nothing can raise: an out-of-range cell (read clamped by the old code)
+    marks the posterior (its values buffer NaN), an infinite value leaves no finite mean;
+    plan then rejects the belief."""
     problem, beliefs = sensor
     one = jax.tree_util.tree_map(lambda x: x[0], beliefs.gp)
     condition = jax.jit(gpb.condition)
-    for cell, value in [(10**6, 0.5), (-1, 0.5), (3, np.inf)]:
-        out = condition(one, cell, value)
-        assert not np.any(np.isfinite(np.asarray(out.mean))), (cell, value)
-    assert np.all(np.isfinite(np.asarray(condition(one, 3, 0.5).mean)))
+    for cell in (10**6, -1):
+        assert np.all(np.isnan(np.asarray(condition(one, cell, 0.5).values))), cell
+    assert not np.any(np.isfinite(np.asarray(condition(one, 3, np.inf).mean)))
+    assert _all_finite(condition(one, 3, 0.5))
+    many = jax.jit(gpb.condition_many)
+    assert not _all_finite(many(one, jnp.array([3, 25]), jnp.array([0.1, 0.2])))
+    assert _all_finite(many(one, jnp.array([3, 24]), jnp.array([0.1, 0.2])))
     poisoned = jax.vmap(condition, in_axes=(0, None, None))(beliefs.gp, 10**6, 0.5)
     with pytest.raises(ValueError, match=r"beliefs contain NaN or inf in episode\(s\) \[0, 1\]"):
         plan(problem, PLANNERS[1], _keys(2), beliefs.replace(gp=poisoned))
@@ -222,7 +231,8 @@ def test_sensor_env_step_rejects_a_blocked_cell():
 
 def test_update_belief_under_jit_turns_an_impossible_observation_into_nan():
     """Under vmap an out-of-range observation was clamped (Tiger) or read as a value of
-    2e8 (the sensor task's code 2**31 - 1), silently."""
+    2e8 (the sensor task's code 2**31 - 1), silently; now the belief is NaN (Tiger) or
+    marked (the sensor task), which plan and run_episodes reject."""
     from pajax.episodes import env_calls
 
     _, _, update = env_calls(Tiger())
@@ -232,8 +242,8 @@ def test_update_belief_under_jit_turns_an_impossible_observation_into_nan():
     _, beliefs = jax.vmap(sensor.reset)(_keys(2))
     _, _, update = env_calls(sensor)
     out = update(beliefs, jnp.array([3, 4], jnp.int32), jnp.array([30, 2**31 - 1], jnp.int32))
-    mean = np.asarray(out.gp.mean)
-    assert np.all(np.isfinite(mean[0])) and not np.any(np.isfinite(mean[1]))
+    first, second = (jax.tree_util.tree_map(lambda x: x[b], out) for b in (0, 1))
+    assert _all_finite(first) and not _all_finite(second)
 
 
 def test_update_belief_rejects_an_observation_outside_its_set():

@@ -341,10 +341,9 @@ class SensorPlacement(Problem):
         if is_concrete(obs):
             check(-limit <= int(obs) <= limit, "obs", f"must be a code in [{-limit}, {limit}], got {int(obs)}")
         cell, place = self.split_action(action)
-        value = self._value(obs)
-        if not is_concrete(obs):  # inside jit: a code no observation can have makes the belief NaN
-            value = jnp.where(jnp.abs(obs) <= limit, value, jnp.nan)
-        gp = gpb.condition(belief.gp, cell, value)
+        gp = gpb.condition(belief.gp, cell, self._value(obs))
+        if not is_concrete(obs):  # inside jit: a code no observation can have marks the belief
+            gp = gpb.mark_invalid(gp, jnp.abs(obs) <= limit)
         return belief.replace(
             gp=gp,
             blocked=belief.blocked | (place & self._near(cell)),

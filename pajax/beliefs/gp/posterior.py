@@ -22,6 +22,7 @@ from pajax.types import Array, PRNGKey
 
 __all__ = [
     "GPBelief",
+    "mark_invalid",
     "condition",
     "condition_many",
     "init_belief",
@@ -132,15 +133,22 @@ def _check_values(name: str, values, shape: tuple[int, ...]) -> None:
     check_finite(values, name)
 
 
-def _poison_outside(cells, values, num_cells: int):
-    """Traced ``cells``: the values of cells outside ``[0, num_cells)`` become NaN, so
-    the posterior turns NaN (which :func:`pajax.search.plan` and
-    :func:`pajax.episodes.run_episodes` detect) instead of silently reading a clamped
-    cell. Concrete cells were range-checked already and pass through."""
+def mark_invalid(belief: GPBelief, ok: Array) -> GPBelief:
+    """The belief with its ``values`` buffer NaN unless ``ok`` ([] bool): inside jit, where
+    nothing can raise, a belief built from an impossible observation is marked so that
+    :func:`pajax.search.plan` and :func:`pajax.episodes.run_episodes` (which reject any
+    NaN) stop, instead of going on with a silently wrong posterior. Only ``values`` is
+    touched (no later update reads it), so a valid belief's numerics are unchanged."""
+    return belief.replace(values=jnp.where(ok, belief.values, jnp.nan))
+
+
+def _mark_outside(belief: GPBelief, cells) -> GPBelief:
+    """Traced ``cells``: :func:`mark_invalid` unless every cell lies in ``[0, N)`` (the
+    update read a clamped cell). Concrete cells were range-checked already."""
     if is_concrete(cells):
-        return values
-    inside = (cells >= 0) & (cells < num_cells)
-    return jnp.where(inside, values, jnp.nan)
+        return belief
+    num_cells = belief.var.shape[-1]
+    return mark_invalid(belief, jnp.all((cells >= 0) & (cells < num_cells)))
 
 
 def _check_mask(mask, shape: tuple[int, ...]) -> Array:
@@ -203,7 +211,8 @@ def condition(belief: GPBelief, cell: Array, value: Array) -> GPBelief:
     When the buffer is full: a concrete (eager) belief raises ``ValueError``; inside
     jit/vmap the observation is dropped, the belief is returned unchanged except that
     ``overflowed`` becomes True. A cell out of range or a non-finite value raises
-    eagerly; inside jit it makes the posterior NaN (never a silently wrong belief).
+    eagerly; inside jit a non-finite value makes the posterior non-finite and an
+    out-of-range cell marks it (:func:`mark_invalid`), never a silently wrong belief.
 
     For speed, jit with the belief donated so the factor row is written in place:
     ``jax.jit(condition, donate_argnums=0)`` (the donated belief is freed; every belief
@@ -220,9 +229,9 @@ def condition(belief: GPBelief, cell: Array, value: Array) -> GPBelief:
     _check_cells("cell", cell, belief.var.shape[-1], ndim=0)
     _check_values("value", value, ())
     _check_room(belief, 1)
-    value = _poison_outside(cell, jnp.asarray(value, belief.mean.dtype), belief.var.shape[-1])
-    cell = jnp.asarray(cell, jnp.int32)
-    return _rank_one_update(belief, cell, value, jnp.bool_(True))
+    updated = _rank_one_update(belief, jnp.asarray(cell, jnp.int32), jnp.asarray(value, belief.mean.dtype),
+                               jnp.bool_(True))
+    return _mark_outside(updated, cell)
 
 
 def condition_many(
@@ -251,11 +260,11 @@ def condition_many(
 
     inputs = (
         jnp.asarray(cells, jnp.int32),
-        _poison_outside(cells, jnp.asarray(values, belief.mean.dtype), belief.var.shape[-1]),
+        jnp.asarray(values, belief.mean.dtype),
         mask,
     )
     belief, _ = jax.lax.scan(step, belief, inputs)
-    return belief
+    return _mark_outside(belief, cells)
 
 
 def predict(belief: GPBelief, cell: Array) -> tuple[Array, Array]:
