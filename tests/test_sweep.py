@@ -830,7 +830,7 @@ def test_help_documents_the_spec_runner_resuming_and_exit_codes(capsys):
     with pytest.raises(SystemExit) as exit_info:
         sweep.main(["run", "--help"])
     assert exit_info.value.code == 0
-    text = capsys.readouterr().out
+    text = " ".join(capsys.readouterr().out.split())  # argparse wraps at the terminal's width
     for needle in ("runner(task, planner, budget, seeds)", "validate(task, planner, budget)", "seeds ",
                    "batch_size", "pyproject.toml", "resuming:", "--allow-mixed", "legacy", "exit codes:",
                    "0 done", "1 a runner failed", "3 locked", "130 interrupted (SIGINT)", "143 terminated (SIGTERM)",
