@@ -5,10 +5,12 @@ B episodes are reset, one planning step is compiled and warmed up, then timed: t
 is the lockstep search's wall time / (simulations x B), i.e. milliseconds per simulation
 per episode, median over repeats. The PA-POMCPOW / POMCPOW ratio is taken in the same
 run. Targets (issue): PA-POMCPOW <= 0.3 ms at 100x100 and <= 0.1 ms at 25x25 with B = 32,
-ratio <= 1.3.
+ratio <= 1.3. ``--presets paper recommended`` times each planner under each protocol in
+turn (interleaved, so the ratios come from one run; ``ms_per_sim`` holds the first
+preset's figures, ``by_preset`` all of them).
 
-Usage: ``python -m experiments.bench_sensor [--quick] [--batch 32] [--queries 200]``.
-Prints a markdown table, then one JSON object as the last line.
+Usage: ``python -m experiments.bench_sensor [--quick] [--batch 32] [--queries 200]
+[--presets paper ...]``. Prints a markdown table, then one JSON object as the last line.
 """
 
 from __future__ import annotations
@@ -28,10 +30,11 @@ __all__ = ["main", "ms_per_simulation"]
 PLANNERS = ("pa_pomcpow", "pomcpow", "pomcp")
 
 
-def ms_per_simulation(grid: int, planner: str, batch: int, queries: int, repeats: int) -> float:
+def ms_per_simulation(grid: int, planner: str, batch: int, queries: int, repeats: int,
+                      preset: str = "paper") -> float:
     """Median ms per simulation per episode of one planning step at the initial beliefs."""
-    problem = make_problem(grid)
-    config = make_planner(planner, queries)
+    problem = make_problem(grid, preset=preset)
+    config = make_planner(planner, queries, preset=preset)
     keys = jax.random.split(jax.random.key(0), batch)
     _, beliefs = jax.jit(jax.vmap(problem.reset))(keys)
     plan(problem, config, jax.random.split(jax.random.key(1), batch), beliefs)  # compile
@@ -51,21 +54,25 @@ def main(argv=None) -> int:
     parser.add_argument("--queries", type=int, default=200)
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--grids", type=int, nargs="+", default=[25, 50, 100])
+    parser.add_argument("--presets", nargs="+", default=["paper"], help="protocols (sensor_config.PRESETS)")
     args = parser.parse_args(argv)
     grids, queries, repeats, batch = args.grids, args.queries, args.repeats, args.batch
     if args.quick:
         grids, queries, repeats, batch = [12], 20, 1, 4
-    figures = {}
-    print("| grid | B | " + " | ".join(PLANNERS) + " | PA / POMCPOW |")
-    print("|---|---|" + "---|" * (len(PLANNERS) + 1))
+    by_preset: dict[str, dict] = {preset: {} for preset in args.presets}
+    print("| grid | preset | B | " + " | ".join(PLANNERS) + " | PA / POMCPOW |")
+    print("|---|---|---|" + "---|" * (len(PLANNERS) + 1))
     for grid in grids:
-        row = {p: ms_per_simulation(grid, p, batch, queries, repeats) for p in PLANNERS}
-        row["pa_over_pomcpow"] = row["pa_pomcpow"] / row["pomcpow"]
-        figures[str(grid)] = row
-        cells = " | ".join(f"{row[p]:.3f}" for p in PLANNERS)
-        print(f"| {grid}x{grid} | {batch} | {cells} | {row['pa_over_pomcpow']:.2f} |", flush=True)
-    print(json.dumps({"ms_per_sim": figures, "batch": batch, "queries": queries,
-                      "repeats": repeats}))
+        times = {(p, preset): ms_per_simulation(grid, p, batch, queries, repeats, preset)
+                 for p in PLANNERS for preset in args.presets}
+        for preset in args.presets:
+            row = {p: times[p, preset] for p in PLANNERS}
+            row["pa_over_pomcpow"] = row["pa_pomcpow"] / row["pomcpow"]
+            by_preset[preset][str(grid)] = row
+            cells = " | ".join(f"{row[p]:.3f}" for p in PLANNERS)
+            print(f"| {grid}x{grid} | {preset} | {batch} | {cells} | {row['pa_over_pomcpow']:.2f} |", flush=True)
+    print(json.dumps({"ms_per_sim": by_preset[args.presets[0]], "by_preset": by_preset, "batch": batch,
+                      "queries": queries, "repeats": repeats}))
     return 0
 
 

@@ -12,8 +12,11 @@ planners only through :func:`make_problem` and :func:`make_planner` (or the regi
 Protocols (a task dict's ``"preset"``): ``"paper"`` (the default: the paper's text where
 it says something, the choices above where it does not), ``"authors"`` (Table 1 as the
 authors' ``scripts/run_gp_experiment.jl`` ran it: :data:`AUTHORS_TASK`,
-:data:`AUTHORS_PLANNERS`) and ``"authors_trees"`` (the tree-depth study as their
-``scripts/analyze_trees.jl`` ran it: :data:`AUTHORS_TASK`, :data:`AUTHORS_TREE_PLANNERS`).
+:data:`AUTHORS_PLANNERS`), ``"authors_trees"`` (the tree-depth study as their
+``scripts/analyze_trees.jl`` ran it: :data:`AUTHORS_TASK`, :data:`AUTHORS_TREE_PLANNERS`)
+and ``"recommended"`` (the paper's protocol with a leaf estimate, c and observation
+widening chosen on seeds 10,000 and up so that the search carries signal:
+:data:`RECOMMENDED_TASK`, :data:`RECOMMENDED_PLANNERS`; issue 12, item 5).
 """
 
 from __future__ import annotations
@@ -26,8 +29,8 @@ from experiments.registry import make_planner as _registry_planner
 from pajax.tasks.sensor_placement import SensorPlacement, greedy_action
 
 __all__ = ["AUTHORS_PLANNERS", "AUTHORS_TASK", "AUTHORS_TREE_PLANNERS", "GRIDS", "LENGTH_SCALE_FRACTION",
-           "PLANNER_OVERRIDES", "PRESETS", "TASK", "authors_length_scale", "length_scale_for", "make_planner",
-           "make_problem"]
+           "PLANNER_OVERRIDES", "PRESETS", "PRESET_TASKS", "RECOMMENDED_PLANNERS", "RECOMMENDED_TASK", "TASK",
+           "authors_length_scale", "length_scale_for", "make_planner", "make_problem"]
 
 # Grid sides of Table 1. The paper's text says 25x25 (1,250 actions) while the table says
 # 20x20; we run 25 (the text, and the action count it states) and support 20.
@@ -65,7 +68,8 @@ PLANNER_OVERRIDES: dict[str, dict[str, Any]] = {
 # Leaf estimate: a random rollout to the depth limit, the default of both reference solvers
 # and of the authors' scripts; ours draws uniformly among the valid actions (chosen: the
 # exclusion holds in the rollout too), the authors' among all actions
-# (rollout_actions="all" in their presets).
+# (rollout_actions="all" in their presets). The "recommended" preset replaces the rollout by
+# a value heuristic (RECOMMENDED_TASK below).
 
 # ---------------------------------------------------------------------- the authors' protocol
 # Sources are sisl/PA-POMCPOW.jl at commit 67c56f1 (2020-03-25): scripts/run_gp_experiment.jl
@@ -144,11 +148,53 @@ AUTHORS_TREE_PLANNERS: dict[str, dict[str, Any]] = {
     "pomcp": {"max_depth": 20, "below_root_actions": "all"},
 }
 
+# ---------------------------------------------------------------------- the recommended configuration
+# The paper's protocol (reward = value - 1, undiscounted totals, the settings above) with a
+# leaf estimate that carries signal (issue 12, item 5). Each setting was chosen on seeds
+# 10,000 and up (never the reported 0-99), 25x25; the runs E1-E8 and their figures are in
+# results/recommended/exploration.md. Every planner gets the same leaf estimate (the task's).
+RECOMMENDED_TASK: dict[str, Any] = {
+    # E1-E3: the leaf valued by its posterior's best remaining means minus the placement cost
+    # (SensorPlacement.leaf_value). It makes POMCPOW's root Q reproducible (E1: rank
+    # correlation 0.06 -> 0.71), POMCPOW's return grow with the budget (E3: -9.0 -> +0.4 at
+    # 100 -> 1000 calls) and PA-POMCPOW's return rise (E3: 4.01 at 1000 calls vs 2.96 with
+    # random rollouts at 100). "greedy" (a rollout placing at the highest simulated mean) did
+    # no better (E1, E2) at 2.4x the cost on 25x25 and O(N (C + K)) per rollout step.
+    "leaf": "value",
+}
+# c = 1, the reference solvers' value, is on the reward's scale here (a placement's reward is
+# value - 1, root Q span about 1): at 1000 calls it spreads PA-POMCPOW's root visits over its
+# 20 candidates (E4: entropy 2.95 of log 20 = 3.00 nats); c = 0.1 and 0.3 concentrated them
+# without making the root Q rank the same twice (E4) and c = 0.1 gave lower returns (E5,
+# paired against E3: -0.56 +- 0.40 at 100 calls, -0.36 +- 0.35 at 1000).
+_RECOMMENDED_C = 1.0
+# Observation widening k_o = 10, alpha_o = 0.5 (POMCPOW.jl's defaults): the narrower
+# k_o = 2, alpha_o = 0.2 deepened the trees (E4: 2.2 -> 3.2) but lowered POMCPOW's return at
+# 1000 calls from 0.40 to -4.25 (E6, paired -4.65 +- 1.02) and did not raise PA-POMCPOW's
+# (E6, paired -0.24 +- 0.55 at 1000 calls).
+_RECOMMENDED_WIDENING: dict[str, Any] = {"k_observation": 10.0, "alpha_observation": 0.5}
+RECOMMENDED_PLANNERS: dict[str, dict[str, Any]] = {
+    "pa_pomcpow": {**PLANNER_OVERRIDES["pa_pomcpow"], "c": _RECOMMENDED_C, **_RECOMMENDED_WIDENING},
+    "pomcpow": {**PLANNER_OVERRIDES["pomcpow"], "c": _RECOMMENDED_C, **_RECOMMENDED_WIDENING},
+    "pomcp": {**PLANNER_OVERRIDES["pomcp"], "c": _RECOMMENDED_C},  # POMCP matches observations exactly
+}
+
 PRESETS: dict[str, dict[str, dict[str, Any]]] = {
     "paper": PLANNER_OVERRIDES,
     "authors": AUTHORS_PLANNERS,
     "authors_trees": AUTHORS_TREE_PLANNERS,
+    "recommended": RECOMMENDED_PLANNERS,
 }
+
+# The task settings of each preset (over the SensorPlacement defaults); the authors' presets
+# also replace the length-scale rule (authors_length_scale).
+PRESET_TASKS: dict[str, dict[str, Any]] = {
+    "paper": {},
+    "authors": AUTHORS_TASK,
+    "authors_trees": AUTHORS_TASK,
+    "recommended": RECOMMENDED_TASK,
+}
+_AUTHORS_LENGTH_SCALE = ("authors", "authors_trees")
 
 
 def length_scale_for(grid: int, fraction: float = LENGTH_SCALE_FRACTION) -> float:
@@ -159,20 +205,23 @@ def length_scale_for(grid: int, fraction: float = LENGTH_SCALE_FRACTION) -> floa
 def make_problem(grid: int = 25, length_scale_fraction: float | None = None, preset: str = "paper",
                  **overrides: Any) -> SensorPlacement:
     """The sensor task on a ``grid x grid`` field under the protocol ``preset``
-    (:data:`PRESETS`); ``overrides`` are fields of :class:`SensorPlacement`
+    (:data:`PRESETS`, task settings :data:`PRESET_TASKS`); ``overrides`` are fields of
+    :class:`SensorPlacement`
     (``length_scale`` replaces the preset's rule: ``length_scale_fraction`` x grid for
-    "paper", :func:`authors_length_scale` for the authors' presets)."""
+    "paper" and "recommended", :func:`authors_length_scale` for the authors' presets)."""
     if isinstance(grid, bool) or int(grid) != grid:
         raise ValueError(f"task.grid: expected an integer, got {grid!r}")
     if preset not in PRESETS:
         raise ValueError(f"task.preset: expected one of {sorted(PRESETS)}, got {preset!r}")
-    if preset != "paper":
+    if preset in _AUTHORS_LENGTH_SCALE:
         if length_scale_fraction is not None:
             raise ValueError(f"task.length_scale_fraction: preset {preset!r} scales the length scale as "
                              "exp(4 grid / 50); set length_scale instead")
-        overrides = {**AUTHORS_TASK, "length_scale": authors_length_scale(grid), **overrides}
-    elif length_scale_fraction is None:
-        length_scale_fraction = LENGTH_SCALE_FRACTION
+        overrides = {**PRESET_TASKS[preset], "length_scale": authors_length_scale(grid), **overrides}
+    else:
+        overrides = {**PRESET_TASKS[preset], **overrides}
+        if length_scale_fraction is None:
+            length_scale_fraction = LENGTH_SCALE_FRACTION
     unknown = set(overrides) - {f for f in SensorPlacement.__dataclass_fields__} - {"height", "width"}
     if unknown or {"height", "width"} & set(overrides):
         raise ValueError(f"task: unknown setting(s) {sorted(unknown | ({'height', 'width'} & set(overrides)))}"

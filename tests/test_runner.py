@@ -69,6 +69,39 @@ def test_paper_preset_is_the_default():
     assert not plain[2].untried_value_2020 and plain[2].normalize and len(plain[2].lambdas) == 20
 
 
+def test_recommended_preset_is_the_paper_protocol_with_the_value_leaf():
+    """Only the leaf estimate, c and the observation widening are the recommended preset's
+    own (experiments/sensor_config.py); the task and every other planner setting are the
+    paper's, and a spec still overrides them."""
+    import dataclasses
+
+    from experiments.registry import build
+
+    for grid in (25, 100):
+        for name in ("pa_pomcpow", "pomcpow", "pomcp"):
+            _, paper_problem, paper = build({"name": "sensor_placement", "grid": grid}, {"name": name}, 10)
+            _, problem, config = build({"name": "sensor_placement", "grid": grid, "preset": "recommended"},
+                                       {"name": name}, 10)
+            assert problem.leaf == "value" and paper_problem.leaf == "random"
+            assert dataclasses.replace(problem, leaf="random") == paper_problem
+            own = {"c": 1.0} if name == "pomcp" else {"c": 1.0, "k_observation": 10.0, "alpha_observation": 0.5}
+            assert {k: getattr(config, k) for k in own} == own
+            assert dataclasses.replace(paper, **own) == config
+    _, problem, tuned = build({"name": "sensor_placement", "grid": 25, "preset": "recommended", "leaf": "greedy"},
+                              {"name": "pomcpow", "c": 0.5}, 10)
+    assert problem.leaf == "greedy" and tuned.c == 0.5
+
+
+def test_greedy_is_the_same_under_the_recommended_preset():
+    """Greedy reads no leaf estimate or planner setting, so Table 1's Greedy records stand
+    for the recommended table's (no separate Greedy spec)."""
+    fields = ("total_reward", "discounted_return", "steps", "actions")
+    paper = sensor_runner.run({"name": "sensor_placement", "grid": 12}, {"name": "greedy"}, 1, [0, 1, 2])
+    recommended = sensor_runner.run({"name": "sensor_placement", "grid": 12, "preset": "recommended"},
+                                    {"name": "greedy"}, 1, [0, 1, 2])
+    assert [{f: r[f] for f in fields} for r in paper] == [{f: r[f] for f in fields} for r in recommended]
+
+
 @pytest.mark.parametrize("task, field", [
     ({"name": "sensor_placement", "grid": 25, "preset": "julia"}, "task.preset"),
     ({"name": "sensor_placement", "grid": 25, "preset": "authors", "length_scale_fraction": 0.2},
@@ -80,7 +113,7 @@ def test_bad_preset_names_the_field(task, field):
 
 
 @pytest.mark.parametrize("spec", ["table1_authors", "table1_authors_greedy", "table1_authors_lambda21",
-                                  "depth_authors", "agreement"])
+                                  "depth_authors", "agreement", "table1_recommended", "agreement_recommended"])
 def test_new_specs_validate(spec):
     import json
     import pathlib
@@ -92,8 +125,9 @@ def test_new_specs_validate(spec):
     points = grid_points(parsed)
     check_points(parsed, points)
     assert parsed.seeds == tuple(range(100))
-    assert all(p.task.get("preset") == {"agreement": None, "depth_authors": "authors_trees"}.get(spec, "authors")
-               for p in points)
+    presets = {"agreement": None, "depth_authors": "authors_trees", "table1_recommended": "recommended",
+               "agreement_recommended": "recommended"}
+    assert all(p.task.get("preset") == presets.get(spec, "authors") for p in points)
 
 
 # The two layouts (PA-POMCPOW's tree is POMCPOW's); the second compiles another planner.

@@ -337,6 +337,17 @@ def test_value_leaf_matches_a_brute_force_greedy_sum(problem):
             checked += want > 0
             excluded += abs(want - _np_leaf_value(valued, ctx, cells, values, placed, steps, exclusion=False)) > 1e-2
     assert checked >= 8 and excluded >= 2  # the cases value something, and the exclusion matters
+    # On a larger grid the greedy picks run over the top M = horizon (2 delta + 1)^2 = 27 of
+    # 144 cells only; with many cells worth placing they give the full loop's value.
+    big = SensorPlacement(height=12, width=12, length_scale=3.0, delta=1, horizon=3, max_observations=12,
+                          path_capacity=8, num_initial=2, leaf="value", place_cost=-0.5)
+    _, big_belief = big.reset(jax.random.key(9))
+    big_state = _path(big, [30, 31, 100], [1.9, 1.7, 1.1], [False, False, False])
+    got = float(jax.jit(lambda ctx: big.rollout(jax.random.key(0), ctx, big_state, jnp.int32(7), 7))(big_belief))
+    mean, _ = _np_belief_posterior(big, big_belief, [30, 31, 100], [1.9, 1.7, 1.1])
+    assert np.sum(mean + 0.5 > 0) > 27  # more cells worth a placement than the top M
+    assert got == pytest.approx(_np_leaf_value(big, big_belief, [30, 31, 100], [1.9, 1.7, 1.1],
+                                               [False, False, False], 7), abs=2e-4)
     # A terminal leaf (observation cap reached) is worth nothing.
     full = belief.replace(num_obs=jnp.int32(problem.max_observations - 3))
     assert float(dataclasses.replace(problem, leaf="value", place_cost=0.0).rollout(

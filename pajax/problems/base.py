@@ -159,11 +159,15 @@ class Problem:
     def rollout(
         self, key: PRNGKey, ctx: PyTree, state: PyTree, steps: Array, max_steps: int
     ) -> Array:
-        """Discounted return of ``rollout_action`` from ``state`` for ``steps`` steps.
+        """The leaf estimate every planner uses: the value of ``state`` with ``steps``
+        steps left, [] float32 (a new leaf is valued r + gamma * this).
 
-        ``steps`` ([] int) may vary per episode; ``max_steps`` (static) fixes the scan
-        length. Stops early (masks the rest) once a state is terminal, as POMDPTools'
-        ``RolloutSimulator`` does. Override for a cheaper task-specific rollout.
+        Default: the discounted return of ``rollout_action`` from ``state`` for ``steps``
+        steps. ``steps`` ([] int) may vary per episode; ``max_steps`` (static) fixes the
+        scan length. Stops early (masks the rest) once a state is terminal, as POMDPTools'
+        ``RolloutSimulator`` does. Override for a cheaper task-specific rollout, another
+        rollout policy or a value heuristic (the sensor task's ``leaf`` option); the
+        planners only read the returned value.
         """
 
         def body(carry, key_t):

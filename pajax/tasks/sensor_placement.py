@@ -412,25 +412,33 @@ class SensorPlacement(Problem):
         path) among the valid cells, m_1 the highest outside delta of m_0's cell, and so
         on, and h = min(steps, placements left, observations left): placing at once at the
         best cells the leaf's posterior knows, skipping those not worth the cost.
-        Deterministic, O(N (C + K) + horizon N). Returns [] float32."""
+        Deterministic, O(N (C + k) + N log M) for a path of k points. Returns [] float32.
+
+        The greedy picks run over the M = horizon (2 delta + 1)^2 best valid cells only
+        (``lax.top_k``, ties to the lower cell as ``argmax``): each pick excludes at most
+        (2 delta + 1)^2 of them, so the best remaining cell is always among them.
+        """
         gp = ctx.gp
         factor = gpb.path_factor(gp, state.cells, self._path_values(state), state.mask)
-        gain = gpb.path_mean(gp, factor, state.cells, state.mask) - self.place_cost
+        mean = gpb.path_mean(gp, factor, state.cells, state.mask)
+        gain = jnp.where(self._valid_cells(ctx, state), mean - self.place_cost, -jnp.inf)
+        gain, cells = jax.lax.top_k(gain, min(self.num_cells, self.horizon * (2 * self.delta + 1) ** 2))
         placed = ctx.num_placed + jnp.sum(state.placed & state.mask)
         left = jnp.minimum(jnp.minimum(steps, self.horizon - placed),
                            self.max_observations - ctx.num_obs - state.count)
         left = jnp.where(self.is_terminal(ctx, state), 0, left)
 
-        def body(j, carry):
-            valid, value, disc = carry
-            masked = jnp.where(valid, gain, -jnp.inf)
-            best = jnp.argmax(masked)
-            take = (j < left) & (masked[best] > 0.0)
-            value = value + jnp.where(take, disc * masked[best], 0.0)
-            return valid & ~(take & self._near(best)), value, disc * jnp.float32(self.gamma)
+        def body(carry):
+            j, _, gain, value, disc = carry
+            best = jnp.argmax(gain)
+            take = (j < left) & (gain[best] > 0.0)
+            value = value + jnp.where(take, disc * gain[best], 0.0)
+            gain = jnp.where(take & self._within_delta(cells, cells[best]), -jnp.inf, gain)
+            return j + 1, take, gain, value, disc * jnp.float32(self.gamma)
 
-        init = (self._valid_cells(ctx, state), jnp.float32(0.0), jnp.float32(1.0))
-        return jax.lax.fori_loop(0, self.horizon, body, init)[1]
+        # Stops at the first cell not worth its cost (the later ones are worth less).
+        init = (jnp.int32(0), left > 0, gain, jnp.float32(0.0), jnp.float32(1.0))
+        return jax.lax.while_loop(lambda carry: carry[1], body, init)[3]
 
     def rollout(
         self, key: PRNGKey, ctx: SensorBelief, state: SensorPath, steps: Array, max_steps: int

@@ -295,7 +295,9 @@ def path_mean(belief: GPBelief, factor: PathFactor, cells: Array, mask: Array) -
 
     The mean of :func:`condition_path` without its variance, in O(N (C + K)) instead of
     O(N C K): ``mean_b + Sigma_b(., Z) alpha`` with ``alpha = inv_chol^T whitened``, and
-    ``Sigma_b(., Z) alpha = K(., Z) alpha - F^T (F[:, Z] alpha)``.
+    ``Sigma_b(., Z) alpha = K(., Z) alpha - F^T (F[:, Z] alpha)``. The kernel rows are
+    added one slot at a time up to the last used slot (a loop, so a path of K slots of
+    which the first k are used costs k rows, not K).
 
     Args:
       belief: the root posterior.
@@ -305,8 +307,14 @@ def path_mean(belief: GPBelief, factor: PathFactor, cells: Array, mask: Array) -
     """
     _check_cells("cells", cells, belief.var.shape[-1], ndim=1)
     mask = _check_mask(mask, jnp.shape(cells))
+    cells = jnp.asarray(cells, jnp.int32)
     alpha = jnp.where(mask, factor.inv_chol.T @ factor.whitened, 0.0)  # [K]
-    rows = jax.vmap(kernel_row, in_axes=(None, 0, None, None))(
-        belief.table, jnp.asarray(cells, jnp.int32), belief.height, belief.width
-    )  # [K, N]
-    return belief.mean + alpha @ rows - (factor.proj @ alpha) @ belief.factors
+    used = jnp.max(jnp.where(mask, jnp.arange(mask.shape[0]) + 1, 0))
+
+    def add_row(carry):
+        slot, mean = carry
+        row = kernel_row(belief.table, cells[slot], belief.height, belief.width)
+        return slot + 1, mean + alpha[slot] * row
+
+    start = belief.mean - (factor.proj @ alpha) @ belief.factors
+    return jax.lax.while_loop(lambda carry: carry[0] < used, add_row, (jnp.int32(0), start))[1]
