@@ -15,3 +15,25 @@ def test_bench_sensor_quick_prints_json_last():
     row = figures["ms_per_sim"]["12"]
     assert all(row[p] > 0 for p in ("pa_pomcpow", "pomcpow", "pomcp"))
     assert abs(row["pa_over_pomcpow"] - row["pa_pomcpow"] / row["pomcpow"]) < 1e-9
+
+
+@pytest.mark.slow  # end-to-end script run; CI runs it with -m slow
+def test_bench_sensor_presets_time_each_protocol_in_one_run():
+    out = subprocess.run([sys.executable, "-m", "experiments.bench_sensor", "--quick", "--presets", "paper",
+                          "recommended"], capture_output=True, text=True, check=True, timeout=600)
+    lines = out.stdout.strip().splitlines()
+    figures = json.loads(lines[-1])
+    assert set(figures["by_preset"]) == {"paper", "recommended"}
+    assert figures["by_batch"] == figures["by_preset"]["paper"]
+    for preset, by_batch in figures["by_preset"].items():
+        for batch in ("B1", "B4"):
+            row = by_batch[batch]["12"]
+            assert all(row[p] > 0 for p in ("pa_pomcpow", "pomcpow", "pomcp")), (preset, batch)
+        assert sum(f"| 12x12 | {preset} |" in line for line in lines) == 2
+
+
+def test_bench_sensor_rejects_an_unknown_preset():
+    out = subprocess.run([sys.executable, "-m", "experiments.bench_sensor", "--quick", "--presets", "paperz"],
+                         capture_output=True, text=True, timeout=120)
+    assert out.returncode == 2
+    assert "--presets: expected names from" in out.stderr and "paperz" in out.stderr
