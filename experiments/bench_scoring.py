@@ -9,7 +9,11 @@
     an argmax loop with removal) for comparison. Each for one belief and per belief under
     vmap over B = 32; the same with ``select_subset_ranked`` (the plain loop, ties by a
     random rank: what PA-POMCPOW runs with ``tie_break="random"``), one belief;
-    (c) ``select_priority`` with k = 16 (one lambda). Times are medians
+    (c) ``select_priority`` with k = 16 (one lambda); (d) floors, the least work each
+    figure needs: the update's one pass over the factors (``proj @ factors``, [C] x [C, N],
+    which reads every factor), and one fused score + argmax pass over the 2N actions
+    (SelectActions without pruning makes |Lambda| such passes), and one call of a jitted
+    scalar ``x + 1`` (the cost of any device call here). Times are medians
     of jitted calls after warm-up (microseconds). The synthetic beliefs are GP posteriors
     after 10-60 random observations under the sensor task's prior
     (``make_problem(side).prior``), with its noise and Lambda (most cells near the prior
@@ -103,6 +107,20 @@ def _stack(trees):
     return jax.tree.map(lambda *x: jnp.stack(x), *trees)
 
 
+def bench_floors(side, num_obs, repeats):
+    """(update floor, one-pass floor) in us: one pass over the [C, N] factors; one fused
+    score + argmax pass over the 2N actions."""
+    belief = _belief(jax.random.key(side * 1000 + num_obs), side, num_obs)
+    proj = belief.factors[:, side * side // 2 + 1]
+    matvec = jax.jit(lambda p, f: p @ f)
+    update_floor = _median_us(matvec, proj, belief.factors, repeats=repeats)
+    reward = jnp.concatenate([belief.mean - 1.0, jnp.zeros_like(belief.mean)])
+    info = jnp.concatenate([belief.var, belief.var])
+    one_pass = jax.jit(lambda r, i, lam: jnp.argmax(r + lam * i))
+    pass_floor = _median_us(one_pass, reward, info, jnp.float32(0.5), repeats=repeats)
+    return update_floor, pass_floor
+
+
 def bench_update(side, num_obs, repeats):
     keys = jax.random.split(jax.random.key(side * 1000 + num_obs), BATCH)
     beliefs = [_belief(k, side, num_obs) for k in keys[:4]]
@@ -152,7 +170,7 @@ def main(argv=None) -> dict:
     result = {"update_us": {}, "update_vmap32_per_belief_us": {}, "score_select_us": {},
               "score_select_vmap32_per_belief_us": {}, "naive_score_select_us": {},
               "naive_over_fast_ratio": {}, "score_priority16_us": {},
-              "score_select_ranked_us": {}}
+              "score_select_ranked_us": {}, "floor_update_pass_us": {}, "floor_one_score_pass_us": {}}
     rows = []
     for side in sides:
         n_cells = side * side
@@ -161,6 +179,11 @@ def main(argv=None) -> dict:
             result["update_us"][f"N{n_cells}_n{num_obs}"] = round(one, 1)
             result["update_vmap32_per_belief_us"][f"N{n_cells}_n{num_obs}"] = round(per, 1)
             rows.append(f"| condition | {n_cells} | n={num_obs} | {one:.1f} | {per:.1f} | |")
+        update_floor, pass_floor = bench_floors(side, 60, repeats)
+        result["floor_update_pass_us"][f"N{n_cells}_n60"] = round(update_floor, 1)
+        result["floor_one_score_pass_us"][f"N{n_cells}"] = round(pass_floor, 1)
+        rows.append(f"| floor: one pass over the factors (n=60) | {n_cells} | | {update_floor:.1f} | | |")
+        rows.append(f"| floor: one score + argmax pass (A={2 * n_cells}) | {n_cells} | | {pass_floor:.1f} | | |")
         one, per, naive, priority, ranked = bench_scoring(side, repeats)
         result["score_priority16_us"][f"N{n_cells}"] = round(priority, 1)
         result["score_select_ranked_us"][f"N{n_cells}"] = round(ranked, 1)
@@ -172,6 +195,9 @@ def main(argv=None) -> dict:
                     f"{per:.1f} | {naive:.1f} |")
         rows.append(f"| score+select_subset_ranked (L=20) | {n_cells} | | {ranked:.1f} | | |")
         rows.append(f"| score+select_priority (k=16) | {n_cells} | | {priority:.1f} | | |")
+    tiny = jax.jit(lambda x: x + 1)
+    result["floor_dispatch_us"] = round(_median_us(tiny, jnp.float32(1.0), repeats=max(repeats, 100)), 1)
+    rows.append(f"| floor: one jitted call of x + 1 | | | {result['floor_dispatch_us']:.1f} | | |")
     result["device"] = jax.devices()[0].device_kind
     result["load_avg_1min"] = round(os.getloadavg()[0], 2)  # includes this run
     print("| what | N | | one belief (us) | per belief, vmap 32 (us) | naive (us) |")

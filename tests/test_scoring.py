@@ -537,3 +537,5 @@ def test_benchmark_quick_prints_json_last():
                          capture_output=True, text=True, check=True, timeout=600)
     figures = json.loads(out.stdout.strip().splitlines()[-1])
     assert figures["score_select_us"]["N625"] > 0 and figures["update_us"]["N625_n60"] > 0
+    assert figures["floor_update_pass_us"]["N625_n60"] > 0 and figures["floor_one_score_pass_us"]["N625"] > 0
+    assert figures["floor_dispatch_us"] > 0
