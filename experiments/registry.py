@@ -144,7 +144,7 @@ def _typed_options(name: str, settings: dict[str, Any]) -> dict[str, Any]:
         if rule not in _NEXT_RULES:
             raise ValueError(f"planner.next: expected one of {sorted(_NEXT_RULES)}, got {rule!r}")
         settings["next"] = _NEXT_RULES[rule]
-    if "lambdas" in settings:
+    if isinstance(settings.get("lambdas"), list):  # JSON's list; anything else is the config's to reject
         settings["lambdas"] = tuple(settings["lambdas"])
     return settings
 
@@ -196,6 +196,9 @@ def to_json(value: Any) -> Any:
 
 def build(task: Mapping[str, Any], planner: Mapping[str, Any], budget: int):
     """``(entry, problem, planner config or policy)`` of a sweep point."""
+    for field, value in (("task", task), ("planner", planner)):
+        if not isinstance(value, Mapping):
+            raise ValueError(f"{field} must be a table/object (dict), got {value!r}")
     task = dict(task)
     entry = task_entry(task.pop("name", None))
     planner = dict(planner)

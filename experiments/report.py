@@ -25,7 +25,9 @@ different episode, and a cell whose records carry different resolved ``settings`
 same task and planner dicts run with different defaults or code settings; records
 without ``settings``, written before records held them, join any cell). A torn last line of a
 file (a sweep was killed mid-write, or is writing) is skipped with a warning, as the sweep
-skips it; a bad line inside a file is an error.
+skips it; a bad line inside a file, a line without ``task``, ``planner``, ``budget`` and
+``seed``, a score that is not a finite number (NaN, a bool, a string) and files without
+records are errors.
 """
 
 from __future__ import annotations
@@ -43,12 +45,13 @@ from pajax.sweep import point_id
 __all__ = ["SCORES", "agreement_table", "drop_duplicates", "check_settings", "depth_measures_table", "depth_table",
            "full_report", "load_records", "mean_se", "score_table", "sources_table", "split_scope", "timing_table"]
 
-# The score a table reports: its title (what it measures) and its value of one record.
+# The score a table reports: its title (what it measures), the record's field and whether
+# the score is minus that field.
 SCORES = {
-    "total_reward": ("total reward, `total_reward`", lambda record: record["total_reward"]),  # Table 1
-    "discounted_return": ("discounted return, `discounted_return`",  # the authors' RolloutSimulator
-                          lambda record: record["discounted_return"]),
-    "loss": ("loss = −total reward", lambda record: -record["total_reward"]),  # Table 2 (wildfire)
+    "total_reward": ("total reward, `total_reward`", "total_reward", False),  # Table 1
+    "discounted_return": ("discounted return, `discounted_return`", "discounted_return",
+                          False),  # the authors' RolloutSimulator
+    "loss": ("loss = −total reward", "total_reward", True),  # Table 2 (wildfire)
 }
 
 PLANNER_ORDER = ("pa_pomcpow", "pomcpow", "pomcp", "greedy", "expert")
@@ -75,13 +78,24 @@ def _read_lines(path: str) -> list[dict]:
                 print(f"report: skipped the partial last line {number} of {path}", file=sys.stderr)
                 continue
             raise ValueError(f"{path}: line {number} is not a JSON object")
+        missing = [k for k in _POINT_FIELDS if k not in record]
+        if missing:
+            raise ValueError(f"{path}: line {number} has no {', '.join(missing)} (not a sweep record)")
         records.append({**record, "_file": path, "_line": number})
     return records
 
 
+_POINT_FIELDS = ("task", "planner", "budget", "seed")  # what every sweep record holds
+
+
 def load_records(paths: Iterable[str]) -> list[dict]:
-    """The records of the given JSONL files, each tagged with its ``_file`` and ``_line``."""
-    return [record for path in paths for record in _read_lines(path)]
+    """The records of the given JSONL files, each tagged with its ``_file`` and ``_line``
+    (ValueError: no file holds a record)."""
+    paths = list(paths)
+    records = [record for path in paths for record in _read_lines(path)]
+    if not records:
+        raise ValueError(f"no records in {', '.join(paths)}")
+    return records
 
 
 def _where(record: dict) -> str:
@@ -222,9 +236,20 @@ def _planners_present(records) -> list[str]:
 
 
 def _score_of(score: str):
+    """The record -> finite number function of ``score`` (ValueError naming the record for a
+    missing field or a value that is not a finite number: a bool, a string, NaN)."""
     if score not in SCORES:
         raise ValueError(f"score: expected one of {sorted(SCORES)}, got {score!r}")
-    return SCORES[score][1]
+    _, field, negate = SCORES[score]
+
+    def value(record: dict) -> float:
+        if field not in record:
+            raise ValueError(f"{_where(record)} has no {field!r} (the score {score!r})")
+        x = record[field]
+        if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x):
+            raise ValueError(f"{_where(record)}: {field} must be a finite number, got {x!r}")
+        return -x if negate else x
+    return value
 
 
 def score_table(records: list[dict], score: str = "total_reward") -> str:

@@ -26,6 +26,7 @@ from typing import Any
 
 from experiments.registry import TaskEntry, describe_task
 from experiments.registry import make_planner as _registry_planner
+from pajax.checks import is_int
 from pajax.tasks.sensor_placement import SensorPlacement, greedy_action
 
 __all__ = ["AUTHORS_PLANNERS", "AUTHORS_TASK", "AUTHORS_TREE_PLANNERS", "GRIDS", "LENGTH_SCALE_FRACTION",
@@ -209,7 +210,7 @@ def make_problem(grid: int = 25, length_scale_fraction: float | None = None, pre
     :class:`SensorPlacement`
     (``length_scale`` replaces the preset's rule: ``length_scale_fraction`` x grid for
     "paper" and "recommended", :func:`authors_length_scale` for the authors' presets)."""
-    if isinstance(grid, bool) or int(grid) != grid:
+    if not is_int(grid):  # not a bool, a float such as 25.0 (another point id), NaN or None
         raise ValueError(f"task.grid: expected an integer, got {grid!r}")
     if preset not in PRESETS:
         raise ValueError(f"task.preset: expected one of {sorted(PRESETS)}, got {preset!r}")

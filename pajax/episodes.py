@@ -15,9 +15,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from pajax.checks import MAX_SEED, check, check_int
+from pajax.checks import MAX_SEED, check, check_bool, check_int
 from pajax.search import device, plan
-from pajax.search.inputs import checked_values, finite_flag
+from pajax.search.driver import resolve_params
+from pajax.search.inputs import check_problem, checked_values, finite_flag
 from pajax.search.stats import SearchStats
 
 __all__ = ["EpisodeRecord", "env_calls", "episode_keys", "fold_keys", "policy_call", "run_episodes"]
@@ -182,6 +183,11 @@ def run_episodes(problem, config, keys_or_seeds, max_steps: int, *, keep_tree: b
           f"must be a planner config (POMCPConfig, POMCPOWConfig, PAPOMCPOWConfig, ...) or a policy, "
           f"got {type(config).__name__}")
     check(progress is None or callable(progress), "progress", f"must be a function or None, got {progress!r}")
+    check(not (is_policy and params is not None), "params", f"must be None for a policy, got {params!r}")
+    if not is_policy:
+        resolve_params(config, params)  # bad params raise before the first step
+    check_bool(keep_tree, "keep_tree")
+    check_problem(problem, ("reset", "env_step", "update_belief"))
     batch = len(keys)
     checks = _Checks(problem, keys_or_seeds)
     reset, env_step, update_belief = env_calls(problem)

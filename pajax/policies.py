@@ -42,4 +42,6 @@ class FunctionPolicy(Policy):
         """The B actions; ``keys`` and ``beliefs`` are checked as :func:`pajax.search.plan`
         checks them (ValueError naming the argument)."""
         check_beliefs(problem, check_keys(keys), beliefs)
-        return np.asarray(policy_call(self.fn, problem)(beliefs), np.int32)
+        actions = np.asarray(policy_call(self.fn, problem)(beliefs))
+        check(np.issubdtype(actions.dtype, np.integer), "fn", f"must return an integer action, got {actions.dtype}")
+        return actions.astype(np.int32)

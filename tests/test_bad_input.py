@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 
 from experiments import runner
-from pajax import PAPOMCPOWConfig, POMCPConfig, POMCPOWConfig, plan, run_episodes
+from pajax import PAParams, PAPOMCPOWConfig, POMCPConfig, POMCPOWConfig, plan, run_episodes
 from pajax.beliefs import gp as gpb
 from pajax.policies import FunctionPolicy
 from pajax.problems import EnvStep, LightDark, Problem, Step, Tiger
@@ -274,7 +274,8 @@ def test_problems_reject_wrong_types(make, field):
 
 @pytest.mark.parametrize("cls", [POMCPOWConfig, PAPOMCPOWConfig])
 @pytest.mark.parametrize("field, value", [
-    ("max_depth", 2.7), ("max_depth", True), ("max_depth", "3"), ("k_action", True), ("c", "1"), ("eps", "0.1"),
+    ("tree_queries", 2.7), ("max_depth", 2.7), ("max_depth", True), ("max_depth", "3"), ("k_action", True), ("c", "1"),
+    ("eps", "0.1"),
     ("alpha_observation", False), ("enable_action_pw", 1), ("check_repeat_obs", "yes"), ("init_v", "0"),
 ])
 def test_configs_reject_wrong_types(cls, field, value):
@@ -282,8 +283,8 @@ def test_configs_reject_wrong_types(cls, field, value):
         cls(**{field: value})
 
 
-@pytest.mark.parametrize("kwargs, field", [({"max_depth": 2.5}, "max_depth"), ({"untried_first": 1}, "untried_first"),
-                                           ({"c": True}, "c")])
+@pytest.mark.parametrize("kwargs, field", [({"tree_queries": 2.7}, "tree_queries"), ({"max_depth": 2.5}, "max_depth"),
+                                           ({"untried_first": 1}, "untried_first"), ({"c": True}, "c")])
 def test_pomcp_config_rejects_wrong_types(kwargs, field):
     with pytest.raises(ValueError, match=f"^{field} must"):
         POMCPConfig(**kwargs)
@@ -325,3 +326,73 @@ def test_validate_rejects_a_delta_that_leaves_no_legal_action():
     with pytest.raises(ValueError, match=r"^task\.delta 24 lets 1 placement\(s\) block every cell of the 25x25 grid"):
         runner.validate({"name": "sensor_placement", "grid": 25, "delta": 24}, {"name": "pomcpow"}, 10)
     runner.validate({"name": "sensor_placement", "grid": 25}, {"name": "pomcpow"}, 10)
+
+
+@pytest.mark.parametrize("task, budget, message", [
+    ({"grid": 25.5}, 10, r"^task\.grid: expected an integer, got 25\.5"),
+    ({"grid": "25"}, 10, r"^task\.grid: expected an integer, got '25'"),
+    ({"grid": True}, 10, r"^task\.grid: expected an integer, got True"),
+    ({"grid": np.True_}, 10, r"^task\.grid: expected an integer, got np\.True_"),  # became a 1x1 grid
+    ({"grid": 25.0}, 10, r"^task\.grid: expected an integer, got 25\.0"),  # 25 under another point id
+    ({"grid": float("nan")}, 10, r"^task\.grid: expected an integer, got nan"),
+    ({"grid": float("inf")}, 10, r"^task\.grid: expected an integer, got inf"),  # was an OverflowError
+    ({"grid": None}, 10, r"^task\.grid: expected an integer, got None"),  # was a TypeError
+    ({"grid": 25}, 2.7, r"^budget: expected a positive integer, got 2\.7"),  # tree_queries 2.7 ran 2 simulations
+    ({"grid": 25}, True, r"^budget: expected a positive integer, got True"),
+])
+def test_validate_rejects_a_grid_or_budget_that_is_not_an_integer(task, budget, message):
+    """The issue's grid 25.5, "25", true (25, 25, 1) and tree_queries 2.7 (2 simulations)
+    were fixed with the new runner (4dce764); NumPy's bool, 25.0, NaN, inf, None since."""
+    with pytest.raises(ValueError, match=message):
+        runner.validate({"name": "sensor_placement", **task}, {"name": "pomcpow"}, budget)
+
+
+def test_validate_takes_a_numpy_integer_grid():
+    assert runner.validate({"name": "sensor_placement", "grid": np.int64(25)}, {"name": "pomcpow"}, 10)["task"][
+        "height"] == 25
+
+
+# ------------------------------------------------------------ probes beyond the issue's
+@pytest.mark.parametrize("task, planner, message", [
+    ("sensor_placement", {"name": "pomcp"}, r"^task must be a table/object \(dict\), got 'sensor_placement'"),
+    ({"name": "sensor_placement"}, "pomcp", r"^planner must be a table/object \(dict\), got 'pomcp'"),
+    ({"name": "sensor_placement"}, {"name": "pa_pomcpow", "lambdas": 0.5}, r"^lambdas must be a sequence of numbers"),
+])
+def test_validate_names_a_point_that_is_not_a_table_or_lambdas_that_are_not_a_list(task, planner, message):
+    """Were 'dictionary update sequence element #0 ...' and "'float' object is not iterable"."""
+    with pytest.raises(ValueError, match=message):
+        runner.validate(task, planner, 10)
+
+
+def test_params_are_checked_for_every_planner():
+    """A config without run-time parameters ignored them; a bool weight counted as 1."""
+    beliefs = np.full((2, 2), 0.5, np.float32)
+    pa = PAPOMCPOWConfig(tree_queries=2, max_depth=2, lambdas=(0.0, 1.0))
+    for params, message in [(PAParams(info_weight=True), r"^params\.info_weight must be real numbers, got dtype bool"),
+                            (PAParams(lambdas=np.array(["a", "b"])), r"^params\.lambdas must be real numbers")]:
+        with pytest.raises(ValueError, match=message):
+            plan(Tiger(), pa, _keys(2), beliefs, params=params)
+    plan(Tiger(), pa, _keys(2), beliefs, params=PAParams(lambdas=np.array([0, 1]), reward_weight=np.float32(2)))
+    for config in PLANNERS[:2]:
+        with pytest.raises(ValueError, match=rf"^params must be None: {type(config).__name__} takes no run-time"):
+            plan(Tiger(), config, _keys(2), beliefs, params=PAParams())
+        with pytest.raises(ValueError, match=rf"^params must be None: {type(config).__name__} takes no run-time"):
+            run_episodes(Tiger(), config, [0], 1, params=PAParams())
+    with pytest.raises(ValueError, match=r"^params must be None for a policy"):
+        run_episodes(Tiger(), FunctionPolicy(_first_action), [0], 1, params=PAParams())
+
+
+def test_problem_keep_tree_and_a_policy_action_are_checked():
+    """A string problem raised AttributeError; keep_tree took any value; a policy's float
+    action was truncated to an integer."""
+    beliefs = np.full((2, 2), 0.5, np.float32)
+    with pytest.raises(ValueError, match=r"^problem must be a Problem \(methods reset, step, valid_actions\), got str"):
+        plan("tiger", PLANNERS[0], _keys(2), beliefs)
+    with pytest.raises(ValueError, match=r"^problem must be a Problem \(methods reset, env_step, update_belief\)"):
+        run_episodes(None, PLANNERS[0], [0], 1)
+    with pytest.raises(ValueError, match=r"^keep_tree must be a bool, got 'yes'"):
+        plan(Tiger(), PLANNERS[0], _keys(2), beliefs, keep_tree="yes")
+    with pytest.raises(ValueError, match=r"^keep_tree must be a bool, got 1"):
+        run_episodes(Tiger(), PLANNERS[0], [0], 1, keep_tree=1)
+    with pytest.raises(ValueError, match=r"^fn must return an integer action, got float32"):
+        run_episodes(Tiger(), FunctionPolicy(lambda problem, belief: jnp.float32(1.7)), [0], 1)

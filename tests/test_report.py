@@ -316,3 +316,33 @@ def test_the_report_names_the_files_and_counts_of_every_cell(tmp_path):
     assert section[1] == "| Records | Task | Planner | Calls | n | Files |"
     assert section[3:] == [f"| episodes | 25×25 | POMCP | 100 | 5 | {one} (3), {two} (2) |",
                            f"| episodes | 25×25 | Greedy | – | 4 | {two} (4) |"]
+
+
+# ------------------------------------------------------------ probes beyond the issue's
+@pytest.mark.parametrize("change, score, message", [
+    ({"total_reward": float("nan")}, "total_reward", "total_reward must be a finite number, got nan"),  # was "–"
+    ({"total_reward": True}, "loss", "total_reward must be a finite number, got True"),  # was counted as 1
+    ({"total_reward": "1.0"}, "total_reward", "total_reward must be a finite number, got '1.0'"),  # a TypeError
+    ({"total_reward": None}, "discounted_return", "has no 'discounted_return' (the score 'discounted_return')"),
+])
+def test_a_score_that_is_not_a_finite_number_is_refused_naming_the_record(tmp_path, change, score, message):
+    records = _point_records(3)
+    records[1] = {**records[1], **change}
+    if score == "discounted_return":
+        records = [{**r, "discounted_return": 0.5} for r in records[:1]] + records[1:2]
+    path = _write_jsonl(tmp_path / "a.jsonl", records)
+    with pytest.raises(ValueError, match=re.escape(f"{path} line 2") + ".*" + re.escape(message)):
+        report.full_report(report.load_records([path]), score=score)
+    assert report.main([path, "--score", score]) == 2
+
+
+def test_a_line_without_its_point_and_files_without_records_are_refused(tmp_path):
+    """A record without a seed was 'seed None has two different episodes'; empty files
+    printed an empty report with exit 0."""
+    path = _write_jsonl(tmp_path / "a.jsonl", [{k: v for k, v in r.items() if k != "seed"} for r in _point_records(2)])
+    with pytest.raises(ValueError, match=re.escape(f"{path}: line 1 has no seed (not a sweep record)")):
+        report.load_records([path])
+    empty = _write_jsonl(tmp_path / "empty.jsonl", [])
+    with pytest.raises(ValueError, match=re.escape(f"no records in {empty}")):
+        report.load_records([empty])
+    assert report.main([empty]) == 2

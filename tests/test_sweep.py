@@ -8,6 +8,7 @@ reference, and it logs every call to the file named by $SWEEP_TOY_CALLS.
 from __future__ import annotations
 
 import datetime
+import errno
 import hashlib
 import json
 import os
@@ -508,6 +509,7 @@ MALFORMED = [  # a valid spec but for one change; the message names it (re.escap
     ({"runner": "sweep_toy.run"}, "runner must be 'module:function', got 'sweep_toy.run'"),
     ({"validate": "sweep_toy"}, "validate must be 'module:function', got 'sweep_toy'"),
     ({"output": ""}, "output must be a non-empty string, got ''"),
+    ({"output": "out/"}, "output must name a file, got 'out/' (a folder)"),  # was written as a file 'out'
     ({"name": 3}, "name must be a non-empty string, got 3"),
     ({"planners": [{"name": "pomcp"}, {"name": "pomcpow", "bad": 1}]},
      "(task 'grid', planner 'pomcpow', budget 10): planner option bad=1 is not allowed"),
@@ -733,16 +735,37 @@ def test_relative_outputs_resolve_against_the_spec_root_for_run_and_status(tmp_p
     assert sweep.load_spec(write_spec(loose, raw)).output == str(loose / "results" / "sweep.jsonl")
 
 
+def test_a_tilde_in_an_output_is_the_home_folder(tmp_path, monkeypatch):
+    """A spec's "~/x.jsonl" was a folder named '~' under the spec root."""
+    monkeypatch.setenv("HOME", str(tmp_path / "home"))
+    spec_path = write_spec(tmp_path, make_raw(tmp_path, output="~/sweeps/s.jsonl"))
+    assert sweep.load_spec(spec_path).output == str(tmp_path / "home" / "sweeps" / "s.jsonl")
+    with pytest.raises(sweep.SpecError, match=re.escape("output must name a file, got 'o/' (a folder)")):
+        sweep.load_spec(spec_path, {"output": "o/"})
+
+
 def _one_line_error(capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("pajax-sweep: error: "), err
     return err[0]
 
 
+def _deny_writes_under(monkeypatch, folder):
+    """Makes ``os.open`` refuse to write under ``folder`` as a read-only folder refuses a
+    user who is not root (root writes into read-only folders)."""
+    real_open = os.open
+
+    def read_only_open(path, flags, *args, **kwargs):
+        writes = flags & (os.O_WRONLY | os.O_RDWR | os.O_CREAT)
+        if writes and os.path.abspath(path).startswith(str(folder) + os.sep):
+            raise PermissionError(errno.EACCES, os.strerror(errno.EACCES), path)
+        return real_open(path, flags, *args, **kwargs)
+
+    monkeypatch.setattr(os, "open", read_only_open)
+
+
 @pytest.mark.parametrize("case", ["folder", "parent_file", "cannot_create", "read_only"])
-def test_unusable_outputs_exit_2_with_one_line(tmp_path, toy, calls_file, capsys, case):
-    if case == "read_only" and os.geteuid() == 0:
-        pytest.skip("root writes into read-only folders")
+def test_unusable_outputs_exit_2_with_one_line(tmp_path, toy, calls_file, capsys, monkeypatch, case):
     folder = tmp_path / "out"
     folder.mkdir()
     output, named = {
@@ -753,6 +776,8 @@ def test_unusable_outputs_exit_2_with_one_line(tmp_path, toy, calls_file, capsys
     }[case]
     if case == "read_only":
         folder.chmod(0o555)
+        if os.geteuid() == 0:
+            _deny_writes_under(monkeypatch, folder)
     spec_path = write_spec(tmp_path, make_raw(tmp_path, output=str(output)))
     for command in ("run", "status"):
         code = sweep.main([command, str(spec_path), "--no-progress"] if command == "run" else [command, str(spec_path)])
@@ -766,11 +791,15 @@ def test_unusable_outputs_exit_2_with_one_line(tmp_path, toy, calls_file, capsys
     assert read_calls(calls_file) == []
 
 
-def test_a_spec_that_is_not_an_object_and_a_corrupt_line_exit_2(tmp_path, toy, calls_file, capsys):
+def test_a_spec_that_is_not_an_object_exits_2(tmp_path, capsys):
     listed = tmp_path / "list.json"
     listed.write_text(json.dumps([make_raw(tmp_path)]))
-    assert sweep.main(["run", str(listed)]) == 2
-    assert "a sweep spec must be a table/object, got list" in _one_line_error(capsys)
+    for command in ("run", "status"):
+        assert sweep.main([command, str(listed)]) == 2
+        assert "a sweep spec must be a table/object, got list" in _one_line_error(capsys)
+
+
+def test_a_corrupt_middle_line_exits_2_for_status_and_run(tmp_path, toy, calls_file, capsys):
     spec_path = write_spec(tmp_path, make_raw(tmp_path))
     assert sweep.main(["run", str(spec_path), "--no-progress", "--max-points", "1"]) == 0
     output = sweep.load_spec(spec_path).output

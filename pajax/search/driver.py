@@ -25,6 +25,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from pajax.checks import check, check_bool
 from pajax.search import device
 from pajax.search.config import search_depth
 from pajax.search.device import to_host
@@ -251,8 +252,10 @@ def resolve_params(config, params):
     default = config.default_params() if hasattr(config, "default_params") else None
     if params is None:
         return default
-    check = getattr(config, "check_params", None)
-    return check(params) if check is not None else params
+    check_params = getattr(config, "check_params", None)
+    check(check_params is not None, "params", f"must be None: {type(config).__name__} takes no run-time parameters, "
+                                              f"got {params!r}")
+    return check_params(params)
 
 
 def plan(problem, config, keys, beliefs, *, params=None, keep_tree: bool = False, active=None):
@@ -282,6 +285,7 @@ def plan(problem, config, keys, beliefs, *, params=None, keep_tree: bool = False
             actions.
     """
     keys = check_plan_inputs(problem, config, keys, beliefs, active)
+    check_bool(keep_tree, "keep_tree")
     params = resolve_params(config, params)
     start = time.perf_counter()
     search = _Lockstep(problem, config, config.parts(), keys, beliefs, active, params)

@@ -19,7 +19,8 @@ import numpy as np
 from pajax.checks import check
 from pajax.search import device
 
-__all__ = ["check_active", "check_beliefs", "check_keys", "check_plan_inputs", "checked_values", "finite_flag"]
+__all__ = ["check_active", "check_beliefs", "check_keys", "check_plan_inputs", "check_problem", "checked_values",
+           "finite_flag"]
 
 _VALUES_CHECKED = contextvars.ContextVar("pajax_belief_values_checked", default=False)
 
@@ -115,8 +116,17 @@ def check_beliefs(problem, keys, beliefs, active=None) -> None:
     problem.check_beliefs(beliefs)
 
 
+def check_problem(problem, methods=("reset", "step", "valid_actions")) -> None:
+    """``problem`` has the :class:`pajax.problems.base.Problem` ``methods`` (a string or a
+    dataclass of settings in its place has not)."""
+    missing = [m for m in methods if not callable(getattr(problem, m, None))]
+    check(not missing, "problem", f"must be a Problem (methods {', '.join(methods)}), got {type(problem).__name__}"
+                                  f" without {', '.join(missing)}")
+
+
 def check_plan_inputs(problem, config, keys, beliefs, active) -> jax.Array:
     """All of :func:`pajax.search.plan`'s inputs but ``params``; returns the keys."""
+    check_problem(problem)
     check(callable(getattr(config, "parts", None)), "config",
           f"must be a planner config (POMCPConfig, POMCPOWConfig, PAPOMCPOWConfig, ...), got {type(config).__name__}")
     keys = check_keys(keys)

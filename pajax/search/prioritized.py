@@ -157,6 +157,9 @@ class PAPOMCPOWConfig(POMCPOWConfig):
                 out[name] = None
                 continue
             check(np.shape(value) == shape, f"params.{name}", f"must have shape {shape}, got {np.shape(value)}")
+            dtype = value.dtype if hasattr(value, "dtype") else np.asarray(value).dtype
+            check(np.issubdtype(dtype, np.integer) or np.issubdtype(dtype, np.floating), f"params.{name}",
+                  f"must be real numbers, got dtype {dtype}")
             if is_concrete(value):
                 values = np.asarray(value, np.float64)
                 check(bool(np.all(np.isfinite(values))), f"params.{name}", f"must be finite, got {values}")

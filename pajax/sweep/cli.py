@@ -44,7 +44,8 @@ spec (JSON or TOML):
   batch_size  B, episodes per runner call (run in lockstep); default 1
   output      the JSONL file; relative: to the spec's root, the nearest folder at or
               above the spec file holding pyproject.toml or .git (else the spec's
-              folder); --output PATH is relative to the current directory
+              folder); ~ is the home folder; --output PATH is relative to the
+              current directory
 
 records: one JSON object per line: the runner's figures plus sweep, point, runner, task,
   planner, budget, seed, settings (the validator's resolved settings), code (git commit,

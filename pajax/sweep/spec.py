@@ -28,7 +28,8 @@ folder at or above the spec file that holds a ``pyproject.toml`` or ``.git`` (th
 project; so ``experiments/specs/table1.json``'s ``results/table1/table1.jsonl`` is the
 project's ``results/`` folder, whatever the current directory), else the spec file's
 folder. :func:`parse_spec` resolves against its ``root`` argument (default: the current
-directory). ``SweepSpec.output`` is always absolute.
+directory). A leading ``~`` is the home folder; a path ending in ``/`` is refused (it
+names a folder). ``SweepSpec.output`` is always absolute.
 """
 
 from __future__ import annotations
@@ -241,10 +242,19 @@ def parse_spec(raw: Mapping[str, Any], root: str | os.PathLike[str] | None = Non
         planners=_check_configs(raw["planners"], "planners"),
         budgets=_check_budgets(raw["budgets"]),
         seeds=_check_seeds(raw["seeds"]),
-        output=os.path.abspath(os.path.join(os.fspath(root or os.getcwd()), _check_str(raw["output"], "output"))),
+        output=_resolve_output(raw["output"], root),
         batch_size=_check_int(raw.get("batch_size", 1), "batch_size", 1),
         validate=None if validate is None else _check_import_path(validate, "validate"),
     )
+
+
+def _resolve_output(value: Any, root: str | os.PathLike[str] | None) -> str:
+    """The absolute output path: ``~`` expanded, a relative path joined to ``root`` (None:
+    the current directory); a path ending in a separator names a folder, not a file."""
+    path = _check_str(value, "output")
+    if path.endswith(("/", os.sep)):
+        raise SpecError(f"output must name a file, got {path!r} (a folder)")
+    return os.path.abspath(os.path.join(os.fspath(root or os.getcwd()), os.path.expanduser(path)))
 
 
 def _reject_constant(name: str) -> None:
@@ -308,7 +318,7 @@ def load_spec(
                         f"got {type(raw).__name__}")
     overrides = dict(overrides or {})
     if isinstance(overrides.get("output"), str) and overrides["output"].strip():
-        overrides["output"] = os.path.abspath(overrides["output"])  # a command-line path: the current directory's
+        overrides["output"] = _resolve_output(overrides["output"], None)  # a command-line path: the current directory's
     return parse_spec({**raw, **overrides}, root=spec_root(path))
 
 
