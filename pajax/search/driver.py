@@ -248,14 +248,16 @@ class _Lockstep:
 
 
 def resolve_params(config, params):
-    """``params`` checked against the config's defaults (``config.default_params()``)."""
-    default = config.default_params() if hasattr(config, "default_params") else None
+    """``params`` checked by ``config.check_params`` (``None``: ``config.default_params()``);
+    a config with neither takes no run-time parameters, so ``params`` must be ``None``."""
+    takes_params = hasattr(config, "default_params")
+    default = config.default_params() if takes_params else None
     if params is None:
         return default
     check_params = getattr(config, "check_params", None)
-    check(check_params is not None, "params", f"must be None: {type(config).__name__} takes no run-time parameters, "
-                                              f"got {params!r}")
-    return check_params(params)
+    check(takes_params or check_params is not None, "params",
+          f"must be None: {type(config).__name__} takes no run-time parameters, got {params!r}")
+    return check_params(params) if check_params is not None else params
 
 
 def plan(problem, config, keys, beliefs, *, params=None, keep_tree: bool = False, active=None):
