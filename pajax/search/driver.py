@@ -25,6 +25,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from pajax.checks import check, check_bool
 from pajax.search import device
 from pajax.search.config import search_depth
 from pajax.search.device import to_host
@@ -247,12 +248,16 @@ class _Lockstep:
 
 
 def resolve_params(config, params):
-    """``params`` checked against the config's defaults (``config.default_params()``)."""
-    default = config.default_params() if hasattr(config, "default_params") else None
+    """``params`` checked by ``config.check_params`` (``None``: ``config.default_params()``);
+    a config with neither takes no run-time parameters, so ``params`` must be ``None``."""
+    takes_params = hasattr(config, "default_params")
+    default = config.default_params() if takes_params else None
     if params is None:
         return default
-    check = getattr(config, "check_params", None)
-    return check(params) if check is not None else params
+    check_params = getattr(config, "check_params", None)
+    check(takes_params or check_params is not None, "params",
+          f"must be None: {type(config).__name__} takes no run-time parameters, got {params!r}")
+    return check_params(params) if check_params is not None else params
 
 
 def plan(problem, config, keys, beliefs, *, params=None, keep_tree: bool = False, active=None):
@@ -282,6 +287,7 @@ def plan(problem, config, keys, beliefs, *, params=None, keep_tree: bool = False
             actions.
     """
     keys = check_plan_inputs(problem, config, keys, beliefs, active)
+    check_bool(keep_tree, "keep_tree")
     params = resolve_params(config, params)
     start = time.perf_counter()
     search = _Lockstep(problem, config, config.parts(), keys, beliefs, active, params)
