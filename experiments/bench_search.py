@@ -11,11 +11,16 @@ random rollout, 1,000 root particles), when ``pomdp-py`` is installed (the ``ben
 extra: ``pip install -e '.[bench]'``); without it the comparison is skipped with a message.
 pomdp_py draws from Python's ``random`` module, seeded here.
 
+Tree-parallel search (``--tree-parallel 1 4 8``): each W > 1 also times B = 1 with
+``tree_parallel=W`` (W simulations of the tree per round, see :mod:`pajax.search.driver`),
+in ``"tree_parallel_us_per_sim": {"W4": {problem: {planner: us}}}``; W = 1 is the main
+table.
+
 Prints a markdown table, then as the LAST line one JSON object
 ``{"us_per_sim": {problem: {planner: {"B1": .., "B32": ..}}}, "pomdp_py_us_per_sim":
-{problem: ..} | null, ...}``.
+{problem: ..} | null, "tree_parallel_us_per_sim": {..}, ...}``.
 
-    python experiments/bench_search.py [--quick] [--no-pomdp-py]
+    python experiments/bench_search.py [--quick] [--no-pomdp-py] [--tree-parallel W ...]
 """
 
 from __future__ import annotations
@@ -46,18 +51,34 @@ class Config:
     repeats: int = 3
     batch_sizes: tuple[int, ...] = (1, 32)
     pomdp_py: bool = True
+    tree_parallel: tuple[int, ...] = (1,)
 
 
 def _problems():
     return {"tiger": Tiger(), "light_dark": LightDark(), "tiger_10k": Tiger(num_extra_actions=10000)}
 
 
-def _planners(tree_queries: int):
+def _planners(tree_queries: int, tree_parallel: int = 1):
+    common = {"tree_queries": tree_queries, "tree_parallel": tree_parallel}
     return {
-        "pomcp": POMCPConfig(tree_queries=tree_queries),
-        "pomcpow": POMCPOWConfig(tree_queries=tree_queries),
-        "pa_pomcpow": PAPOMCPOWConfig(tree_queries=tree_queries, lambdas=(0.0, 0.5, 1.0, 2.0)),
+        "pomcp": POMCPConfig(**common),
+        "pomcpow": POMCPOWConfig(**common),
+        "pa_pomcpow": PAPOMCPOWConfig(**common, lambdas=(0.0, 0.5, 1.0, 2.0)),
     }
+
+
+def tree_parallel_us_per_sim(cfg: Config) -> dict:
+    """``{"W<w>": {problem: {planner: us per simulation}}}`` at B = 1, each W > 1 of ``cfg``."""
+    out: dict = {}
+    for workers in (w for w in cfg.tree_parallel if w != 1):
+        by_problem = out[f"W{workers}"] = {}
+        for pname, problem in _problems().items():
+            by_problem[pname] = {}
+            for name, config in _planners(cfg.tree_queries, workers).items():
+                seconds = time_plan(problem, config, 1, cfg.repeats)
+                by_problem[pname][name] = round(seconds / cfg.tree_queries * 1e6, 2)
+                print(f"{pname} {name} B=1 W={workers}: {seconds:.3f} s per plan", file=sys.stderr, flush=True)
+    return out
 
 
 def _beliefs(problem, batch: int):
@@ -158,8 +179,14 @@ def main(cfg: Config) -> dict:
         for pname, value in theirs.items():
             ours = results[pname]["pomcp"]["B1"]
             print(f"| {pname} | {ours} | {value} | {ours / value:.2f} |")
-    summary = {"us_per_sim": results, "pomdp_py_us_per_sim": theirs, "tree_queries": cfg.tree_queries,
-               "repeats": cfg.repeats, "load_avg_1min": os.getloadavg()[0]}
+    parallel = tree_parallel_us_per_sim(cfg)
+    for key, by_problem in parallel.items():
+        print(f"\n| problem | planner | B=1 {key} us/sim |\n|---|---|---|")
+        for pname, by_planner in by_problem.items():
+            for name, value in by_planner.items():
+                print(f"| {pname} | {name} | {value} |")
+    summary = {"us_per_sim": results, "pomdp_py_us_per_sim": theirs, "tree_parallel_us_per_sim": parallel,
+               "tree_queries": cfg.tree_queries, "repeats": cfg.repeats, "load_avg_1min": os.getloadavg()[0]}
     print(json.dumps(summary))
     return summary
 
@@ -170,10 +197,13 @@ def _parse() -> Config:
     parser.add_argument("--tree-queries", type=int, default=Config.tree_queries)
     parser.add_argument("--repeats", type=int, default=Config.repeats)
     parser.add_argument("--no-pomdp-py", action="store_true", help="skip the pomdp_py side by side")
+    parser.add_argument("--tree-parallel", type=int, nargs="+", default=[1], metavar="W",
+                        help="also time B = 1 with tree_parallel=W for each W > 1 (e.g. 1 4 8)")
     args = parser.parse_args()
+    common = {"pomdp_py": not args.no_pomdp_py, "tree_parallel": tuple(args.tree_parallel)}
     if args.quick:
-        return Config(tree_queries=10, repeats=1, batch_sizes=(1, 4), pomdp_py=not args.no_pomdp_py)
-    return Config(tree_queries=args.tree_queries, repeats=args.repeats, pomdp_py=not args.no_pomdp_py)
+        return Config(tree_queries=10, repeats=1, batch_sizes=(1, 4), **common)
+    return Config(tree_queries=args.tree_queries, repeats=args.repeats, **common)
 
 
 if __name__ == "__main__":

@@ -10,12 +10,16 @@ B = 32, ratio <= 1.2; B = 1: <= 0.3 / 0.5 ms at 25 / 100. ``--presets paper reco
 each protocol (``sensor_config.PRESETS``) in turn, interleaved, so the ratios come from one
 run.
 
+``--tree-parallel 1 4 8`` also times B = 1 with ``tree_parallel=W`` for each W > 1 (W
+simulations of a tree per round, :mod:`pajax.search.driver`), interleaved with the rest:
+``by_batch["B1"][grid]`` gains ``"<planner>_W<w>"`` entries and ``pa_over_pomcpow_W<w>``.
+
 ``--profile`` adds, per grid and B, PA-POMCPOW's planning step split by part
 (:func:`experiments.profiling.profile_parts`: the batched device calls, each waited for,
 their number per simulation, PA-POMCPOW's scoring, and the host rest).
 
 Usage: ``python -m experiments.bench_sensor [--quick] [--batch 1 32] [--queries 200]
-[--grids 25 50 100] [--presets paper ...] [--profile]``. Prints a markdown table, then one
+[--grids 25 50 100] [--presets paper ...] [--tree-parallel 1 4 8] [--profile]``. Prints a markdown table, then one
 JSON object as the last line: ``ms_per_sim`` {grid: {planner: ms, "pa_over_pomcpow": ..}}
 at the largest B and the first preset, ``by_batch`` {"B<b>": the same per B} (first preset),
 ``by_preset`` {preset: {"B<b>": ...}}, the 1-minute load average.
@@ -45,18 +49,24 @@ def _beliefs(problem, batch: int):
     return jax.jit(jax.vmap(problem.reset))(keys)[1]
 
 
-def ms_per_simulation(grid: int, batch: int, queries: int, repeats: int,
-                      presets: tuple[str, ...] = ("paper",)) -> dict[str, dict[str, float]]:
+def _suffix(workers: int) -> str:
+    return "" if workers == 1 else f"_W{workers}"
+
+
+def ms_per_simulation(grid: int, batch: int, queries: int, repeats: int, presets: tuple[str, ...] = ("paper",),
+                      tree_parallel: tuple[int, ...] = (1,)) -> dict[str, dict[str, float]]:
     """Median ms per simulation per episode of one planning step at the initial beliefs,
-    per preset and planner (all repeats interleaved), with ``pa_over_pomcpow``."""
+    per preset and planner (all repeats interleaved), with ``pa_over_pomcpow``; each
+    ``tree_parallel`` W > 1 adds ``<planner>_W<w>`` and ``pa_over_pomcpow_W<w>``."""
     runs = {}
     for preset in presets:
         problem = make_problem(grid, preset=preset)
         beliefs = _beliefs(problem, batch)
         for name in PLANNERS:
-            config = make_planner(name, queries, preset=preset)
-            plan(problem, config, jax.random.split(jax.random.key(1), batch), beliefs)  # compile
-            runs[preset, name] = (problem, config, beliefs)
+            for workers in tree_parallel:
+                config = make_planner(name, queries, preset=preset, tree_parallel=workers)
+                plan(problem, config, jax.random.split(jax.random.key(1), batch), beliefs)  # compile
+                runs[preset, name + _suffix(workers)] = (problem, config, beliefs)
     times: dict = {run: [] for run in runs}
     for r in range(repeats):
         plan_keys = jax.random.split(jax.random.key(2 + r), batch)
@@ -68,7 +78,9 @@ def ms_per_simulation(grid: int, batch: int, queries: int, repeats: int,
     for (preset, name), t in times.items():
         rows[preset][name] = 1e3 * statistics.median(t) / (queries * batch)
     for row in rows.values():
-        row["pa_over_pomcpow"] = row["pa_pomcpow"] / row["pomcpow"]
+        for workers in tree_parallel:
+            end = _suffix(workers)
+            row["pa_over_pomcpow" + end] = row["pa_pomcpow" + end] / row["pomcpow" + end]
     return rows
 
 
@@ -80,13 +92,17 @@ def main(argv=None) -> int:
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--grids", type=int, nargs="+", default=[25, 50, 100])
     parser.add_argument("--presets", nargs="+", default=["paper"], help="protocols (sensor_config.PRESETS)")
+    parser.add_argument("--tree-parallel", type=int, nargs="+", default=[1], metavar="W",
+                        help="also time B = 1 with tree_parallel=W for each W > 1 (e.g. 1 4 8)")
     parser.add_argument("--profile", action="store_true", help="split PA-POMCPOW's step by part")
     args = parser.parse_args(argv)
     for name in ("queries", "repeats"):
         if getattr(args, name) < 1:
             parser.error(f"--{name}: expected a positive integer, got {getattr(args, name)}")
-    if any(b < 1 for b in args.batch):
-        parser.error(f"--batch: expected positive integers, got {args.batch}")
+    for name in ("batch", "tree_parallel"):
+        if any(b < 1 for b in getattr(args, name)):
+            parser.error(f"--{name.replace('_', '-')}: expected positive integers, got {getattr(args, name)}")
+    workers = tuple(dict.fromkeys([1, *args.tree_parallel]))
     unknown = sorted(set(args.presets) - set(PRESETS))
     if unknown:
         parser.error(f"--presets: expected names from {sorted(PRESETS)}, got {unknown}")
@@ -101,11 +117,14 @@ def main(argv=None) -> int:
     print("|---|---|---|" + "---|" * (len(PLANNERS) + 1))
     for grid in grids:
         for batch in batches:
-            for preset, row in ms_per_simulation(grid, batch, queries, repeats, presets).items():
+            timed = workers if batch == 1 else (1,)
+            for preset, row in ms_per_simulation(grid, batch, queries, repeats, presets, timed).items():
                 by_preset[preset][f"B{batch}"][str(grid)] = row
-                cells = " | ".join(f"{row[p]:.3f}" for p in PLANNERS)
-                print(f"| {grid}x{grid} | {preset} | {batch} | {cells} | {row['pa_over_pomcpow']:.2f} |",
-                      flush=True)
+                for end in map(_suffix, timed):
+                    cells = " | ".join(f"{row[p + end]:.3f}" for p in PLANNERS)
+                    label = f"{batch}{end.replace('_W', ' W=')}"
+                    print(f"| {grid}x{grid} | {preset} | {label} | {cells} | {row['pa_over_pomcpow' + end]:.2f} |",
+                          flush=True)
     by_batch = by_preset[presets[0]]
     if args.profile:
         print("\nPA-POMCPOW, ms per simulation per episode by part (calls per simulation):")

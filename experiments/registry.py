@@ -15,8 +15,10 @@ module turns them into a problem and a planner config (or a policy):
 * **planners**: ``PLANNERS`` maps a planner name to its config class; the planner dicts of
   a spec hold the config's fields (JSON values) plus the JSON forms of the typed
   options: ``method`` ("subset" / "priority"), ``tie_break`` ("random" / "index"),
-  ``priority_chunk`` (int) and ``next`` ("best" / "uniform"). A task's policies
-  (Greedy, Expert) are planners too, with no settings.
+  ``priority_chunk`` (int) and ``next`` ("best" / "uniform"); ``tree_parallel`` (int,
+  default 1) runs that many simulations of a tree concurrently (a different search: see
+  :mod:`pajax.search.driver`). A task's policies (Greedy, Expert) are planners too, with
+  no settings.
 
 Defaults live in the dataclasses only; a task's ``planner_overrides`` and the spec hold
 overrides, so a record's task and planner dicts are its exact settings.

@@ -13,7 +13,8 @@ import numpy as np
 
 from pajax.checks import check, check_positive_float
 
-__all__ = ["ActionSet", "action_set", "check", "check_finite_nonneg", "check_tree_queries", "search_depth"]
+__all__ = ["ActionSet", "action_set", "check", "check_finite_nonneg", "check_tree_parallel", "check_tree_queries",
+           "search_depth"]
 
 
 class ActionSet(enum.Enum):
@@ -50,10 +51,21 @@ def check_finite_nonneg(value: float, name: str) -> None:
     check_positive_float(value, name, allow_zero=True)
 
 
+def _check_count(value, name: str) -> None:
+    """``name``: an integer >= 1 (a bool or a float like 2.7 is rejected)."""
+    ok = isinstance(value, (int, np.integer)) and not isinstance(value, bool) and value >= 1
+    check(ok, name, f"must be an integer >= 1, got {value!r}")
+
+
 def check_tree_queries(value) -> None:
     """``tree_queries``: an integer >= 1 (a bool or a float like 2.7 is rejected)."""
-    ok = isinstance(value, (int, np.integer)) and not isinstance(value, bool) and value >= 1
-    check(ok, "tree_queries", f"must be an integer >= 1, got {value!r}")
+    _check_count(value, "tree_queries")
+
+
+def check_tree_parallel(value) -> None:
+    """``tree_parallel``: an integer >= 1, the simulations of one tree run concurrently
+    (1: sequential search; see :mod:`pajax.search.driver`)."""
+    _check_count(value, "tree_parallel")
 
 
 def search_depth(config, discount: float) -> int:

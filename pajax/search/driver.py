@@ -1,19 +1,35 @@
 """Lockstep search: B independent trees, one padded batched call per kind of work.
 
 The driver knows no planner: it composes the :class:`pajax.search.parts.PlannerParts`
-that ``config.parts()`` returns. Each lockstep iteration runs one simulation in every
-tree: a root-sampling call, then per round one call per kind of pending request (the
-planner's own kinds first, e.g. PA-POMCPOW's scorings, then generative steps, then
-rollouts for the new leaves). The model calls have fixed shapes ``[B, ...]``: trees with
-nothing to ask are padded with row 0 and their answers ignored, so nothing retraces.
-Batched calls come from :mod:`pajax.search.device` (the one place where jit and vmap are
-applied).
+that ``config.parts()`` returns. Each lockstep round runs W = ``config.tree_parallel``
+simulations of every tree (W = 1, the default: one), one generator (``parts.simulate``)
+per **slot**, slot ``s = b W + w`` being worker w of tree b: a root-sampling call, then
+per step one call for the first kind of pending request (the planner's own kinds first,
+e.g. PA-POMCPOW's scorings, then generative steps, then rollouts for the new leaves).
+A tree asked for that kind has no earlier kind pending, so each tree is served its own
+first kind or waits untouched, and its workers interleave the same way in any batch.
+The model calls have fixed shapes ``[B W, ...]``: slots with nothing to ask are padded
+with row 0 and their answers ignored, so nothing retraces. Batched calls come from
+:mod:`pajax.search.device` (the one place where jit and vmap are applied).
 
-Randomness is per episode: the device key of tree b at (simulation i, purpose t) is
-``fold_in(fold_in(keys[b], i), t)`` and its host choices come from a NumPy ``Generator``
-seeded from ``keys[b]``'s words, so an episode's search does not depend on its batch.
-States, observations and rewards stay in a host row store (one input batch and one output
-batch per call); the batched ``ctx`` stays on the device.
+Tree-parallel search (W > 1): ``tree_queries`` stays the simulations per tree, run in
+``ceil(tree_queries / W)`` rounds; the last round runs the remainder (``tree_queries mod
+W`` workers, if nonzero) and pads the other slots. Concurrent workers of one tree see each
+other through virtual visits (:class:`pajax.search.tree.Tree`): a worker descending
+through ``(h, ha)`` counts one more visit of ``n(ha)`` and ``N(h)``, with ``v``
+unchanged, until its backup lands; the selection rules (POMCP's UCB, MaxUCB) and both
+progressive-widening tests read these counts (so concurrent workers at a node widen it
+for the visits they will add, instead of piling onto its one child; every virtual visit
+becomes a real one). The search differs from the sequential one (a worker does not see the
+returns of the simulations in flight), so its effect on quality must be measured.
+
+Randomness is per episode: the device key of simulation i (0 <= i < ``tree_queries``) of
+tree b for purpose t is ``fold_in(fold_in(keys[b], i), t)``, whatever W; its host
+choices come from a NumPy ``Generator`` seeded from ``keys[b]``'s words (shared by the
+tree's workers, drawn in slot order), so an episode's search does not depend on its
+batch. States, observations and rewards stay in a host row store (one input batch and one
+output batch per call); the batched ``ctx`` stays on the device (repeated W times for
+the driver's calls when W > 1).
 """
 
 from __future__ import annotations
@@ -120,19 +136,21 @@ def check_depth(problem, config) -> int:
 
 
 class _Lockstep:
-    """One planning step for B episodes (see the module docstring)."""
+    """One planning step for B episodes, W slots per tree (see the module docstring)."""
 
     def __init__(self, problem, config, parts: PlannerParts, keys, beliefs, active, params):
         self.parts = parts
         self.keys = keys
         self.num_trees = len(keys)
+        self.workers = int(getattr(config, "tree_parallel", 1))
+        self.num_slots = self.num_trees * self.workers
         self.active = np.ones(self.num_trees, bool) if active is None else np.asarray(active, bool)
         discount = float(problem.discount)
         depth = check_depth(problem, config)
         needs = parts.step_needs
-        self.sample = device.vmapped(problem, _sample, (0, None, 0))
-        self.step = device.vmapped(problem, _step, (0, None, 0, 0, 0, 0), static=(needs,))
-        self.rollout = (device.vmapped(problem, _rollout, (0, None, 0, 0, 0), static=(depth - 1,))
+        self.sample = device.vmapped(problem, _sample, (0, 0, 0))
+        self.step = device.vmapped(problem, _step, (0, 0, 0, 0, 0, 0), static=(needs,))
+        self.rollout = (device.vmapped(problem, _rollout, (0, 0, 0, 0, 0), static=(depth - 1,))
                         if depth > 1 else None)
         self.ctx = device.vmapped(problem, _context, (0,))(beliefs)
         bits, n_valid = to_host(device.vmapped(problem, _root_valid, (0,))(self.ctx))
@@ -141,94 +159,103 @@ class _Lockstep:
             raise ValueError(f"beliefs: no valid action at the root of episode(s) {empty.tolist()}")
         num_actions = problem.num_actions
         self.trees = [
-            Tree(num_actions, bits[b].copy() if n_valid[b] < num_actions else None, int(n_valid[b]))
+            Tree(num_actions, bits[b].copy() if n_valid[b] < num_actions else None, int(n_valid[b]),
+                 virtual_visits=self.workers > 1)
             for b in range(self.num_trees)
         ]
         words = _seed_words(keys)
         rngs = tuple(HostRandom([0x5EA7C4, *words[b].tolist()]) for b in range(self.num_trees))
-        states, _ = self.sample(keys, np.zeros((), np.int32), self.ctx)
-        obs_shape = device.vmapped_shape(problem, _first_obs, (0, 0, 0), keys, self.ctx, states)
+        slot_tree = np.repeat(np.arange(self.num_trees), self.workers)
+        self.slot_keys = keys if self.workers == 1 else keys[slot_tree]
+        self.slot_ctx = self.ctx if self.workers == 1 else jax.tree_util.tree_map(lambda x: x[slot_tree], self.ctx)
+        states, _ = self.sample(self.slot_keys, np.zeros(self.num_slots, np.int32), self.slot_ctx)
+        obs_shape = device.vmapped_shape(problem, _first_obs, (0, 0, 0), self.slot_keys, self.slot_ctx, states)
         obs = np.zeros(obs_shape.shape, obs_shape.dtype)
         states = to_host(states)
         self.rows = Rows(states, obs)
-        self.rows.append(states, obs, np.zeros(self.num_trees), np.ones(self.num_trees, bool))
+        self.rows.append(states, obs, np.zeros(self.num_slots), np.ones(self.num_slots, bool))
         self.view = SearchView(
             problem=problem, config=config, params=params, ctx=self.ctx, num_trees=self.num_trees,
-            num_actions=num_actions, discount=discount, depth=depth, obs_key=problem.obs_key,
-            rows=self.rows, rngs=rngs, active=self.active,
+            num_slots=self.num_slots, num_actions=num_actions, discount=discount, depth=depth,
+            obs_key=problem.obs_key, rows=self.rows, rngs=rngs, active=self.active,
         )
         self.state = parts.start(self.view, self.trees) if parts.start is not None else None
+        self.kinds = (*parts.handlers, StepRequest, RolloutRequest)
 
-    # ------------------------------------------------------------------ one simulation
-    def run_simulation(self, sim: int, depths: list[list[int]]) -> None:
-        """One lockstep iteration: one simulation in every active tree."""
-        sim_arr = np.asarray(sim, np.int32)
-        states, terminal = to_host(self.sample(self.keys, sim_arr, self.ctx))
-        dummy_obs = self.rows.obs.gather(np.zeros(self.num_trees, np.int64))
-        row0 = self.rows.append(states, dummy_obs, np.zeros(self.num_trees), terminal)
+    # ------------------------------------------------------------------ one round
+    def run_round(self, first_sim: int, workers: int, depths: list[list[int]]) -> None:
+        """One lockstep round: simulations ``first_sim + w`` (w < ``workers`` <= W) of every
+        active tree, worker w in slot ``b W + w``."""
+        per_tree = self.workers
+        sims = (first_sim + np.arange(self.num_slots) % per_tree).astype(np.int32)
+        states, terminal = to_host(self.sample(self.slot_keys, sims, self.slot_ctx))
+        dummy_obs = self.rows.obs.gather(np.zeros(self.num_slots, np.int64))
+        row0 = self.rows.append(states, dummy_obs, np.zeros(self.num_slots), terminal)
         simulate, view, state = self.parts.simulate, self.view, self.state
-        gens = {b: simulate(self.trees[b], view.rngs[b], view, state, row0 + b)
-                for b in np.flatnonzero(self.active).tolist()}
+        gens = {b * per_tree + w: simulate(self.trees[b], view.rngs[b], view, state, row0 + b * per_tree + w)
+                for b in np.flatnonzero(self.active).tolist() for w in range(workers)}
         pending: dict[int, Any] = {}
 
-        def advance(b, answer):
+        def advance(slot, answer):
             try:
-                pending[b] = gens[b].send(answer)
+                pending[slot] = gens[slot].send(answer)
             except StopIteration as stop:
-                pending.pop(b, None)
-                depths[b].append(int(stop.value))
+                pending.pop(slot, None)
+                depths[slot // per_tree].append(int(stop.value))
 
-        for b in list(gens):
-            advance(b, None)
-        handlers = self.parts.handlers
+        for slot in list(gens):
+            advance(slot, None)
         while pending:
-            for kind, handle in handlers.items():
-                asked = [(b, r) for b, r in pending.items() if type(r) is kind]
-                if asked:
-                    for (b, _), answer in zip(asked, handle(view, state, asked)):
-                        advance(b, answer)
-                    break
+            kind, served = self._next_served(pending)
+            if kind is StepRequest:
+                out = self._step(sims, served, pending)
+                answers = [Answer(out, slot) for slot in served]
+            elif kind is RolloutRequest:
+                values = self._rollout(sims, served, pending)
+                answers = [float(values[slot]) for slot in served]
             else:
-                steps = [b for b, r in pending.items() if type(r) is StepRequest]
-                if steps:
-                    out = self._step(sim_arr, steps, pending)
-                    for b in steps:
-                        advance(b, Answer(out, b))
-                    continue
-                rollouts = [b for b, r in pending.items() if type(r) is RolloutRequest]
-                if len(rollouts) < len(pending):
-                    unknown = {type(r).__name__ for r in pending.values()} - {"RolloutRequest"}
-                    raise TypeError(f"config: the planner yielded requests nobody serves: {sorted(unknown)}")
-                values = self._rollout(sim_arr, rollouts, pending)
-                for b in rollouts:
-                    advance(b, float(values[b]))
+                answers = self.parts.handlers[kind](view, state, [(slot // per_tree, pending[slot]) for slot in served])
+            for slot, answer in zip(served, answers):
+                advance(slot, answer)
+
+    def _next_served(self, pending) -> tuple[type, list[int]]:
+        """The first kind (in ``self.kinds`` order) that some slot asks for, and its slots.
+
+        A tree is served only its own first kind (a slot asking for the chosen kind has no
+        earlier kind pending in any tree), and waits untouched otherwise."""
+        asked = {type(r) for r in pending.values()}
+        kind = next((k for k in self.kinds if k in asked), None)
+        if kind is None:
+            names = sorted(k.__name__ for k in asked)
+            raise TypeError(f"config: the planner yielded requests nobody serves: {names}")
+        return kind, [s for s, r in pending.items() if type(r) is kind]
 
     # ------------------------------------------------------------------ model calls
-    def _step(self, sim_arr, trees, pending) -> StepBatch:
-        n = self.num_trees
+    def _step(self, sims, slots, pending) -> StepBatch:
+        n = self.num_slots
         rows, child_rows = np.zeros(n, np.int64), np.zeros(n, np.int64)
         action_level = np.zeros((n, 2), np.int32)
-        for b in trees:
-            req = pending[b]
-            rows[b], child_rows[b] = req.row, max(req.child_row, 0)
-            action_level[b, 0], action_level[b, 1] = req.action, req.level
+        for s in slots:
+            req = pending[s]
+            rows[s], child_rows[s] = req.row, max(req.child_row, 0)
+            action_level[s, 0], action_level[s, 1] = req.action, req.level
         states = self.rows.states.gather(rows)
         child_obs = self.rows.obs.gather(child_rows)
         next_state, obs, floats, ints, bits = to_host(
-            self.step(self.keys, sim_arr, action_level, self.ctx, states, child_obs))
+            self.step(self.slot_keys, sims, action_level, self.slot_ctx, states, child_obs))
         reward = floats[:, 0]
         row0 = self.rows.append(next_state, obs, reward, ints[:, 0])
         return StepBatch(row0=row0, obs=obs, reward=reward, w_gen=floats[:, 1], w_child=floats[:, 2],
                          n_valid=ints[:, 1], valid_bits=bits)
 
-    def _rollout(self, sim_arr, trees, pending) -> np.ndarray:
-        n = self.num_trees
+    def _rollout(self, sims, slots, pending) -> np.ndarray:
+        n = self.num_slots
         rows, steps = np.zeros(n, np.int64), np.zeros(n, np.int32)
-        for b in trees:
-            req: RolloutRequest = pending[b]
-            rows[b], steps[b] = req.row, req.steps
+        for s in slots:
+            req: RolloutRequest = pending[s]
+            rows[s], steps[s] = req.row, req.steps
         states = self.rows.states.gather(rows)
-        return np.asarray(self.rollout(self.keys, sim_arr, self.ctx, states, steps))
+        return np.asarray(self.rollout(self.slot_keys, sims, self.slot_ctx, states, steps))
 
     # ------------------------------------------------------------------ results
     def best_actions(self) -> np.ndarray:
@@ -286,8 +313,9 @@ def plan(problem, config, keys, beliefs, *, params=None, keep_tree: bool = False
     start = time.perf_counter()
     search = _Lockstep(problem, config, config.parts(), keys, beliefs, active, params)
     depths: list[list[int]] = [[] for _ in range(len(keys))]
-    for sim in range(int(config.tree_queries)):
-        search.run_simulation(sim, depths)
+    queries = int(config.tree_queries)
+    for first_sim in range(0, queries, search.workers):
+        search.run_round(first_sim, min(search.workers, queries - first_sim), depths)
     actions = search.best_actions()
     elapsed = time.perf_counter() - start
     stats: list[SearchStats | None] = [None] * len(keys)

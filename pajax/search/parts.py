@@ -44,6 +44,8 @@ class SearchView:
         params: the run-time parameters (a pytree of arrays, traced in device calls).
         ctx: the ``[B]`` planning contexts, on the device.
         num_trees: B.
+        num_slots: B W (W = ``config.tree_parallel``): the most requests of one kind
+            served in one call (a planner's handler pads its calls to at most this).
         num_actions, discount: the problem's.
         depth: the search's depth limit.
         obs_key: host key under which two observations count as equal.
@@ -57,6 +59,7 @@ class SearchView:
     params: Any
     ctx: Any
     num_trees: int
+    num_slots: int
     num_actions: int
     discount: float
     depth: int
@@ -83,7 +86,9 @@ class PlannerParts:
             are made (e.g. PA-POMCPOW scores the B roots); ``state`` is passed to
             ``simulate``, the handlers and ``tree_stats``. ``None``: no state.
         handlers: ``{request type: handler(view, state, [(b, request)]) -> [answer]}``
-            for the planner's own request types (one batched call per type and round).
+            for the planner's own request types (one batched call per type and round;
+            ``b`` is the asking tree, which with ``tree_parallel > 1`` may ask several
+            times in one call, at most ``view.num_slots`` requests in all).
         tree_stats: ``tree_stats(state, b, tree) -> dict`` of extra
             :class:`pajax.search.stats.SearchStats` fields.
     """

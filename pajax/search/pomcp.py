@@ -29,7 +29,7 @@ import dataclasses
 import math
 
 from pajax.checks import check_bool, check_int
-from pajax.search.config import ActionSet, action_set, check_finite_nonneg, check_tree_queries
+from pajax.search.config import ActionSet, action_set, check_finite_nonneg, check_tree_parallel, check_tree_queries
 from pajax.search.parts import PlannerParts, SearchView, StepNeeds
 from pajax.search.requests import RolloutRequest, StepRequest
 from pajax.search.tree import HostRandom, Tree, is_valid_action, uniform_valid_action_host
@@ -54,6 +54,9 @@ class POMCPConfig:
             (default) the node's ``valid_actions``, ``ALL`` every action (BasicPOMCP's
             ``insert_obs_node!`` with the authors' sensor POMDP, whose ``actions`` knows
             no ``AOHistoryBelief``). The root always uses ``root_valid_actions``.
+        tree_parallel: simulations of one tree run concurrently (W >= 1, default 1: the
+            sequential search), with virtual visits (see :mod:`pajax.search.driver`);
+            changes the search, so its effect on quality must be measured.
     """
 
     tree_queries: int = 1000
@@ -61,9 +64,11 @@ class POMCPConfig:
     c: float = 1.0
     untried_first: bool = False
     below_root_actions: ActionSet = ActionSet.VALID
+    tree_parallel: int = 1
 
     def __post_init__(self):
         check_tree_queries(self.tree_queries)
+        check_tree_parallel(self.tree_parallel)
         object.__setattr__(self, "below_root_actions", action_set(self.below_root_actions, "below_root_actions"))
         check_int(self.max_depth, "max_depth", 1)
         check_finite_nonneg(self.c, "c")
@@ -97,17 +102,18 @@ class TriedActions:
 
 
 def pomcp_select(tree: Tree, h: int, c: float, untried_first: bool, rng: HostRandom) -> int:
-    """BasicPOMCP's UCB choice at ``h`` over tried and (implicit) untried children.
+    """BasicPOMCP's UCB choice at ``h`` over tried and (implicit) untried children (the
+    counts include in-flight virtual visits, :meth:`Tree.child_visits`).
 
     Returns:
         the chosen action-node id (a chosen untried action is materialised first); -1 if
         ``h`` has no valid action.
     """
     kids = tree.children[h]
-    total = tree.total_n[h]
+    n, total = tree.child_visits(h)
     ltn = math.log(total) if total > 0 else -math.inf
     n_untried = tree.n_valid[h] - len(kids)
-    n, v = tree.n, tree.v
+    v = tree.v
     best, ties = -math.inf, []
     for ha in kids:
         nn, vv = n[ha], v[ha]
@@ -153,6 +159,7 @@ def pomcp_simulate(tree: Tree, rng: HostRandom, view: SearchView, state, root_ro
         ha = pomcp_select(tree, h, config.c, config.untried_first, rng)
         if ha < 0:  # no valid action: a leaf of value 0, as in POMCPOW
             break
+        tree.add_virtual_visit(h, ha)
         answer = yield StepRequest(row, tree.action[ha], -1, len(path))
         out, i = answer
         next_row = out.row0 + i

@@ -40,7 +40,14 @@ import math
 import numpy as np
 
 from pajax.checks import check_bool, check_int, check_number
-from pajax.search.config import ActionSet, action_set, check, check_finite_nonneg, check_tree_queries
+from pajax.search.config import (
+    ActionSet,
+    action_set,
+    check,
+    check_finite_nonneg,
+    check_tree_parallel,
+    check_tree_queries,
+)
 from pajax.search.parts import PlannerParts, SearchView, StepNeeds
 from pajax.search.requests import RolloutRequest, StepRequest
 from pajax.search.tree import HostRandom, Tree, uniform_valid_action_host
@@ -78,6 +85,10 @@ class POMCPOWConfig:
             does not know a ``StateBelief``, as the authors' sensor POMDP,
             ``src/pomdps/gaussianpomdp.jl`` at sisl/PA-POMCPOW.jl 67c56f1). The root
             always uses ``root_valid_actions``.
+        tree_parallel: simulations of one tree run concurrently (W >= 1, default 1: the
+            sequential search), with virtual visits that MaxUCB and both widening tests
+            count (see :mod:`pajax.search.driver`); changes the search, so its effect on
+            quality must be measured.
     """
 
     tree_queries: int = 1000
@@ -94,9 +105,11 @@ class POMCPOWConfig:
     init_v: float = 0.0
     untried_value_2020: bool = False
     below_root_actions: ActionSet = ActionSet.VALID
+    tree_parallel: int = 1
 
     def __post_init__(self):
         check_tree_queries(self.tree_queries)
+        check_tree_parallel(self.tree_parallel)
         object.__setattr__(self, "below_root_actions", action_set(self.below_root_actions, "below_root_actions"))
         for name in ("check_repeat_obs", "check_repeat_act", "enable_action_pw", "untried_value_2020"):
             check_bool(getattr(self, name), name)
@@ -148,12 +161,13 @@ def max_ucb(tree: Tree, h: int, c: float, rng: HostRandom, untried_2020: bool = 
 
     ``untried_2020``: score with POMCPOW.jl's rule before PR #31 (:func:`_ucb_2020`:
     an untried child scores its v while ``N(h) <= 1``) instead of today's (an untried
-    child scores ``+inf`` unless its v is infinite).
+    child scores ``+inf`` unless its v is infinite). The counts include in-flight virtual
+    visits (:meth:`Tree.child_visits`).
     """
     kids = tree.children[h]
-    total = tree.total_n[h]
+    n, total = tree.child_visits(h)
     ltn = math.log(total) if total > 0 else 0.0
-    n, v = tree.n, tree.v
+    v = tree.v
     best, ties = -math.inf, []
     for ha in kids:
         vv, nn = v[ha], n[ha]
@@ -191,7 +205,7 @@ def random_widen(tree: Tree, rng: HostRandom, view: SearchView, state, h: int):
             for a in np.flatnonzero(mask).tolist():
                 tree.add_action_node(h, a, config.init_v)
         return None
-    if widening_allowed(len(kids), tree.total_n[h], config.k_action, config.alpha_action):
+    if widening_allowed(len(kids), tree.visits(h), config.k_action, config.alpha_action):
         a = uniform_valid_action_host(rng, tree.valid_bits[h], tree.num_actions, tree.n_valid[h])
         if a >= 0 and not (config.check_repeat_act and (h, a) in tree.action_child):
             tree.add_action_node(h, a, config.init_v)
@@ -232,9 +246,11 @@ def pomcpow_simulate(tree: Tree, rng: HostRandom, view: SearchView, state, root_
         if ha < 0:
             break
         generated = tree.generated[ha]
-        widen = widening_allowed(tree.n_obs_children[ha], tree.n[ha], config.k_observation, config.alpha_observation)
+        widen = widening_allowed(tree.n_obs_children[ha], tree.action_visits(ha), config.k_observation,
+                                 config.alpha_observation)
         pick = rng.below(len(generated) + 1) if widen else rng.below(len(generated))
         child = generated[pick] if pick < len(generated) else -1
+        tree.add_virtual_visit(h, ha)
         answer = yield StepRequest(row, tree.action[ha], tree.obs_row[child] if child >= 0 else -1, len(path))
         out, i = answer
         fresh = out.row0 + i

@@ -285,7 +285,7 @@ def _serve_scores(view: SearchView, state: _PAState, asked: list) -> list[Answer
     """One scoring call for the requesting trees only, padded by :func:`bucket_size`
     (scoring all actions is the expensive call); answer ``j`` belongs to ``asked[j]``."""
     begin = time.perf_counter()
-    n = bucket_size(len(asked), view.num_trees)
+    n = bucket_size(len(asked), view.num_slots)
     rows = np.full(n, asked[0][0], np.int64)
     belief_rows, obs_rows = np.zeros(n, np.int64), np.zeros(n, np.int64)
     actions, update, below_root = np.zeros(n, np.int32), np.zeros(n, bool), np.zeros(n, bool)
@@ -321,15 +321,18 @@ def _take_next(tree: Tree, rng: HostRandom, config: PAPOMCPOWConfig, h: int) -> 
 def _score_then_widen(tree: Tree, rng: HostRandom, view: SearchView, state, h: int):
     ha = tree.parent[h]
     answer = yield ScoreRequest(tree.belief_row[tree.node[ha]], tree.action[ha], tree.obs_row[h], True, None)
-    _record(tree, h, answer, view.config)
+    if tree.pa_actions[h] is None:  # else a concurrent simulation's scoring of h came first
+        _record(tree, h, answer, view.config)
     more = prioritized_widen(tree, rng, view, state, h)
     if more is not None:
         yield from more
 
 
 def _refill_then_take(tree: Tree, rng: HostRandom, view: SearchView, h: int):
-    answer = yield ScoreRequest(tree.belief_row[h], 0, -1, False, tree.pa_cursor[h], h == 0)
-    _record(tree, h, answer, view.config)
+    cursor = tree.pa_cursor[h]
+    answer = yield ScoreRequest(tree.belief_row[h], 0, -1, False, cursor, h == 0)
+    if tree.pa_cursor[h] is cursor:  # else a concurrent simulation's refill of h came first
+        _record(tree, h, answer, view.config)
     _take_next(tree, rng, view.config, h)
 
 
@@ -338,11 +341,14 @@ def prioritized_widen(tree: Tree, rng: HostRandom, view: SearchView, state, h: i
     POMCPOW's widening test allows, refilling E(h) when it runs out and the rule can.
 
     Returns ``None`` or a generator of :class:`ScoreRequest` (see
-    :func:`pajax.search.pomcpow.random_widen`)."""
+    :func:`pajax.search.pomcpow.random_widen`). With ``tree_parallel > 1`` N(h) counts
+    virtual visits, and two simulations may ask for the same scoring of h at once: the
+    first answer is recorded, the later one dropped (a wasted scoring, never a duplicate
+    E(h))."""
     config: PAPOMCPOWConfig = view.config
     if tree.pa_actions[h] is None:
         return _score_then_widen(tree, rng, view, state, h)
-    if not widening_allowed(len(tree.children[h]), tree.total_n[h], config.k_action, config.alpha_action):
+    if not widening_allowed(len(tree.children[h]), tree.visits(h), config.k_action, config.alpha_action):
         return None
     if not tree.pa_actions[h] and tree.pa_cursor[h] is not DONE:
         return _refill_then_take(tree, rng, view, h)

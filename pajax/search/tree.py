@@ -11,6 +11,16 @@ States, observations and rewards do not live in the tree. They live in a :class:
 shared by the B trees of one lockstep search: every batched call appends one row per tree,
 and a tree refers to rows by id (a POMCPOW node's particle collection is a list of row ids
 with cumulative weights).
+
+Virtual visits (tree-parallel search, ``tree_parallel > 1``): a simulation that descends
+through ``(h, ha)`` adds one in-flight visit to ``n(ha)`` and ``N(h)``, removed when its
+backup lands. The selection and widening rules read the counts through :meth:`Tree.visits`,
+:meth:`Tree.child_visits` and :meth:`Tree.action_visits`, which include them; ``n``, ``v``
+and ``total_n`` stay the real statistics. A virtual visit leaves ``v`` unchanged (it counts
+as a visit of the child's current mean, as the "unobserved samples" of WU-UCT, Liu et al.,
+ICLR 2020): it is pessimistic in the exploration bonus only, so no return scale is
+assumed, and an untried child (n = 0, UCB score +inf) counts as tried once, so a
+concurrent simulation takes another one.
 """
 
 from __future__ import annotations
@@ -142,8 +152,11 @@ class Tree:
     Lookups: ``action_child[(h, a)] -> ha``, ``obs_child[(ha, obs_key)] -> h``.
     """
 
-    def __init__(self, num_actions: int, root_valid_bits, root_n_valid: int):
+    def __init__(self, num_actions: int, root_valid_bits, root_n_valid: int, virtual_visits: bool = False):
         self.num_actions = num_actions
+        self.virtual_visits = bool(virtual_visits)
+        self.virtual_n: dict[int, int] = {}  # ha -> in-flight visits (virtual_visits only)
+        self.virtual_total: dict[int, int] = {}  # h -> in-flight visits through h
         self.total_n: list[int] = []
         self.children: list[list[int]] = []
         self.depth: list[int] = []
@@ -222,13 +235,50 @@ class Tree:
         i = bisect.bisect_right(cum, rng.uniform() * total)
         return self.particles[h][min(i, len(cum) - 1)]
 
+    # ------------------------------------------------------------------ visit counts
+    def add_virtual_visit(self, h: int, ha: int) -> None:
+        """A simulation descends through ``(h, ha)``: one in-flight visit of ``n(ha)`` and
+        ``N(h)`` until :meth:`backup` of its path (no-op unless ``virtual_visits``)."""
+        if self.virtual_visits:
+            self.virtual_n[ha] = self.virtual_n.get(ha, 0) + 1
+            self.virtual_total[h] = self.virtual_total.get(h, 0) + 1
+
+    def _remove_virtual_visits(self, path: list[tuple[int, int, float]]) -> None:
+        for h, ha, _ in path:
+            for counts, key in ((self.virtual_n, ha), (self.virtual_total, h)):
+                left = counts[key] - 1
+                if left:
+                    counts[key] = left
+                else:
+                    del counts[key]
+
+    def visits(self, h: int) -> int:
+        """N(h), in-flight virtual visits included."""
+        return self.total_n[h] + self.virtual_total.get(h, 0)
+
+    def action_visits(self, ha: int) -> int:
+        """n(ha), in-flight virtual visits included."""
+        return self.n[ha] + self.virtual_n.get(ha, 0)
+
+    def child_visits(self, h: int):
+        """``(n, N)``: the visit counts of ``h``'s children (indexable by their ids) and
+        N(h), in-flight virtual visits included (``self.n`` itself when none pass ``h``)."""
+        extra = self.virtual_total.get(h, 0)
+        if not extra:
+            return self.n, self.total_n[h]
+        n, virtual = self.n, self.virtual_n
+        return {ha: n[ha] + virtual.get(ha, 0) for ha in self.children[h]}, self.total_n[h] + extra
+
     # ------------------------------------------------------------------ backup
     def backup(self, path: list[tuple[int, int, float]], value: float, discount: float, skip_neg_inf: bool) -> None:
         """Back ``value`` up a simulated ``path`` of ``(h, ha, r)``, deepest last.
 
         ``R = r + gamma R`` per level; ``n[ha] += 1``, ``total_n[h] += 1`` and the running
         mean ``v[ha] += (R - v[ha]) / n[ha]`` (skipped where ``v == -inf`` if ``skip_neg_inf``).
+        The path's virtual visits (:meth:`add_virtual_visit`) are removed.
         """
+        if self.virtual_visits:
+            self._remove_virtual_visits(path)
         n, v, total_n = self.n, self.v, self.total_n
         ret = value
         for h, ha, r in reversed(path):
