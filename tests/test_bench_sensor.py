@@ -37,3 +37,23 @@ def test_bench_sensor_rejects_an_unknown_preset():
                          capture_output=True, text=True, timeout=120)
     assert out.returncode == 2
     assert "--presets: expected names from" in out.stderr and "paperz" in out.stderr
+
+
+@pytest.mark.slow  # end-to-end script run; CI runs it with -m slow
+def test_bench_sensor_times_b1_with_tree_parallel_workers():
+    out = subprocess.run([sys.executable, "-m", "experiments.bench_sensor", "--quick", "--tree-parallel", "1", "2"],
+                         capture_output=True, text=True, check=True, timeout=600)
+    lines = out.stdout.strip().splitlines()
+    figures = json.loads(lines[-1])
+    row = figures["by_batch"]["B1"]["12"]
+    assert all(row[p + end] > 0 for p in ("pa_pomcpow", "pomcpow", "pomcp") for end in ("", "_W2"))
+    assert abs(row["pa_over_pomcpow_W2"] - row["pa_pomcpow_W2"] / row["pomcpow_W2"]) < 1e-9
+    assert "pomcp_W2" not in figures["by_batch"]["B4"]["12"]  # W > 1 at B = 1 only
+    assert sum("| 12x12 | paper | 1 W=2 |" in line for line in lines) == 1
+
+
+def test_bench_sensor_rejects_a_bad_tree_parallel():
+    out = subprocess.run([sys.executable, "-m", "experiments.bench_sensor", "--quick", "--tree-parallel", "0"],
+                         capture_output=True, text=True, timeout=120)
+    assert out.returncode == 2
+    assert "--tree-parallel: expected positive integers" in out.stderr

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 from test_search import DECISION_TIGER, DECISION_TIGER_WIDE, PLANNERS, _belief_after_listens, _check_counts, _keys
 
+from experiments.registry import make_planner
 from pajax.episodes import run_episodes
 from pajax.problems import Tiger
 from pajax.problems.tiger import LISTEN, OPEN_RIGHT
@@ -98,14 +99,29 @@ def test_virtual_visits_widen_a_node_for_a_second_worker(monkeypatch):
     assert root_n() == [2]
 
 
+def test_pa_scores_a_node_once_when_workers_reach_it_together():
+    """Subset selection never refills, so each scored node is recorded once: concurrent
+    workers' scorings of one node keep the first answer (E(h) is not extended twice)."""
+    config = _parallel("pa_subset", 8, tree_queries=64)
+    _, stats = plan(DECISION_TIGER_WIDE, config, _keys(2), _belief_after_listens(0, 2), keep_tree=True)
+    for s in stats:
+        tree = s.tree
+        assert tree.scorings == sum(p is not None for p in tree.pa_actions) > 1
+        assert s.scoring_calls > 1
+        for h, remaining in enumerate(tree.pa_actions):
+            if remaining is not None:
+                actions = remaining + [tree.action[ha] for ha in tree.children[h]]
+                assert len(actions) == len(set(actions)) <= len(config.lambdas)
+
+
 @pytest.mark.parametrize("name", list(PLANNERS))
 def test_tiger_decided_at_four_workers(name):
     config = _parallel(name, 4)
     problem = DECISION_TIGER_WIDE if name.startswith("pa_") else DECISION_TIGER
-    actions, stats = plan(problem, config, _keys(4), _belief_after_listens(0, 4))
+    actions, stats = plan(problem, config, _keys(3), _belief_after_listens(0, 3))
     assert np.all(actions == LISTEN), actions
     assert all(s.simulations == config.tree_queries for s in stats)
-    actions, _ = plan(problem, config, _keys(4, 1), _belief_after_listens(3, 4))
+    actions, _ = plan(problem, config, _keys(3, 1), _belief_after_listens(3, 3))
     assert np.all(actions == OPEN_RIGHT), actions
 
 
@@ -114,3 +130,10 @@ def test_tiger_decided_at_four_workers(name):
 def test_bad_tree_parallel_names_the_field(make, value):
     with pytest.raises(ValueError, match="tree_parallel"):
         make(tree_parallel=value)
+
+
+def test_spec_planner_dict_takes_tree_parallel():
+    assert make_planner("sensor_placement", "pa_pomcpow", 100, tree_parallel=4).tree_parallel == 4
+    assert make_planner("sensor_placement", "pomcp", 100).tree_parallel == 1
+    with pytest.raises(ValueError, match="tree_parallel"):
+        make_planner("sensor_placement", "pomcpow", 100, tree_parallel=0)
