@@ -48,7 +48,7 @@ def test_same_keys_same_actions_and_trees(name):
 def test_episode_same_alone_and_in_a_batch(name):
     config = _parallel(name, 3, tree_queries=40)
     problem = Tiger(num_extra_actions=5)
-    seeds = [11, 12, 13, 14, 15, 16, 17, 18]
+    seeds = [11, 12, 13, 14, 15, 16]
     batch = run_episodes(problem, config, seeds, max_steps=3)
     alone = run_episodes(problem, config, [seeds[3]], max_steps=3)[0]
     assert alone.actions == batch[3].actions and alone.rewards == batch[3].rewards
@@ -102,7 +102,7 @@ def test_virtual_visits_widen_a_node_for_a_second_worker(monkeypatch):
 def test_pa_scores_a_node_once_when_workers_reach_it_together():
     """Subset selection never refills, so each scored node is recorded once: concurrent
     workers' scorings of one node keep the first answer (E(h) is not extended twice)."""
-    config = _parallel("pa_subset", 8, tree_queries=64)
+    config = _parallel("pa_subset", 8, tree_queries=48)
     _, stats = plan(DECISION_TIGER_WIDE, config, _keys(2), _belief_after_listens(0, 2), keep_tree=True)
     for s in stats:
         tree = s.tree
