@@ -14,9 +14,13 @@ module turns them into a problem and a planner config (or a policy):
   of the task's default ones; a spec's planner dict still overrides both.
 * **planners**: ``PLANNERS`` maps a planner name to its config class; the planner dicts of
   a spec hold the config's fields (JSON values) plus the JSON forms of the typed
-  options: ``method`` ("subset" / "priority"), ``tie_break`` ("random" / "index"),
-  ``priority_chunk`` (int) and ``next`` ("best" / "uniform"). A task's policies
-  (Greedy, Expert) are planners too, with no settings.
+  options: ``method`` ("subset" / "priority" / "gumbel"), ``tie_break`` ("random" /
+  "index"), ``priority_chunk`` (int), ``gumbel_k`` (int), ``temperature`` (float) and
+  ``record_grad`` (bool) of the Gumbel method, ``dynamic`` (``{"reserve", "min_visits",
+  "margin", "max_revisions"}``, any subset: the method's rule wrapped in a
+  :class:`~pajax.search.DynamicSubset`), ``score`` (``"paper"`` or ``{"name": "linear",
+  "features": [...], "weights": [[...], [...]]}``) and ``next`` ("best" / "uniform"). A
+  task's policies (Greedy, Expert) are planners too, with no settings.
 
 Defaults live in the dataclasses only; a task's ``planner_overrides`` and the spec hold
 overrides, so a record's task and planner dicts are its exact settings.
@@ -34,6 +38,10 @@ import numpy as np
 
 from pajax.policies import FunctionPolicy
 from pajax.search import (
+    DynamicSubset,
+    GumbelSelection,
+    LinearScore,
+    PaperScore,
     PAPOMCPOWConfig,
     POMCPConfig,
     POMCPOWConfig,
@@ -117,28 +125,92 @@ def planner_names(task: str) -> tuple[str, ...]:
     return tuple(PLANNERS) + tuple(task_entry(task).policies)
 
 
+_GUMBEL_OPTIONS = {"gumbel_k": "k", "temperature": "temperature", "record_grad": "grad"}
+_DYNAMIC_FIELDS = ("reserve", "min_visits", "margin", "max_revisions")
+
+
+def _named_error(prefix: str, build: Callable[[], Any], names: Mapping[str, str] | None = None) -> Any:
+    """``build()``; a ValueError's message gets ``prefix`` and its leading field name the
+    spec's name for it (``names``: {field: JSON option})."""
+    try:
+        return build()
+    except ValueError as err:
+        field, _, rest = str(err).partition(" ")
+        field = (names or {}).get(field, field)
+        raise ValueError(f"{prefix}{field} {rest}") from None
+
+
+def _gumbel(options: dict[str, Any]) -> GumbelSelection:
+    names = {v: k for k, v in _GUMBEL_OPTIONS.items()}
+    return _named_error("planner.", lambda: GumbelSelection(**{_GUMBEL_OPTIONS[k]: v for k, v in options.items()}),
+                        names)
+
+
+def _subset_or_priority(method, tie_break, chunk):
+    """The subset / priority rule of the JSON options (``None``: the config's default)."""
+    if method == "priority":
+        if tie_break is not None:
+            raise ValueError("planner.tie_break: the priority method always breaks ties by the lowest id")
+        return PrioritySelection() if chunk is None else PrioritySelection(chunk=chunk)
+    if chunk is not None:
+        raise ValueError("planner.priority_chunk: only for method='priority'")
+    if tie_break is None:
+        return None
+    try:
+        return SubsetSelection(tie_break=TieBreak(tie_break))
+    except ValueError:
+        raise ValueError(f"planner.tie_break: expected 'random' or 'index', got {tie_break!r}") from None
+
+
+def _selection(settings: dict[str, Any]) -> Any:
+    """The selection rule of the JSON options ``method`` ... ``dynamic`` (popped from
+    ``settings``); ``None``: the config's default."""
+    method = settings.pop("method", None)
+    tie_break = settings.pop("tie_break", None)
+    chunk = settings.pop("priority_chunk", None)
+    gumbel = {k: settings.pop(k) for k in list(_GUMBEL_OPTIONS) if k in settings}
+    dynamic = settings.pop("dynamic", None)
+    if method not in (None, "subset", "priority", "gumbel"):
+        raise ValueError(f"planner.method: expected 'subset', 'priority' or 'gumbel', got {method!r}")
+    if gumbel and method != "gumbel":
+        raise ValueError(f"planner.{sorted(gumbel)[0]}: only for method='gumbel'")
+    if method == "gumbel":
+        if tie_break is not None or chunk is not None:
+            raise ValueError("planner.tie_break / priority_chunk: not for method='gumbel'")
+        rule = _gumbel(gumbel)
+    else:
+        rule = _subset_or_priority(method, tie_break, chunk)
+    if dynamic is None:
+        return rule
+    if not isinstance(dynamic, dict) or set(dynamic) - set(_DYNAMIC_FIELDS):
+        raise ValueError(f"planner.dynamic: expected a dict of {list(_DYNAMIC_FIELDS)}, got {dynamic!r}")
+    base = SubsetSelection() if rule is None else rule
+    return _named_error("planner.dynamic.", lambda: DynamicSubset(base=base, **dynamic))
+
+
+def _score(value: Any) -> Any:
+    """The score family of the JSON option ``score``."""
+    if value == "paper" or value == {"name": "paper"}:
+        return PaperScore()
+    if not isinstance(value, dict) or value.get("name") != "linear" or set(value) - {"name", "features", "weights"}:
+        raise ValueError(f"planner.score: expected 'paper' or {{'name': 'linear', 'features': [...], "
+                         f"'weights': [[...], [...]]}}, got {value!r}")
+    weights = value.get("weights")
+    weights = None if weights is None else tuple(tuple(row) for row in weights)
+    return _named_error("planner.", lambda: LinearScore(features=tuple(value.get("features", ("reward", "info"))),
+                                                      weights=weights))
+
+
 def _typed_options(name: str, settings: dict[str, Any]) -> dict[str, Any]:
     """JSON forms of the typed PA-POMCPOW options to their values (other planners: as is)."""
     if name != "pa_pomcpow":
         return settings
     settings = dict(settings)
-    method = settings.pop("method", None)
-    tie_break = settings.pop("tie_break", None)
-    chunk = settings.pop("priority_chunk", None)
-    if method not in (None, "subset", "priority"):
-        raise ValueError(f"planner.method: expected 'subset' or 'priority', got {method!r}")
-    if method == "priority":
-        if tie_break is not None:
-            raise ValueError("planner.tie_break: the priority method always breaks ties by the lowest id")
-        settings["selection"] = PrioritySelection() if chunk is None else PrioritySelection(chunk=chunk)
-    else:
-        if chunk is not None:
-            raise ValueError("planner.priority_chunk: only for method='priority'")
-        if tie_break is not None:
-            try:
-                settings["selection"] = SubsetSelection(tie_break=TieBreak(tie_break))
-            except ValueError:
-                raise ValueError(f"planner.tie_break: expected 'random' or 'index', got {tie_break!r}") from None
+    selection = _selection(settings)
+    if selection is not None:
+        settings["selection"] = selection
+    if "score" in settings:
+        settings["score"] = _score(settings["score"])
     if "next" in settings:
         rule = settings["next"]
         if rule not in _NEXT_RULES:
@@ -163,7 +235,8 @@ def make_planner(task: str, name: str, budget: int, *, preset: str | None = None
         raise ValueError(f"planner: unknown planner {name!r}; expected one of {planner_names(task)}")
     cls = PLANNERS[name]
     settings = {**task_overrides.get(name, {}), **overrides}
-    fields = {f.name for f in dataclasses.fields(cls)} | {"method", "tie_break", "priority_chunk"}
+    fields = {f.name for f in dataclasses.fields(cls)} | {"method", "tie_break", "priority_chunk", "dynamic",
+                                                           *_GUMBEL_OPTIONS}
     unknown = set(settings) - fields
     if unknown:
         raise ValueError(f"planner: unknown setting(s) {sorted(unknown)} for {name}")

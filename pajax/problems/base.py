@@ -17,7 +17,8 @@ Four kinds of object flow through the interface:
   by ``step``. For the sensor task it holds only what a simulation touched (lazy sampling).
 * ``node belief`` (PA-POMCPOW only): the root belief updated along a tree path,
   ``root_node_belief(ctx)`` then ``update_node_belief(ctx, nb, action, obs)`` per tree step,
-  scored by ``score_terms(ctx, nb)`` over all actions at once.
+  scored by ``score_terms(ctx, nb)`` over all actions at once (a learnable score reads
+  ``score_features(ctx, nb)`` instead).
 
 The real environment is separate (``reset``/``env_step``), because a task's true state may be
 much larger than a simulation state (the sensor task's true state is the whole field).
@@ -178,6 +179,21 @@ class Problem:
     def score_terms(self, ctx: PyTree, node_belief: PyTree) -> Any:
         """``pajax.scoring.ScoreTerms`` (reward [A], info [A], valid [A]) at a node."""
         raise NotImplementedError
+
+    @property
+    def score_feature_names(self) -> tuple[str, ...]:
+        """The names of :meth:`score_features`' entries (default: the two score terms)."""
+        return ("reward", "info")
+
+    def score_features(self, ctx: PyTree, node_belief: PyTree) -> Any:
+        """``pajax.scoring.ScoreFeatures`` at a node: ``{name: [A]}`` for every name of
+        :attr:`score_feature_names` and the valid mask (the inputs of a learnable score,
+        :class:`pajax.search.scores.LinearScore`). Default: ``reward`` and ``info`` of
+        :meth:`score_terms`."""
+        from pajax.scoring import ScoreFeatures
+
+        terms = self.score_terms(ctx, node_belief)
+        return ScoreFeatures({"reward": terms.reward, "info": terms.info}, terms.valid)
 
     # ------------------------------------------------------------------ leaf estimate
     def rollout(

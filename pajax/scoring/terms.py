@@ -31,6 +31,7 @@ from pajax.checks import check, check_finite, is_concrete
 from pajax.types import Array
 
 __all__ = [
+    "ScoreFeatures",
     "ScoreTerms",
     "action_scores",
     "expected_reward_finite",
@@ -39,6 +40,7 @@ __all__ = [
     "info_gain_finite",
     "info_gain_gp",
     "info_gain_linear_gaussian",
+    "normalize_features",
     "normalize_terms",
 ]
 
@@ -54,6 +56,19 @@ class ScoreTerms(NamedTuple):
 
     reward: Array
     info: Array
+    valid: Array
+
+
+class ScoreFeatures(NamedTuple):
+    """Per-action features of one belief, the inputs of a learnable score.
+
+    Attributes:
+      values: ``{name: [A]}``, one entry per feature (the problem's
+        ``score_feature_names``).
+      valid: [A] bool, as in :class:`ScoreTerms`.
+    """
+
+    values: dict
     valid: Array
 
 
@@ -285,6 +300,12 @@ def normalize_terms(terms: ScoreTerms) -> ScoreTerms:
     _check_terms(terms)
     reward, info, valid = terms
     return ScoreTerms(_min_max_scale(reward, valid), _min_max_scale(info, valid), valid)
+
+
+def normalize_features(values: Array, valid: Array) -> Array:
+    """Each row of ``values`` [F, A] min-max scaled to [-1, 1] over the valid actions
+    (as :func:`normalize_terms` does per term); invalid entries 0."""
+    return jax.vmap(_min_max_scale, in_axes=(0, None))(values, valid)
 
 
 def action_scores(terms: ScoreTerms, lam) -> Array:

@@ -11,7 +11,10 @@ from pajax.search.parts import PlannerParts, SearchView, StepNeeds
 from pajax.search.pomcp import POMCPConfig
 from pajax.search.pomcpow import POMCPOWConfig
 from pajax.search.prioritized import PAParams, PAPOMCPOWConfig
+from pajax.search.scores import LinearScore, PaperScore
 from pajax.search.selection import (
+    DynamicSubset,
+    GumbelSelection,
     PrioritySelection,
     SubsetSelection,
     TieBreak,
@@ -23,10 +26,14 @@ from pajax.search.tree import Tree
 
 __all__ = [
     "ActionSet",
+    "DynamicSubset",
+    "GumbelSelection",
+    "LinearScore",
     "PAParams",
     "PAPOMCPOWConfig",
     "POMCPConfig",
     "POMCPOWConfig",
+    "PaperScore",
     "PlannerParts",
     "PrioritySelection",
     "SearchStats",

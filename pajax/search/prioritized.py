@@ -47,11 +47,12 @@ from pajax.search.config import ActionSet, check
 from pajax.search.parts import PlannerParts, SearchView, StepNeeds
 from pajax.search.pomcpow import POMCPOWConfig, pomcpow_best_action, pomcpow_simulate, widening_allowed
 from pajax.search.requests import Answer
+from pajax.search.scores import PaperScore, check_family
 from pajax.search.selection import DONE, SubsetSelection, next_best
 from pajax.search.tree import HostRandom, RowStore, Tree
 
 __all__ = ["PAPOMCPOWConfig", "PAParams", "ScoreBatch", "ScoreRequest", "bucket_size", "prioritized_widen",
-           "score_node", "score_root"]
+           "score_node", "score_root", "selection_stats"]
 
 
 class PAParams(NamedTuple):
@@ -71,12 +72,17 @@ class PAParams(NamedTuple):
         task: ``None`` or ``{field: array}``: overrides of the problem's fields seen by
             its scoring hooks (``score_terms``, ``update_node_belief``), e.g. a shaped
             reward's weights.
+        score_weights: ``None`` or the score family's weights (``config.score.
+            weight_shape``, e.g. [2, F] of :class:`~pajax.search.scores.LinearScore`).
+        temperature: ``None`` or [] > 0, the temperature of a stochastic selection rule.
     """
 
     lambdas: Any = None
     reward_weight: Any = None
     info_weight: Any = None
     task: Any = None
+    score_weights: Any = None
+    temperature: Any = None
 
 
 class ScoreRequest(NamedTuple):
@@ -95,12 +101,14 @@ class ScoreRequest(NamedTuple):
 
 class ScoreBatch(NamedTuple):
     """The host result of one batched scoring: node beliefs from row ``row0``, and per
-    request the selected ``actions`` [K], which are usable (``ok`` [K]) and ``scores`` [K]."""
+    request the selected ``actions`` [K], which are usable (``ok`` [K]) and ``scores`` [K];
+    ``extra``: a stochastic rule's ``{"log_prob": [n], "grad": ...}`` (else ``{}``)."""
 
     row0: int
     actions: np.ndarray
     ok: np.ndarray
     scores: np.ndarray
+    extra: Any = None
 
 
 @dataclasses.dataclass(frozen=True)
@@ -115,13 +123,18 @@ class PAPOMCPOWConfig(POMCPOWConfig):
         selection: the SelectActions rule (default the subset method, random tie-break).
         next: the Next(E(h)) rule, ``next(remaining, rng) -> index`` (default
             :func:`~pajax.search.selection.next_best`).
-        normalize: scale both score terms to [-1, 1] over the valid actions first.
+        normalize: scale both score terms (a learnable score: each feature) to [-1, 1]
+            over the valid actions first.
+        score: the score family (:mod:`pajax.search.scores`): default the paper's
+            :class:`~pajax.search.scores.PaperScore`; a
+            :class:`~pajax.search.scores.LinearScore` learns weights over features.
     """
 
     lambdas: tuple[float, ...] = tuple(0.1 * i for i in range(21))
     selection: Any = SubsetSelection()
     next: Callable = next_best
     normalize: bool = True
+    score: Any = PaperScore()
 
     def __post_init__(self):
         super().__post_init__()
@@ -136,7 +149,11 @@ class PAPOMCPOWConfig(POMCPOWConfig):
             check(callable(getattr(self.selection, name, None)), "selection",
                   f"must be a selection rule (see pajax.search.selection), got {self.selection!r}")
         self.selection.check(lambdas)
+        if getattr(self.selection, "stochastic", False):
+            check(callable(getattr(self.selection, "log_prob", None)), "selection",
+                  f"is stochastic but has no log_prob: {self.selection!r}")
         check(callable(self.next), "next", f"must be a function next(remaining, rng), got {self.next!r}")
+        check_family(self.score)
 
     def parts(self) -> PlannerParts:
         return PARTS
@@ -149,24 +166,48 @@ class PAPOMCPOWConfig(POMCPOWConfig):
         """``params`` with its arrays as float32, checked (ValueError names the field)."""
         if not isinstance(params, PAParams):
             raise ValueError(f"params must be a PAParams, got {type(params).__name__}")
-        shapes = {"lambdas": (len(self.lambdas),), "reward_weight": (), "info_weight": ()}
+        shapes = {"lambdas": (len(self.lambdas),), "reward_weight": (), "info_weight": (),
+                  "score_weights": self.score.weight_shape, "temperature": ()}
+        stochastic = getattr(self.selection, "stochastic", False)
         out = {}
         for name, shape in shapes.items():
             value = getattr(params, name)
             if value is None:
                 out[name] = None
                 continue
+            check(shape is not None, f"params.{name}",
+                  f"is not used: the score {type(self.score).__name__} has no weights")
+            check(name != "temperature" or stochastic, "params.temperature",
+                  f"is only for a stochastic selection rule, not {type(self.selection).__name__}")
             check(np.shape(value) == shape, f"params.{name}", f"must have shape {shape}, got {np.shape(value)}")
             if is_concrete(value):
                 values = np.asarray(value, np.float64)
                 check(bool(np.all(np.isfinite(values))), f"params.{name}", f"must be finite, got {values}")
                 if name == "lambdas":
                     check(bool(np.all(values >= 0)), "params.lambdas", f"must be >= 0, got {values}")
+                if name == "temperature":
+                    check(bool(values > 0), "params.temperature", f"must be > 0, got {values}")
             out[name] = jnp.asarray(value, jnp.float32)
         if params.task is not None:
             check(isinstance(params.task, dict), "params.task",
                   f"must be a dict of field overrides, got {params.task!r}")
         return PAParams(task=params.task, **out)
+
+    def resolved_params(self, params: PAParams) -> PAParams:
+        """Every numeric field of ``params`` an array (``None`` -> the config's value, the
+        weights 1), ``task`` dropped: the theta of a stochastic rule's gradients."""
+        def value(name, default):
+            got = getattr(params, name)
+            return jnp.asarray(default if got is None else got, jnp.float32)
+
+        weights = self.score.default_weights
+        temperature = getattr(self.selection, "temperature", None)
+        return PAParams(
+            lambdas=value("lambdas", self.lambdas), reward_weight=value("reward_weight", 1.0),
+            info_weight=value("info_weight", 1.0),
+            score_weights=None if weights is None else value("score_weights", weights),
+            temperature=None if temperature is None else value("temperature", temperature),
+        )
 
 
 # ---------------------------------------------------------------------- device (one node)
@@ -174,22 +215,53 @@ def _with_task(problem, task):
     return problem if task is None else device.with_fields(problem, task)
 
 
-def _select(problem, config: PAPOMCPOWConfig, params: PAParams, ctx, node_belief, cursor, salt, below_root=None):
-    """E-candidates of one node belief: ``(actions [K] int32, ok [K] bool, scores [K])``.
-
-    ``below_root`` ([] bool, ``None`` at the root): with ``below_root_actions=ALL`` every
-    action of a node below the root is valid."""
-    terms = problem.score_terms(ctx, node_belief)
-    if below_root is not None and config.below_root_actions is ActionSet.ALL:
-        terms = terms._replace(valid=terms.valid | below_root)
-    if config.normalize:
-        terms = scoring.normalize_terms(terms)
+def _weighted(config: PAPOMCPOWConfig, params: PAParams, raw):
+    """The score terms of the family's ``raw`` output under ``params``' weights."""
+    terms = config.score.combine(raw, params.score_weights)
     if params.reward_weight is not None:
         terms = terms._replace(reward=terms.reward * params.reward_weight)
     if params.info_weight is not None:
         terms = terms._replace(info=terms.info * params.info_weight)
+    return terms
+
+
+def _finite(raw):
+    """Raw score terms with 0 at the invalid actions (no NaN in a gradient through them)."""
+    if not isinstance(raw, scoring.ScoreTerms):
+        return raw
+    return raw._replace(reward=jnp.where(raw.valid, raw.reward, 0.0), info=jnp.where(raw.valid, raw.info, 0.0))
+
+
+def _select_stochastic(config: PAPOMCPOWConfig, params: PAParams, raw, cursor, salt):
+    """A stochastic rule's draw, its log-probability and (``grad``) its gradient in
+    theta (:meth:`PAPOMCPOWConfig.resolved_params`)."""
+    rule, theta, raw = config.selection, config.resolved_params(params), _finite(raw)
+    actions, ok, scores = rule.select(_weighted(config, theta, raw), theta.lambdas, cursor, salt,
+                                      temperature=theta.temperature)
+
+    def log_prob(theta):
+        terms = _weighted(config, theta, raw)
+        return rule.log_prob(terms, theta.lambdas, actions, ok, temperature=theta.temperature)
+
+    if rule.grad:
+        value, grad = jax.value_and_grad(log_prob)(theta)
+        return actions, ok, scores, {"log_prob": value, "grad": grad}
+    return actions, ok, scores, {"log_prob": log_prob(theta)}
+
+
+def _select(problem, config: PAPOMCPOWConfig, params: PAParams, ctx, node_belief, cursor, salt, below_root=None):
+    """E-candidates of one node belief: ``(actions [K] int32, ok [K] bool, scores [K],
+    extra)`` (``extra``: a stochastic rule's log-probability record, else ``{}``).
+
+    ``below_root`` ([] bool, ``None`` at the root): with ``below_root_actions=ALL`` every
+    action of a node below the root is valid."""
+    all_valid = below_root if below_root is not None and config.below_root_actions is ActionSet.ALL else None
+    raw = config.score.raw(problem, ctx, node_belief, all_valid, config.normalize)
+    if getattr(config.selection, "stochastic", False):
+        return _select_stochastic(config, params, raw, cursor, salt)
+    terms = _weighted(config, params, raw)
     lambdas = jnp.asarray(config.lambdas, jnp.float32) if params.lambdas is None else params.lambdas
-    return config.selection.select(terms, lambdas, cursor, salt)
+    return (*config.selection.select(terms, lambdas, cursor, salt), {})
 
 
 def score_root(problem, config: PAPOMCPOWConfig, params: PAParams, ctx, salt):
@@ -214,7 +286,7 @@ def score_node(problem, config: PAPOMCPOWConfig, params: PAParams, ctx, belief, 
             ``below_root_actions=ALL``).
 
     Returns:
-        ``(node_belief, actions [K], ok [K], scores [K])``.
+        ``(node_belief, actions [K], ok [K], scores [K], extra)``.
     """
     problem = _with_task(problem, params.task)
     updated = problem.update_node_belief(ctx, belief, action, obs)
@@ -256,24 +328,34 @@ def _record(tree: Tree, h: int, answer: Answer, config: PAPOMCPOWConfig) -> None
     if tree.belief_row[h] < 0:
         tree.belief_row[h] = out.row0 + i
     actions = [a for a, ok in zip(out.actions[i].tolist(), out.ok[i].tolist()) if ok]
+    rule = config.selection
+    cursor = rule.cursor_after(actions, len(out.actions[i]), out.scores[i])
+    if out.extra:
+        picks = np.where(out.ok[i], out.actions[i], -1)
+        tree.selection_log.append((h, picks, jax.tree_util.tree_map(lambda x: x[i], out.extra)))
+    split = getattr(rule, "split", None)
+    if split is not None:
+        actions, reserve = split(actions, len(config.lambdas))
+        tree.pa_reserve.setdefault(h, []).extend(reserve)
     if tree.pa_actions[h] is None:
         tree.pa_actions[h] = []
     tree.pa_actions[h].extend(actions)
-    tree.pa_cursor[h] = config.selection.cursor_after(actions, len(out.actions[i]), out.scores[i])
+    tree.pa_cursor[h] = cursor
     tree.scorings += 1
 
 
 def _start(view: SearchView, trees: list[Tree]) -> _PAState:
     """Scores the B roots in one call (Algorithm 1's E(root))."""
+    view.config.score.check_problem(view.problem)
     state = _PAState(view)
     begin = time.perf_counter()
     salts = np.asarray([_salt(rng) for rng in view.rngs], np.int32)
     score_roots = device.mapped(view.problem, score_root, static=(view.config,))
-    belief, actions, ok, scores = device.to_host(score_roots(view.params, view.ctx, salts))
+    belief, actions, ok, scores, extra = device.to_host(score_roots(view.params, view.ctx, salts))
     state.time += time.perf_counter() - begin
     state.calls += 1
     state.beliefs = RowStore(belief)
-    out = ScoreBatch(state.beliefs.append(belief), actions, ok, scores)
+    out = ScoreBatch(state.beliefs.append(belief), actions, ok, scores, extra)
     for b in np.flatnonzero(view.active).tolist():
         _record(trees[b], 0, Answer(out, b), view.config)
         if not trees[b].pa_actions[0]:
@@ -298,11 +380,11 @@ def _serve_scores(view: SearchView, state: _PAState, asked: list) -> list[Answer
         actions[j], update[j], below_root[j] = req.action, req.update, not req.root
         for field, value in zip(cursor, selection.cursor_values(req.cursor)):
             field[j] = value
-    belief, chosen, ok, scores = device.to_host(state.score(
+    belief, chosen, ok, scores, extra = device.to_host(state.score(
         view.params, rows, view.ctx, state.beliefs.gather(belief_rows), actions,
         view.rows.obs.gather(obs_rows), update, tuple(cursor), salts, below_root,
     ))
-    out = ScoreBatch(state.beliefs.append(belief), chosen, ok, scores)
+    out = ScoreBatch(state.beliefs.append(belief), chosen, ok, scores, extra)
     state.calls += 1
     state.time += time.perf_counter() - begin
     return [Answer(out, j) for j in range(len(asked))]
@@ -342,6 +424,9 @@ def prioritized_widen(tree: Tree, rng: HostRandom, view: SearchView, state, h: i
     config: PAPOMCPOWConfig = view.config
     if tree.pa_actions[h] is None:
         return _score_then_widen(tree, rng, view, state, h)
+    revise = getattr(config.selection, "revise", None)
+    if revise is not None:
+        revise(tree, h, config.init_v)
     if not widening_allowed(len(tree.children[h]), tree.total_n[h], config.k_action, config.alpha_action):
         return None
     if not tree.pa_actions[h] and tree.pa_cursor[h] is not DONE:
@@ -354,8 +439,26 @@ def _simulate(tree: Tree, rng: HostRandom, view: SearchView, state, root_row: in
     return pomcpow_simulate(tree, rng, view, state, root_row, widen_actions=prioritized_widen)
 
 
+def selection_stats(tree: Tree) -> dict | None:
+    """What a score-function estimator needs of one tree (``SearchStats.selection``):
+    ``None`` when the rule is neither stochastic nor revising."""
+    if not tree.selection_log and not tree.revisions and not tree.pa_reserve:
+        return None
+    log = tree.selection_log
+    if log:
+        records = [record for _, _, record in log]
+        stacked = jax.tree_util.tree_map(lambda *xs: np.stack(xs), *records)
+        nodes = np.asarray([h for h, _, _ in log], np.int64)
+        actions = np.stack([picks for _, picks, _ in log]).astype(np.int64)
+    else:
+        stacked, nodes, actions = {}, np.zeros(0, np.int64), np.zeros((0, 0), np.int64)
+    return {"nodes": nodes, "actions": actions, "log_prob": stacked.get("log_prob"),
+            "grad": stacked.get("grad"), "revisions": list(tree.revisions)}
+
+
 def _tree_stats(state: _PAState, b: int, tree: Tree) -> dict:
-    return {"scored_nodes": tree.scorings, "scoring_calls": state.calls, "scoring_time_s": state.time}
+    return {"scored_nodes": tree.scorings, "scoring_calls": state.calls, "scoring_time_s": state.time,
+            "selection": selection_stats(tree)}
 
 
 # PA steps never read a node's valid-action set (E(h) comes from the score terms).

@@ -13,8 +13,20 @@ device, and tells the host whether a later refill can produce more. It is a froz
   tuple, and ``cursor_after(actions, k, scores)`` the cursor after a scoring that
   produced ``actions`` (the usable ones of K), :data:`DONE` when nothing more can come.
 
-Built-ins: :class:`SubsetSelection` (the paper's subset method, Algorithm 2) and
-:class:`PrioritySelection` (the prioritisation method, produced a chunk at a time).
+Built-ins: :class:`SubsetSelection` (the paper's subset method, Algorithm 2),
+:class:`PrioritySelection` (the prioritisation method, produced a chunk at a time),
+:class:`GumbelSelection` (E(h) drawn by Plackett–Luce, with its exact log-probability)
+and :class:`DynamicSubset` (a subset or Gumbel rule whose E(h) the search revises from
+the action values).
+
+Optional extensions of the interface, read by PA-POMCPOW:
+
+* **stochastic rules** (``stochastic = True``): ``select(..., temperature=tau)`` and
+  ``log_prob(terms, lambdas, actions, ok, temperature) -> []``, exact and differentiable;
+  ``grad`` (bool): the scoring also returns the gradient of that log-probability with
+  respect to the run-time parameters (recorded per scored node in the search statistics);
+* **revising rules**: ``split(actions, num_lambdas) -> (E(h), reserve)`` on the host after
+  a scoring, and ``revise(tree, h, init_v)`` at every later visit of ``h``.
 
 A **next rule** is ``next(remaining, rng) -> index`` into the list of E(h) entries not
 yet added: :func:`next_best` (the paper: the next in order) and :func:`next_uniform` (the
@@ -25,8 +37,10 @@ from __future__ import annotations
 
 import dataclasses
 import enum
+import math
 from typing import Any, NamedTuple
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -36,8 +50,11 @@ from pajax.search.tree import HostRandom
 
 __all__ = [
     "DONE",
+    "DynamicSubset",
+    "GumbelSelection",
     "PriorityCursor",
     "PrioritySelection",
+    "Revision",
     "SubsetSelection",
     "TieBreak",
     "next_best",
@@ -211,6 +228,222 @@ class PrioritySelection:
         if len(actions) < k or not actions:
             return DONE
         return PriorityCursor(float(scores[len(actions) - 1]), actions[-1])
+
+
+# ---------------------------------------------------------------------- Plackett-Luce draws
+_GUMBEL_SEED = 0x6A3B  # base key of the per-node Gumbel noise (folded with the node's salt)
+
+
+def _positive_int(value, name: str) -> None:
+    ok = isinstance(value, (int, np.integer)) and not isinstance(value, bool) and value >= 1
+    check(ok, name, f"must be an integer >= 1, got {value!r}")
+
+
+def _logits(terms, lam, temperature):
+    """``(r + lam i) / tau`` at the valid actions, 0 elsewhere: [A], finite, with no
+    gradient through the invalid entries."""
+    reward = jnp.where(terms.valid, terms.reward, 0.0)
+    info = jnp.where(terms.valid, terms.info, 0.0)
+    return jnp.where(terms.valid, (reward + lam * info) / temperature, 0.0)
+
+
+@dataclasses.dataclass(frozen=True)
+class GumbelSelection:
+    """E(h) drawn without replacement by Plackett–Luce over ``(E[r] + lambda I) / tau``
+    (one lambda), by Gumbel-top-k (:func:`pajax.scoring.gumbel_top_k`); ``k`` actions in
+    one scoring (no refills). As ``tau -> 0`` it is the prioritisation method's first
+    ``k`` (ties at random). The node's noise key is ``fold_in(key(_GUMBEL_SEED), salt)``
+    with the node's salt, which the tree's host stream (seeded from the episode's key)
+    draws, so an episode's draws depend on its key only.
+
+    Attributes:
+        k: the size of E(h) (>= 1).
+        temperature: tau > 0, the default of the run-time ``PAParams.temperature``.
+        grad: also return ``grad_theta log p(E(h) | theta)`` per scored node (theta: the
+            run-time parameters; see docs/learned_scores.md).
+    """
+
+    k: int = 16
+    temperature: float = 1.0
+    grad: bool = True
+    stochastic = True
+    cursor_dtypes = ()
+
+    def __post_init__(self):
+        _positive_int(self.k, "k")
+        ok = isinstance(self.temperature, (int, float)) and not isinstance(self.temperature, bool)
+        check(ok and math.isfinite(self.temperature) and self.temperature > 0, "temperature",
+              f"must be a finite number > 0, got {self.temperature!r}")
+        check(isinstance(self.grad, bool), "grad", f"must be a bool, got {self.grad!r}")
+
+    def check(self, lambdas: tuple) -> None:
+        check(len(lambdas) == 1, "lambdas", "needs exactly one value for the Gumbel (Plackett-Luce) method")
+
+    def size(self, num_lambdas: int) -> int:
+        return int(self.k)
+
+    def select(self, terms, lambdas, cursor, salt, temperature=None):
+        del cursor
+        tau = self.temperature if temperature is None else temperature
+        key = jax.random.fold_in(jax.random.key(_GUMBEL_SEED), jnp.asarray(salt, jnp.uint32))
+        chosen = scoring.gumbel_top_k(key, _logits(terms, lambdas[0], tau), terms.valid, int(self.k))
+        safe, ok = _usable(chosen, terms)
+        return safe, ok, scoring.action_scores(terms, lambdas[0])[safe]
+
+    def log_prob(self, terms, lambdas, actions, ok, temperature=None):
+        """``log p(actions[ok] | terms, lambda, tau)``, exact and differentiable: []."""
+        tau = self.temperature if temperature is None else temperature
+        return scoring.plackett_luce_log_prob(_logits(terms, lambdas[0], tau), terms.valid, actions, ok)
+
+    def cursor_values(self, cursor) -> tuple:
+        return ()
+
+    def cursor_after(self, actions: list[int], k: int, scores: np.ndarray) -> Any:
+        return DONE
+
+
+# ---------------------------------------------------------------------- dynamic subset
+class Revision(NamedTuple):
+    """One revision of E(h): ``removed`` (an action whose Q was confidently below the
+    best, with its ``n`` and ``q``) replaced by ``added``; ``best_n``, ``best_q``: the
+    best child's."""
+
+    node: int
+    removed: int
+    added: int
+    n: int
+    q: float
+    best_n: int
+    best_q: float
+
+
+@dataclasses.dataclass(frozen=True)
+class DynamicSubset:
+    """A subset or Gumbel rule whose E(h) the search revises from the action values.
+
+    One scoring returns E(h) (``base``'s picks) and a **reserve** of the ``reserve`` next
+    best actions not in E(h) (the subset method continued over Lambda's values again, in
+    order; a Gumbel draw continued to ``k + reserve`` picks). At every later visit of
+    ``h``, while the reserve is not empty and ``h`` had fewer than ``max_revisions``
+    revisions: among the children with ``n >= min_visits``, let ``b`` be the one of
+    highest Q (the first on ties); a child ``a != b`` is **dominated** when
+
+        ``Q(b) - Q(a) > margin * (1 / sqrt(n(a)) + 1 / sqrt(n(b)))``
+
+    (a Hoeffding-style test: with returns in a range of width ``R``, ``margin =
+    R sqrt(log(2 / delta) / 2)`` makes each mean lie within ``margin / sqrt(n)`` of its
+    value with probability ``1 - delta``). The dominated child of lowest Q (the first on
+    ties) leaves ``h``'s children (the search never selects it again; its visits stay in
+    N(h)) and the first reserve action not already a child of ``h`` is added in its
+    place (n = 0). At most one revision per visit.
+
+    Attributes:
+        base: a :class:`SubsetSelection` or :class:`GumbelSelection`.
+        reserve: how many replacements one node may draw on (>= 1).
+        min_visits: visits a child needs before it can be dominated (or be the best).
+        margin: the test's margin (>= 0; ``inf``: never revise).
+        max_revisions: revisions per node (>= 1).
+    """
+
+    base: Any = SubsetSelection()
+    reserve: int = 4
+    min_visits: int = 10
+    margin: float = 1.0
+    max_revisions: int = 4
+    cursor_dtypes = ()
+
+    def __post_init__(self):
+        check(isinstance(self.base, (SubsetSelection, GumbelSelection)), "base",
+              f"must be a SubsetSelection or a GumbelSelection (E(h) in one scoring), got {self.base!r}")
+        for name in ("reserve", "min_visits", "max_revisions"):
+            _positive_int(getattr(self, name), name)
+        ok = isinstance(self.margin, (int, float)) and not isinstance(self.margin, bool)
+        check(ok and not math.isnan(self.margin) and self.margin >= 0, "margin",
+              f"must be a number >= 0 (inf: never revise), got {self.margin!r}")
+
+    @property
+    def stochastic(self) -> bool:
+        return isinstance(self.base, GumbelSelection)
+
+    @property
+    def grad(self) -> bool:
+        return bool(getattr(self.base, "grad", False))
+
+    @property
+    def temperature(self):
+        return getattr(self.base, "temperature", None)
+
+    def check(self, lambdas: tuple) -> None:
+        self.base.check(lambdas)
+
+    def size(self, num_lambdas: int) -> int:
+        return self.base.size(num_lambdas) + int(self.reserve)
+
+    def _extended(self, lambdas):
+        """The base rule and Lambda that produce E(h) and the reserve in one scoring."""
+        if isinstance(self.base, GumbelSelection):
+            return dataclasses.replace(self.base, k=self.base.k + self.reserve), lambdas
+        count = lambdas.shape[0]
+        return self.base, lambdas[np.arange(count + self.reserve) % count]
+
+    def select(self, terms, lambdas, cursor, salt, **kwargs):
+        rule, lambdas = self._extended(lambdas)
+        return rule.select(terms, lambdas, cursor, salt, **kwargs)
+
+    def log_prob(self, terms, lambdas, actions, ok, temperature=None):
+        rule, lambdas = self._extended(lambdas)
+        return rule.log_prob(terms, lambdas, actions, ok, temperature)
+
+    def cursor_values(self, cursor) -> tuple:
+        return ()
+
+    def cursor_after(self, actions: list[int], k: int, scores: np.ndarray) -> Any:
+        return DONE
+
+    def split(self, actions: list[int], num_lambdas: int) -> tuple[list[int], list[int]]:
+        """``(E(h), reserve)`` of one scoring's usable actions."""
+        size = self.base.size(num_lambdas)
+        return actions[:size], actions[size:]
+
+    def dominated(self, tree, h: int) -> tuple[int, int]:
+        """``(a, b)``: the child of ``h`` to replace and the best child, ``(-1, b)`` if
+        none is dominated (``b = -1`` without an eligible best)."""
+        n, v = tree.n, tree.v
+        eligible = [ha for ha in tree.children[h] if n[ha] >= self.min_visits]
+        if len(eligible) < 2:
+            return -1, -1
+        best = eligible[0]
+        for ha in eligible[1:]:
+            if v[ha] > v[best]:
+                best = ha
+        worst = -1
+        for ha in eligible:
+            gap = v[best] - v[ha]
+            if ha != best and gap > self.margin * (1.0 / math.sqrt(n[ha]) + 1.0 / math.sqrt(n[best])):
+                if worst < 0 or v[ha] < v[worst]:
+                    worst = ha
+        return worst, best
+
+    def revise(self, tree, h: int, init_v: float) -> Revision | None:
+        """One revision of ``h``'s E(h) if the rule says so (see the class docstring);
+        the :class:`Revision`, also appended to ``tree.revisions``, or ``None``."""
+        reserve = tree.pa_reserve.get(h)
+        if not reserve or tree.pa_revised.get(h, 0) >= self.max_revisions:
+            return None
+        worst, best = self.dominated(tree, h)
+        if worst < 0:
+            return None
+        while reserve and (h, reserve[0]) in tree.action_child:
+            reserve.pop(0)
+        if not reserve:
+            return None
+        added = reserve.pop(0)
+        tree.children[h].remove(worst)
+        tree.add_action_node(h, added, init_v)
+        tree.pa_revised[h] = tree.pa_revised.get(h, 0) + 1
+        event = Revision(h, tree.action[worst], added, tree.n[worst], tree.v[worst], tree.n[best], tree.v[best])
+        tree.revisions.append(event)
+        return event
 
 
 # ---------------------------------------------------------------------- next rules

@@ -25,6 +25,10 @@ class SearchStats:
         scored_nodes: PA-POMCPOW: scorings of this tree (new E(h) sets and refills).
         scoring_calls, scoring_time_s: batched scoring calls of the search and their wall
             time (shared by the B episodes).
+        selection: PA-POMCPOW with a stochastic or revising selection rule: what a
+            score-function estimator needs, ``{"nodes": [M], "actions": [M, K] (-1: no
+            pick), "log_prob": [M], "grad": PAParams of [M, ...] gradients of log_prob
+            (or None), "revisions": [Revision]}`` (see docs/learned_scores.md); else None.
         tree: the host-side :class:`pajax.search.tree.Tree` if ``keep_tree=True``.
     """
 
@@ -41,6 +45,7 @@ class SearchStats:
     scored_nodes: int = 0
     scoring_calls: int = 0
     scoring_time_s: float = 0.0
+    selection: Any = None
     tree: Any = None
 
     def deterministic(self) -> dict:

@@ -136,7 +136,9 @@ class Tree:
     insertion order), ``depth``, ``parent`` (action node, -1 at the root), ``obs_row`` (row
     of the node's observation, -1 at the root), ``valid_bits``/``n_valid`` (the node's action
     set: packed mask, ``None`` = all), ``particles``/``cum_weights`` (POMCPOW (s', r) rows),
-    ``belief_row``/``pa_actions``/``pa_cursor`` (PA-POMCPOW's node belief and E(h)).
+    ``belief_row``/``pa_actions``/``pa_cursor`` (PA-POMCPOW's node belief and E(h);
+    ``pa_reserve``, ``pa_revised``, ``revisions`` and ``selection_log`` hold what the
+    revising and stochastic selection rules record).
     Action-node fields (index ``ha``): ``n``, ``v``, ``action``, ``node`` (parent h),
     ``generated`` (child h per generated observation, repeats kept), ``n_obs_children``.
     Lookups: ``action_child[(h, a)] -> ha``, ``obs_child[(ha, obs_key)] -> h``.
@@ -165,6 +167,11 @@ class Tree:
         self.action_child: dict[tuple[int, int], int] = {}
         self.obs_child: dict[tuple[int, Any], int] = {}
         self.scorings = 0  # PA-POMCPOW: scorings of this tree (E(h) sets and refills)
+        # PA-POMCPOW's optional selection records, keyed by node (empty for the default rules):
+        self.pa_reserve: dict[int, list[int]] = {}  # a revising rule's replacements per node
+        self.pa_revised: dict[int, int] = {}  # revisions per node
+        self.revisions: list = []  # selection.Revision events, in order
+        self.selection_log: list = []  # (node, actions [K], {log_prob, grad}) per stochastic scoring
         self.add_obs_node(-1, -1, root_valid_bits, root_n_valid)
 
     @property

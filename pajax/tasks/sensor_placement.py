@@ -37,8 +37,9 @@ import numpy as np
 
 from pajax.beliefs import gp as gpb
 from pajax.checks import check, check_int, check_number, check_positive_float, is_concrete
+from pajax.grids import distance_to
 from pajax.problems.base import EnvStep, Problem, Step
-from pajax.scoring import ScoreTerms, info_gain_gp
+from pajax.scoring import ScoreFeatures, ScoreTerms, info_gain_gp
 from pajax.types import Array, PRNGKey
 
 __all__ = [
@@ -52,6 +53,7 @@ __all__ = [
 SCORE_FORMS = ("paper", "authors")
 ROLLOUT_ACTIONS = ("valid", "all")
 LEAVES = ("random", "greedy", "value")
+SENSOR_FEATURES = ("reward", "info", "mean", "std", "place", "sensor_distance")
 _MAX_TRIES = 64  # rejection tries of the rollout policy before the exact fallback
 
 
@@ -551,12 +553,20 @@ class SensorPlacement(Problem):
         cell, place = self.split_action(action)
         return self._append(node_belief, cell, jnp.asarray(obs, jnp.int32), place)
 
-    def score_terms(self, ctx: SensorBelief, node_belief: SensorPath) -> ScoreTerms:
-        """E[r] and information gain of every action at a node: [2N] each."""
+    def _node_posterior(self, ctx: SensorBelief, node_belief: SensorPath):
+        """``(mean [N], var [N], cells_ok [N])`` at a node: the root posterior conditioned
+        on the node's path, and the cells no placed sensor blocks."""
         mean, var = gpb.condition_path(
             ctx.gp, node_belief.cells, self._path_values(node_belief), node_belief.mask
         )
-        cells_ok = self._valid_cells(ctx, node_belief)
+        return mean, var, self._valid_cells(ctx, node_belief)
+
+    def score_terms(self, ctx: SensorBelief, node_belief: SensorPath) -> ScoreTerms:
+        """E[r] and information gain of every action at a node: [2N] each."""
+        mean, var, cells_ok = self._node_posterior(ctx, node_belief)
+        return self._terms(mean, var, cells_ok)
+
+    def _terms(self, mean: Array, var: Array, cells_ok: Array) -> ScoreTerms:
         valid = jnp.concatenate([cells_ok, cells_ok])
         if self.score_form == "paper":
             place = mean - self.place_cost
@@ -570,6 +580,32 @@ class SensorPlacement(Problem):
             info = std
         reward = jnp.concatenate([place, observe])
         return ScoreTerms(reward=reward, info=jnp.concatenate([info, info]), valid=valid)
+
+    @property
+    def score_feature_names(self) -> tuple[str, ...]:
+        return SENSOR_FEATURES
+
+    def score_features(self, ctx: SensorBelief, node_belief: SensorPath) -> ScoreFeatures:
+        """The features of every action at a node, [2N] each (both halves read the
+        action's cell): ``reward`` and ``info`` (the score terms of ``score_form``),
+        ``mean`` and ``std`` (the node's latent GP posterior at the cell), ``place``
+        (1 for a placement, 0 for an observation) and ``sensor_distance`` (Euclidean
+        distance in cells to the nearest cell a placed sensor blocks, the root's and the
+        node path's; ``H + W`` when none is blocked)."""
+        mean, var, cells_ok = self._node_posterior(ctx, node_belief)
+        terms = self._terms(mean, var, cells_ok)
+        blocked = (~cells_ok).reshape(self.height, self.width)
+        distance, any_blocked = distance_to(blocked)
+        distance = jnp.where(any_blocked, distance.reshape(self.num_cells), float(self.height + self.width))
+
+        def both(x):  # the place half and the observe half read the same cell
+            return jnp.concatenate([x, x])
+
+        place = jnp.concatenate([jnp.ones_like(mean), jnp.zeros_like(mean)])
+        values = {"reward": terms.reward, "info": terms.info, "mean": both(mean),
+                  "std": both(jnp.sqrt(jnp.maximum(var, 0.0))), "place": place,
+                  "sensor_distance": both(distance)}
+        return ScoreFeatures(values, terms.valid)
 
 
 def greedy_action(problem: SensorPlacement, belief: SensorBelief) -> Array:

@@ -97,8 +97,9 @@ import numpy as np
 
 from pajax.beliefs.gaussian import GaussianBelief, kalman_update
 from pajax.checks import check_number, is_int
+from pajax.grids import distance_to
 from pajax.problems.base import EnvStep, Problem, Step
-from pajax.scoring import ScoreTerms
+from pajax.scoring import ScoreFeatures, ScoreTerms
 from pajax.types import Array, PRNGKey
 
 __all__ = [
@@ -121,11 +122,11 @@ STENCILS = ("full", "authors")
 NOISE_DIRECTIONS = ("paper", "authors")
 CLEAR_TIMINGS = ("after", "before")
 ROLLOUT_POLICIES = ("random", "expert")
+WILDFIRE_FEATURES = ("reward", "info", "fire_distance", "zone_distance", "noise_std")
 NUM_ZONES = 4
 HEADER_BYTES = 28  # seven int32: wind codes [2], sigma bits, counters [4]
 _BURN_BIT = 128
 _FUEL_MASK = 127
-_FAR = 1e9  # squared distance standing for "no burning cell"
 
 
 # ----------------------------------------------------------------------------- encoding
@@ -783,15 +784,7 @@ class Wildfire(Problem):
         """``(d_f [H, W], any_fire [])``: exact Euclidean distance of every cell to the
         nearest burning cell, by the separable two-pass transform (O(H W (H + W)))."""
         _, burning = decode_cells(cells)
-        rows = jnp.arange(self.height, dtype=jnp.float32)
-        cols = jnp.arange(self.width, dtype=jnp.float32)
-        drow2 = jnp.square(rows[:, None] - rows[None, :])  # [i, i']
-        dcol2 = jnp.square(cols[:, None] - cols[None, :])  # [j, j']
-        # Pass 1: g[i, j'] = min over burning (i', j') of (i - i')^2.
-        g = jnp.min(jnp.where(burning[None, :, :], drow2[:, :, None], _FAR), axis=1)
-        # Pass 2: d2[i, j] = min over j' of g[i, j'] + (j - j')^2.
-        d2 = jnp.min(g[:, None, :] + dcol2[None, :, :], axis=2)
-        return jnp.sqrt(d2), jnp.any(burning)
+        return distance_to(burning)
 
     def zone_distances(self, counters: Array) -> tuple[Array, Array]:
         """``(d_k [H, W], any_live [])``: distance of every cell to the nearest cell of a
@@ -826,11 +819,17 @@ class Wildfire(Problem):
         :meth:`valid_actions` of the node's maps, restricted to :meth:`useful_actions`
         when any is useful.
         """
+        return self._score_parts(node_belief)[0]
+
+    def _score_parts(self, node_belief: WildfireBelief) -> tuple[ScoreTerms, dict]:
+        """:meth:`score_terms` and the distances and noise it is built from ([H W] each)."""
         d_f, any_fire = self.fire_distances(node_belief.cells)
         d_k, any_live = self.zone_distances(node_belief.counters)
-        reward = (jnp.float32(self.theta) * jnp.where(any_fire, d_f, 0.0)
-                  + jnp.float32(self.beta) * jnp.where(any_live, d_k, 0.0))
-        noise_var = self.measurement_var(self.noise_std(jnp.where(any_fire, d_f, jnp.inf)))
+        fire = jnp.where(any_fire, d_f, 0.0)
+        zone = jnp.where(any_live, d_k, 0.0)
+        reward = jnp.float32(self.theta) * fire + jnp.float32(self.beta) * zone
+        noise_std = self.noise_std(jnp.where(any_fire, d_f, jnp.inf))
+        noise_var = self.measurement_var(noise_std)
         cov = node_belief.wind.cov
         p00 = cov[0, 0] + jnp.float32(self.wind_process_var)
         p11 = cov[1, 1] + jnp.float32(self.wind_process_var)
@@ -840,8 +839,25 @@ class Wildfire(Problem):
         valid = self._valid_cells(node_belief.cells)
         useful = valid & self.useful_actions(node_belief.cells)
         valid = jnp.where(jnp.any(useful), useful, valid)
-        return ScoreTerms(reward=reward.reshape(self.num_cells).astype(jnp.float32),
-                          info=info.reshape(self.num_cells).astype(jnp.float32), valid=valid)
+        terms = ScoreTerms(reward=reward.reshape(self.num_cells).astype(jnp.float32),
+                           info=info.reshape(self.num_cells).astype(jnp.float32), valid=valid)
+        parts = {"fire_distance": fire, "zone_distance": zone, "noise_std": noise_std}
+        return terms, {name: x.reshape(self.num_cells).astype(jnp.float32) for name, x in parts.items()}
+
+    @property
+    def score_feature_names(self) -> tuple[str, ...]:
+        return WILDFIRE_FEATURES
+
+    def score_features(self, ctx, node_belief: WildfireBelief) -> ScoreFeatures:
+        """The features of every action at a node, [H W] each: ``reward`` (the shaped
+        ``theta d_f + beta d_k``) and ``info`` (the wind information gain) of
+        :meth:`score_terms`, and their parts: ``fire_distance`` (``d_f``, 0 without fire),
+        ``zone_distance`` (``d_k``, 0 without a live zone) and ``noise_std`` (the wind
+        measurement's ``sigma(d_f)``, which drives ``info``). Not included: a downwind
+        feature (it needs the location of the nearest fire, which the distance transform
+        does not give)."""
+        terms, parts = self._score_parts(node_belief)
+        return ScoreFeatures({"reward": terms.reward, "info": terms.info, **parts}, terms.valid)
 
 
 # ----------------------------------------------------------------------------- baseline
