@@ -32,6 +32,11 @@ def _build(task: dict, planner: dict, budget: int):
     entry, problem, config = build(task, planner, budget)
     if hasattr(config, "parts"):
         check_depth(problem, config)
+    if hasattr(config, "score"):
+        try:
+            config.score.check_problem(problem)  # a learnable score's features exist
+        except ValueError as err:
+            raise ValueError(f"planner.{err}") from None
     return entry, problem, config
 
 

@@ -8,6 +8,7 @@ the dominated child of lowest Q is replaced by the first reserve action.
 from __future__ import annotations
 
 import math
+import re
 
 import jax
 import jax.numpy as jnp
@@ -15,6 +16,7 @@ import numpy as np
 import pytest
 
 from experiments.registry import make_planner
+from experiments.runner import validate
 from pajax.problems import Tiger
 from pajax.search import DynamicSubset, GumbelSelection, PAPOMCPOWConfig, PrioritySelection, SubsetSelection, plan
 from pajax.search.tree import Tree
@@ -151,3 +153,12 @@ def test_spec_forms_build_the_rules():
                          ({"method": "priority", "dynamic": {}}, "planner.dynamic.base must be")]:
         with pytest.raises(ValueError, match=message):
             make_planner("sensor_placement", "pa_pomcpow", 50, **bad)
+
+
+def test_a_spec_with_an_unknown_feature_fails_validation():
+    planner = {"name": "pa_pomcpow", "score": {"name": "linear", "features": ["reward", "info", "nope"]}}
+    with pytest.raises(ValueError, match=re.escape("planner.score.features ['nope'] not among SensorPlacement")):
+        validate({"name": "sensor_placement", "grid": 25}, planner, 10)
+    planner["score"]["features"] = ["reward", "info", "sensor_distance"]
+    settings = validate({"name": "sensor_placement", "grid": 25}, planner, 10)
+    assert settings["planner"]["score"]["features"] == ["reward", "info", "sensor_distance"]

@@ -8,13 +8,20 @@ visited again):
 * node belief: ``root_node_belief(ctx)`` at the root, ``update_node_belief(ctx, b_parent,
   a, o_h)`` below (the authors carried the belief down the path; we compute it once per
   node, when it is first needed, and keep it at the node);
-* the score terms ``problem.score_terms(ctx, node_belief)``, normalised to [-1, 1] if
-  ``normalize`` (the paper found it helps), then weighted by the run-time
+* the score terms of the config's ``score`` family (:mod:`pajax.search.scores`): by
+  default ``problem.score_terms(ctx, node_belief)``, normalised to [-1, 1] if
+  ``normalize`` (the paper found it helps); a ``LinearScore`` combines the problem's
+  ``score_features`` with weights ``params.score_weights``; then weighted by the run-time
   ``params.reward_weight`` and ``params.info_weight``;
 * ``selection``: :class:`~pajax.search.selection.SubsetSelection` (|Lambda| actions per
   node, so no node holds more than |Lambda| children) or
   :class:`~pajax.search.selection.PrioritySelection` (all actions, a chunk per refill),
   or any rule with the same interface;
+  a stochastic rule (:class:`~pajax.search.selection.GumbelSelection`) also returns the
+  log-probability of its draw and its gradient in the run-time parameters, recorded per
+  scored node (:func:`selection_stats`, ``SearchStats.selection``); a revising rule
+  (:class:`~pajax.search.selection.DynamicSubset`) replaces dominated children at later
+  visits;
 * ``next``: :func:`~pajax.search.selection.next_best` (E(h) in order) or
   :func:`~pajax.search.selection.next_uniform`, or any ``next(remaining, rng)``;
 * ``below_root_actions``: ``ActionSet.VALID`` (default) selects among the score terms'
