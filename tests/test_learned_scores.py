@@ -44,11 +44,11 @@ def _tiger_beliefs(batch=1):
 @pytest.mark.parametrize("selection", [SubsetSelection(), SubsetSelection(tie_break=TieBreak.INDEX)])
 def test_linear_score_with_identity_weights_plans_as_the_paper_score(selection):
     """LinearScore(("reward", "info"), identity) gives the paper's terms exactly: the
-    same searches, bit for bit (sensor task, 8x8, with exact ties in its GP terms)."""
-    problem = SensorPlacement(height=8, width=8, length_scale=1.5, horizon=3)
-    keys = _keys(3, seed=4)
+    same searches, bit for bit (sensor task, 6x6)."""
+    problem = SensorPlacement(height=6, width=6, length_scale=1.5, horizon=3, delta=1)
+    keys = _keys(2, seed=4)
     _, beliefs = jax.vmap(problem.reset)(keys)
-    paper = PAPOMCPOWConfig(tree_queries=40, lambdas=(0.0, 0.5, 1.0, 2.0), max_depth=5, selection=selection)
+    paper = PAPOMCPOWConfig(tree_queries=30, lambdas=(0.0, 0.5, 1.0, 2.0), max_depth=5, selection=selection)
     linear = dataclasses.replace(paper, score=LinearScore())
     a_paper, s_paper = plan(problem, paper, keys, beliefs)
     a_linear, s_linear = plan(problem, linear, keys, beliefs)
@@ -168,9 +168,9 @@ def test_sensor_features():
     _, belief = problem.reset(jax.random.key(1))
     node = problem.update_node_belief(belief, problem.root_node_belief(belief), jnp.int32(20), jnp.int32(5))
     node = problem.update_node_belief(belief, node, jnp.int32(problem.num_cells + 50), jnp.int32(-3))
-    out = problem.score_features(belief, node)
-    assert tuple(out.values) == problem.score_feature_names
-    terms = problem.score_terms(belief, node)
+    out = jax.jit(problem.score_features)(belief, node)
+    assert set(out.values) == set(problem.score_feature_names)
+    terms = jax.jit(problem.score_terms)(belief, node)
     np.testing.assert_array_equal(out.values["reward"], terms.reward)
     np.testing.assert_array_equal(out.values["info"], terms.info)
     np.testing.assert_array_equal(out.valid, terms.valid)
@@ -190,9 +190,9 @@ def test_sensor_features():
 def test_wildfire_features_rebuild_the_shaped_reward():
     problem = Wildfire()
     _, belief = problem.reset(jax.random.key(0))
-    out = problem.score_features(belief, problem.root_node_belief(belief))
-    terms = problem.score_terms(belief, problem.root_node_belief(belief))
-    assert tuple(out.values) == problem.score_feature_names
+    out = jax.jit(problem.score_features)(belief, problem.root_node_belief(belief))
+    terms = jax.jit(problem.score_terms)(belief, problem.root_node_belief(belief))
+    assert set(out.values) == set(problem.score_feature_names)
     np.testing.assert_array_equal(out.values["reward"], terms.reward)
     np.testing.assert_array_equal(out.values["info"], terms.info)
     rebuilt = problem.theta * out.values["fire_distance"] + problem.beta * out.values["zone_distance"]

@@ -19,6 +19,7 @@ from pajax import scoring
 from pajax.problems import Tiger
 from pajax.scoring import ScoreTerms
 from pajax.search import GumbelSelection, LinearScore, PAParams, PAPOMCPOWConfig, plan
+from pajax.search.stats import selection_totals
 
 LOGITS = np.asarray([0.3, -1.2, 1.5, 0.0, 0.8])
 VALID = np.asarray([True, True, True, False, True])  # action 3 is never drawn
@@ -177,6 +178,12 @@ def test_search_records_each_scored_node_and_the_root_record_is_exact():
         np.testing.assert_allclose(sel["grad"].lambdas[0], g_lam, rtol=1e-4, atol=1e-6)
         np.testing.assert_allclose(sel["grad"].temperature[0], g_tau, rtol=1e-4, atol=1e-6)
         assert np.all(sel["log_prob"] <= 0)
+    # An episode's score-function term: the sums over its steps' records.
+    log_prob, grad = selection_totals([stats[0], None, stats[0]])
+    np.testing.assert_allclose(log_prob, 2 * np.sum(stats[0].selection["log_prob"], dtype=np.float64))
+    np.testing.assert_allclose(grad.score_weights, 2 * np.sum(stats[0].selection["grad"].score_weights, axis=0),
+                               rtol=1e-6)
+    assert grad.task is None and selection_totals([None]) == (0.0, None)
 
 
 def test_stochastic_search_depends_only_on_the_key():

@@ -5,9 +5,10 @@ from __future__ import annotations
 import dataclasses
 from typing import Any
 
+import jax
 import numpy as np
 
-__all__ = ["SearchStats", "summarize_tree"]
+__all__ = ["SearchStats", "selection_totals", "summarize_tree"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -82,3 +83,20 @@ def summarize_tree(tree, action: int, depths: list[int], time_s: float, keep_tre
         tree=tree if keep_tree else None,
         **extra,
     )
+
+
+def selection_totals(stats) -> tuple[float, Any]:
+    """``(sum log p, sum grad log p)`` of every E(h) draw recorded in ``stats`` (a sequence
+    of :class:`SearchStats`, e.g. one episode's steps; ``None`` entries skipped): the
+    score-function term of an episode, ``grad`` a pytree like the run-time params
+    (``None`` if no draw recorded a gradient)."""
+    log_prob, grad = 0.0, None
+    for s in stats:
+        sel = None if s is None else s.selection
+        if sel is None or sel["log_prob"] is None:
+            continue
+        log_prob += float(np.sum(sel["log_prob"], dtype=np.float64))
+        if sel["grad"] is not None:
+            step = jax.tree_util.tree_map(lambda x: np.sum(x, axis=0, dtype=np.float64), sel["grad"])
+            grad = step if grad is None else jax.tree_util.tree_map(np.add, grad, step)
+    return log_prob, grad
