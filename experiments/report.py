@@ -41,6 +41,7 @@ from collections.abc import Iterable, Sequence
 
 from experiments import registry
 from pajax.sweep import point_id
+from pajax.sweep.provenance import settings_conflict
 
 __all__ = ["SCORES", "agreement_table", "drop_duplicates", "check_settings", "depth_measures_table", "depth_table",
            "full_report", "load_records", "mean_se", "score_table", "sources_table", "split_scope", "timing_table"]
@@ -139,22 +140,17 @@ def _cell_key(r: dict) -> tuple:
 
 
 def check_settings(records: list[dict]) -> None:
-    """ValueError if one cell's records carry different resolved ``settings``."""
+    """ValueError if two of one cell's records record one resolved setting differently
+    (a setting only some of them record is a field added later: see
+    :func:`pajax.sweep.provenance.settings_conflict`)."""
     for key, pool in _group(records, _cell_key).items():
-        kinds = {json.dumps(r["settings"], sort_keys=True): r for r in pool if r.get("settings") is not None}
-        if len(kinds) > 1:
-            a, b = list(kinds.values())[:2]
-            raise ValueError(f"the cell {_cell_label(key)} mixes records of different resolved settings "
-                             f"({_where(a)} and {_where(b)}: {_settings_difference(a['settings'], b['settings'])}); "
-                             f"report them separately")
-
-
-def _settings_difference(a, b, prefix: str = "") -> str:
-    if isinstance(a, dict) and isinstance(b, dict):
-        for k in sorted(set(a) | set(b)):
-            if a.get(k) != b.get(k):
-                return _settings_difference(a.get(k), b.get(k), f"{prefix}{k}.")
-    return f"{prefix.rstrip('.')} {a!r} vs {b!r}"
+        kept = [r for r in pool if r.get("settings") is not None]
+        if settings_conflict([r["settings"] for r in kept]) is None:
+            continue
+        a, b, conflict = next((a, b, c) for i, a in enumerate(kept) for b in kept[i + 1:]
+                              if (c := settings_conflict([a["settings"], b["settings"]])) is not None)
+        raise ValueError(f"the cell {_cell_label(key)} mixes records of different resolved settings "
+                         f"({_where(a)} and {_where(b)}: {conflict}); report them separately")
 
 
 def _cell_label(key: tuple) -> str:

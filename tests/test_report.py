@@ -346,3 +346,17 @@ def test_a_line_without_its_point_and_files_without_records_are_refused(tmp_path
     with pytest.raises(ValueError, match=re.escape(f"no records in {empty}")):
         report.load_records([empty])
     assert report.main([empty]) == 2
+
+
+def test_a_setting_only_newer_records_carry_joins_the_cell_and_a_changed_one_does_not():
+    """A field added later (at its default, which keeps the old behaviour) is absent from
+    older records; it must not split their cell. A value both record differently must."""
+    old = {"task": {"place_cost": 1.0}, "planner": {"c": 1.0}}
+    new = {"task": {"place_cost": 1.0}, "planner": {"c": 1.0, "tree_parallel": 1, "score": {"type": "PaperScore"}}}
+    a = [{**r, "settings": old} for r in _point_records(3)]
+    b = [{**r, "seed": r["seed"] + 3, "settings": new} for r in _point_records(3)]
+    assert "(n=6)" in report.full_report(a + b)
+    c = [{**r, "seed": r["seed"] + 6, "settings": {**new, "planner": {**new["planner"], "tree_parallel": 4}}}
+         for r in _point_records(3)]
+    with pytest.raises(ValueError, match=r"planner\.tree_parallel 1 vs 4"):
+        report.full_report(a + b + c)

@@ -1,73 +1,30 @@
 """Bit for bit: committed Table-1 and tree-depth records rerun with today's code.
 
-A refactor keeps results. These slow tests rerun a fixed selection of the committed
-records through the sweep runner and compare every figure that depends only on the seed
-(actions, rewards, steps, simulations, node counts, depths, PA scorings); timings are
-left out. Selection rule (fixed, no choice on outcomes): for each grid and each
-(planner, budget) of ``results/table1/table1.jsonl``, the record with the fewest steps,
-the lowest seed among equals (9 per grid), plus the grid's PA-POMCPOW record at 100 calls
-with the second-fewest steps (10 per grid, 30 in all); and the 5 lowest seeds of each
-grid's PA-POMCPOW points of ``results/tree_depth/tree_depth.jsonl`` (15).
+A refactor keeps results. These slow tests rerun a fixed selection of the committed records
+(:func:`experiments.reproduce.selection`: 45 records, 15 per grid) through the sweep runner
+and compare every figure that depends only on the seed (actions, rewards, steps,
+simulations, node counts, depths, PA scorings); timings are left out.
+
+XLA compiles for the host CPU, and the last bits of float results differ between CPU types;
+PA-POMCPOW decides exact score ties by them. Where this machine type has a fixture
+(``tests/data/reproduce/<fingerprint>.jsonl``, made by ``python -m experiments.reproduce``
+from the code that made the records), every record is compared with it, exactly. Elsewhere
+the committed records themselves are the reference: POMCP's and POMCPOW's must match exactly,
+PA-POMCPOW's are expected to (xfail, not strict, where they do not: the records' machine type
+is unknown, so a difference there cannot tell a change of code from a change of CPU).
 
 Select one grid with ``-k g25`` etc.
 """
 
 from __future__ import annotations
 
-import importlib
-import json
-import pathlib
-
 import pytest
 
-ROOT = pathlib.Path(__file__).resolve().parents[1]
-DETERMINISTIC = ("total_reward", "discounted_return", "steps", "actions", "simulations",
-                 "nodes", "max_depth", "mean_depth", "scored_nodes")
+from experiments import reproduce
+from pajax.sweep.provenance import machine
 
-
-def _records(path: str) -> list[dict]:
-    with open(ROOT / path) as f:
-        return [json.loads(line) for line in f if line.strip()]
-
-
-def _table1_selection() -> list[dict]:
-    groups: dict = {}
-    for rec in _records("results/table1/table1.jsonl"):
-        key = (rec["task"]["grid"], rec["planner"]["name"], rec["budget"])
-        groups.setdefault(key, []).append(rec)
-    chosen = []
-    for key in sorted(groups):
-        ranked = sorted(groups[key], key=lambda r: (r["steps"], r["seed"]))
-        chosen.append(ranked[0])
-        if key[1:] == ("pa_pomcpow", 100):
-            chosen.append(ranked[1])
-    return chosen
-
-
-def _depth_selection() -> list[dict]:
-    groups: dict = {}
-    for rec in _records("results/tree_depth/tree_depth.jsonl"):
-        if rec["planner"]["name"] == "pa_pomcpow":
-            groups.setdefault(rec["task"]["grid"], []).append(rec)
-    return [r for g in sorted(groups) for r in sorted(groups[g], key=lambda r: r["seed"])[:5]]
-
-
-def _id(rec: dict) -> str:
-    scope = "depth" if rec.get("scope") == "first_step" else "table1"
-    return f"{scope}-g{rec['task']['grid']}-{rec['planner']['name']}-{rec['budget']}-s{rec['seed']}"
-
-
-def _runner(path: str):
-    """The record's runner, by its import path; the runner of every task since the records
-    were made is ``experiments.runner`` (the records name ``experiments.sensor_runner``)."""
-    module, _, name = path.partition(":")
-    try:
-        return getattr(importlib.import_module(module), name)
-    except ModuleNotFoundError:
-        return getattr(importlib.import_module("experiments.runner"), name)
-
-
-SELECTION = _table1_selection() + _depth_selection()
+SELECTION = reproduce.selection()
+FIXTURE = reproduce.load_fixture()
 
 
 def test_selection_covers_every_grid_planner_and_budget():
@@ -77,12 +34,41 @@ def test_selection_covers_every_grid_planner_and_budget():
     assert len(combos) == 27
 
 
+def test_a_fixture_covers_the_selection_with_the_records_fields():
+    fixtures = sorted(reproduce.FIXTURES.glob("*.jsonl"))
+    assert fixtures, "no fixture committed"
+    ids = {reproduce.record_id(r) for r in SELECTION}
+    for path in fixtures:
+        fixture = reproduce.load_fixture(path.stem)
+        assert set(fixture) <= ids and fixture, path.name
+        for rec in SELECTION:
+            figures = fixture.get(reproduce.record_id(rec))
+            if figures is not None:
+                assert set(figures) == set(reproduce.compared(rec)), path.name
+
+
+def test_machine_fingerprint_follows_cpu_model_and_isa():
+    base = "model name\t: Some CPU\nflags\t\t: sse4_2 avx avx2 fma\n"
+    assert machine(base)["isa"] == ["sse4_2", "avx", "avx2", "fma"]
+    assert machine(base) == machine(base)
+    assert machine(base)["fingerprint"] != machine(base.replace("fma", "fma avx512f"))["fingerprint"]
+    assert machine(base)["fingerprint"] != machine(base.replace("Some", "Other"))["fingerprint"]
+    assert machine(base.replace("fma", "fma pni ssse3"))["fingerprint"] == machine(base)["fingerprint"]
+
+
 @pytest.mark.slow
-@pytest.mark.parametrize("record", SELECTION, ids=_id)
+@pytest.mark.parametrize("record", SELECTION, ids=reproduce.record_id)
 def test_committed_record_reproduces(record):
-    run = _runner(record["runner"])
-    fresh = run(record["task"], record["planner"], record["budget"], [record["seed"]])[0]
-    for field in DETERMINISTIC:
-        assert fresh[field] == record[field], field
-    if record.get("scope") == "first_step":
-        assert fresh["first_step"] == record["first_step"]
+    fresh = reproduce.rerun(record)
+    rid = reproduce.record_id(record)
+    if FIXTURE is not None and rid in FIXTURE:
+        for field, value in FIXTURE[rid].items():
+            assert fresh[field] == value, f"{field} (against this machine's fixture)"
+        return
+    expected = reproduce.compared(record)
+    same = all(fresh[field] == value for field, value in expected.items())
+    if not same and record["planner"]["name"] == "pa_pomcpow":
+        pytest.xfail(f"differs from the record, and this machine ({machine()['fingerprint']}) has no "
+                     "fixture: PA-POMCPOW's score ties fall by the CPU's last bits")
+    for field, value in expected.items():
+        assert fresh[field] == value, field

@@ -25,6 +25,7 @@ import pytest
 
 import pajax
 from pajax import sweep
+from pajax.sweep import provenance
 from pajax.sweep.backends import RunnerError
 from pajax.sweep.store import OutputLockedError, open_output, read_records
 
@@ -883,9 +884,24 @@ def test_records_hold_the_resolved_settings_and_the_commit(tmp_path, toy, calls_
         assert record["settings"] == toy.resolved(record["task"], record["planner"], record["budget"])
         assert record["code"]["commit"] == head
         assert record["code"]["versions"]["python"] == ".".join(map(str, sys.version_info[:3]))
+        assert record["code"]["machine"] == provenance.machine()
         assert record["code"]["dirty"] in ((True, False) if head else (None,))
         assert (record["code"]["diff"] is None) == (not record["code"]["dirty"])
         assert "allow_mixed" not in record
+
+
+def test_resuming_onto_records_that_lack_a_setting_added_since_is_not_mixing(tmp_path, toy, calls_file, capsys):
+    """A field added after records were made (its default keeps the old behaviour) is absent
+    from their settings; resuming with the same code and values must not stop for it."""
+    raw = make_raw(tmp_path, runner=f"{TOY_MODULE}:run_resolved")
+    first = write_spec(tmp_path, {**raw, "seeds": {"start": 3, "count": 3}}, name="first.json")
+    assert sweep.main(["run", str(first), "--no-progress", "--max-points", "2"]) == 0
+    _rewrite(raw["output"], lambda r: {**r, "settings": {**r["settings"], "task": {
+        k: v for k, v in r["settings"]["task"].items() if k != "default"}}})
+    capsys.readouterr()
+    assert sweep.main(["run", str(write_spec(tmp_path, raw)), "--no-progress"]) == 0
+    assert "warning" not in capsys.readouterr().err
+    assert not any(r.get("allow_mixed") for r in read_records(raw["output"]))
 
 
 def _rewrite(path, change):

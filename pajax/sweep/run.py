@@ -26,7 +26,7 @@ from typing import Any, NamedTuple
 from tqdm import tqdm
 
 from pajax.sweep.backends import Batch, SweepPoint, make_backend
-from pajax.sweep.provenance import code_key, code_state
+from pajax.sweep.provenance import code_key, code_state, settings_conflict
 from pajax.sweep.spec import (
     SpecError,
     SweepSpec,
@@ -130,7 +130,8 @@ def _mixing(point: SweepPoint, records: Sequence[Mapping[str, Any]], code: Mappi
     """Why adding to ``point``'s ``records`` would mix code or settings (None: it would not)."""
     legacy = sum("code" not in r or "settings" not in r for r in records)
     other_code = [r for r in records if "code" in r and code_key(r["code"]) != code_key(code)]
-    other_settings = [r for r in records if "settings" in r and r["settings"] != point.settings]
+    other_settings = [r for r in records if "settings" in r
+                      and settings_conflict([r["settings"], point.settings]) is not None]
     if not (legacy or other_code or other_settings):
         return None
     parts = []
