@@ -1,0 +1,86 @@
+"""The random mutant sample of experiments/mutation_sample.py: draw, interval, verdict rules."""
+
+import numpy as np
+import pytest
+
+from experiments import mutation_sample as ms
+
+
+def _records(sizes):
+    """Synthetic mutmut records: sizes[g] mutants in each group's first file."""
+    return [{"mutant": f"{m.replace('/', '.')}.x_f__mutmut_{i}", "file": f"{m}/a.py", "line": 1,
+             "status": "not checked"} for m, size in zip(ms.MODULES, sizes) for i in range(size)]
+
+
+def test_draw_is_a_seeded_permutation_prefix_per_group():
+    records = _records((30, 20, 25, 40))
+    a, b = ms.draw(records, 7, 5, 10), ms.draw(records, 7, 8, 10)
+    assert a["groups"] == b["groups"]  # n does not change the shuffled lists: a larger n extends
+    small, large = ms.sampled(a, 5), ms.sampled(a, 8)
+    for m in ms.MODULES:
+        assert large[m][:5] == small[m]
+        assert len(set(large[m])) == 8 and all(x.startswith(m.replace("/", ".")) for x in large[m])
+    rng = np.random.default_rng(7)
+    names = sorted(r["mutant"] for r in records if r["file"].startswith(ms.MODULES[0]))
+    assert a["groups"][ms.MODULES[0]]["order"] == [names[i] for i in rng.permutation(30)[:10]]
+    assert ms.draw(records, 8, 5, 10)["groups"] != a["groups"]
+    with pytest.raises(ValueError, match="n must lie in"):
+        ms.draw(records, 7, 11, 10)
+
+
+def test_draw_is_uniform_over_a_group():
+    records = _records((12, 3, 3, 3))
+    hits = np.zeros(12)
+    for seed in range(3000):
+        for name in ms.sampled(ms.draw(records, seed, 3, 3))[ms.MODULES[0]]:
+            hits[int(name.rpartition("_")[2])] += 1
+    expected = 3000 * 3 / 12
+    assert np.sum((hits - expected) ** 2 / expected) < 31.3  # chi-square, 11 dof, p = 0.001
+
+
+@pytest.mark.parametrize("k,n", [(0, 40), (3, 40), (40, 40), (7, 155)])
+def test_clopper_pearson_matches_the_binomial_tails(k, n):
+    from scipy.stats import binom
+
+    lo, hi = ms.clopper_pearson(k, n)
+    if k == 0:
+        assert lo == 0 and hi == pytest.approx(1 - 0.025 ** (1 / n))
+    else:
+        assert binom.sf(k - 1, n, lo) == pytest.approx(0.025)  # P(X >= k | lo) = 2.5 %
+    if k < n:
+        assert binom.cdf(k, n, hi) == pytest.approx(0.025)  # P(X <= k | hi) = 2.5 %
+    else:
+        assert hi == 1
+
+
+def test_summary_counts_equivalent_out_and_no_tests_and_timeouts_in():
+    statuses = ["killed", "timeout", "suspicious", "survived", "no tests", "survived", "survived", "killed"]
+    records = _records((8, 8, 8, 8))
+    for r, s in zip(records, statuses + ["killed"] * 24):
+        r["status"] = s
+    sample = ms.draw(records, 0, 8, 8)
+    first = [r["mutant"] for r in records[:8]]
+    sample["groups"][ms.MODULES[0]]["order"] = first
+    summary = ms.summarize(sample, ms.record(sample, records, 8, {}, "run"), {first[5]: "why"}, {first[6]: "t"})
+    out = summary["groups"][ms.MODULES[0]]
+    assert (out["killed"], out["timeout"], out["suspicious"], out["equivalent"], out["killed later"]) == (2, 1, 1, 1, 1)
+    assert out["non_equivalent"] == 7
+    assert out["run"]["survivors"] == 3 and out["after_new_tests"]["survivors"] == 2  # survived + no tests
+    assert summary["groups"][ms.MODULES[1]]["run"]["survivors"] == 0
+    assert summary["pooled"]["run"]["survivors"] == 3 and summary["pooled"]["non_equivalent"] == 31
+    weighted = summary["population_weighted"]["run"]
+    assert weighted["fraction"] == pytest.approx(3 / 7 / 4)  # equal populations
+    assert weighted["ci95"][0] < weighted["fraction"] < weighted["ci95"][1]
+
+
+def test_summary_rejects_unjudged_or_misfiled_mutants():
+    records = _records((2, 1, 1, 1))
+    sample = ms.draw(records, 0, 1, 1)
+    with pytest.raises(ValueError, match="no recorded verdict"):
+        ms.summarize(sample, ms.record(sample, records, 1, {}, "run"), {}, {})
+    for r in records:
+        r["status"] = "killed"
+    recorded = ms.record(sample, records, 1, {}, "run")
+    name = sample["groups"][ms.MODULES[0]]["order"][0]
+    with pytest.raises(ValueError, match="listed as equivalent but mutmut says killed"):
+        ms.summarize(sample, recorded, {name: "why"}, {})
