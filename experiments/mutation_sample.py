@@ -39,7 +39,7 @@ SEED = 20261221
 SAMPLE = OUT / "sample.json"
 RECORD = OUT / "sample_run.json"
 KILLED = ("killed", "timeout", "suspicious")
-COUNTED = ("killed", "timeout", "suspicious", "survived", "no tests", "killed later", "equivalent")
+COUNTED = ("killed", "timeout", "suspicious", "survived", "no tests", "killed later", "equivalent", "not run")
 
 
 def group_of(path: str) -> str:
@@ -92,13 +92,18 @@ def record(sample: dict, records: list[dict], n: int | None, previous: dict, lab
     return out
 
 
-def _verdicts(groups: dict[str, list[str]], recorded: dict, equivalent: dict, new_kills: dict) -> dict:
-    """``{name: record}`` for the sample, with the reviewed lists applied; every mutant judged."""
-    run, recheck = recorded["run"], recorded.get("recheck", {})
+def _verdicts(groups: dict[str, list[str]], recorded: dict, equivalent: dict, new_kills: dict,
+              allow_missing: bool = False) -> dict:
+    """``{name: record}`` for the sample, with the reviewed lists applied. A mutant without a
+    verdict is an error, or ``not run`` with ``allow_missing``."""
+    run, recheck = recorded.get("run", {}), recorded.get("recheck", {})
     out = {}
     for name in (x for names in groups.values() for x in names):
         if name not in run:
-            raise ValueError(f"{name} has no recorded verdict: run mutmut on the sample, then `record`")
+            if not allow_missing:
+                raise ValueError(f"{name} has no recorded verdict: run mutmut on the sample, then `record`")
+            out[name] = {"mutant": name, "status": "not run"}
+            continue
         r = {"mutant": name, **run[name]}
         for listed, status in ((equivalent, "equivalent"), (new_kills, "killed later")):
             if name in listed:
@@ -116,15 +121,16 @@ def _verdicts(groups: dict[str, list[str]], recorded: dict, equivalent: dict, ne
 
 
 def _figures(counts: Counter) -> dict:
-    """Counts, and the surviving fraction with its interval, before and after the new tests."""
+    """Counts, and the surviving fraction with its interval: as run, after the new tests, and
+    after the new tests with every mutant not run counted as a survivor (worst case)."""
     row = {s: counts.get(s, 0) for s in COUNTED}
-    judged = sum(row.values()) - row["equivalent"]
+    judged = sum(row.values()) - row["equivalent"] - row["not run"]
     after = row["survived"] + row["no tests"]
-    before = after + row["killed later"]
     row.update(sampled=sum(row.values()), non_equivalent=judged)
-    for key, k in (("run", before), ("after_new_tests", after)):
-        lo, hi = clopper_pearson(k, judged)
-        row[key] = {"survivors": k, "fraction": k / judged, "ci95": [lo, hi]}
+    for key, k, n in (("run", after + row["killed later"], judged), ("after_new_tests", after, judged),
+                      ("worst_case", after + row["not run"], judged + row["not run"])):
+        lo, hi = clopper_pearson(k, n)
+        row[key] = {"survivors": k, "n": n, "fraction": k / n, "ci95": [lo, hi]}
     return row
 
 
@@ -141,21 +147,29 @@ def stratified(rows: dict[str, dict], sample: dict, key: str) -> dict:
     frac, lo, hi = 0.0, 0.0, 0.0
     for m, row in rows.items():
         w = pops[m] / total
-        k, n = row[key]["survivors"], row["non_equivalent"]
+        k, n = row[key]["survivors"], row[key]["n"]
         a, b = clopper_pearson(k, n, level)
         frac, lo, hi = frac + w * k / n, lo + w * a, hi + w * b
     return {"fraction": frac, "ci95": [lo, hi], "method": f"Bonferroni: per-group Clopper-Pearson at {level}"}
 
 
-def summarize(sample: dict, recorded: dict, equivalent: dict, new_kills: dict, n: int | None = None) -> dict:
+def summarize(sample: dict, recorded: dict, equivalent: dict, new_kills: dict, n: int | None = None,
+              allow_missing: bool = False) -> dict:
     """Per-group, pooled and population-weighted figures, and every sampled mutant's verdict."""
     groups = sampled(sample, n)
-    verdicts = _verdicts(groups, recorded, equivalent, new_kills)
+    verdicts = _verdicts(groups, recorded, equivalent, new_kills, allow_missing)
     rows = {m: _figures(Counter(verdicts[x]["status"] for x in names)) for m, names in groups.items()}
     pooled = _figures(Counter(v["status"] for v in verdicts.values()))
-    weighted = {key: stratified(rows, sample, key) for key in ("run", "after_new_tests")}
+    weighted = {key: stratified(rows, sample, key) for key in ("run", "after_new_tests", "worst_case")}
     return {"seed": sample["seed"], "n_per_group": len(next(iter(groups.values()))), "groups": rows,
             "pooled": pooled, "population_weighted": weighted, "mutants": verdicts}
+
+
+def _source_path(name: str) -> str:
+    """``pajax/a/b.py`` (or ``.../__init__.py``) of a mutant name ``pajax.a.b.x_f__mutmut_1``."""
+    module = name.split(".x", 1)[0] if ".x_" in name else name.split(".xǁ", 1)[0]
+    path = Path(module.replace(".", "/") + ".py")
+    return str(path if path.exists() else path.with_suffix("") / "__init__.py")
 
 
 def _pct(f: dict) -> str:
@@ -168,35 +182,40 @@ def write(summary: dict, sample: dict, notes: dict[str, str], command: str, out:
 
     listed = [v for v in summary["mutants"].values() if v["status"] not in KILLED]
     for r in listed:
+        r.setdefault("file", _source_path(r["mutant"]))
         r["mutation"] = mutation_text(r["mutant"], r["file"])
         r["why"] = notes.get(r["mutant"], "")
     meta = {"command": command, "mutmut": version("mutmut")}
     (out / "sample_summary.json").write_text(json.dumps({**meta, **summary}, indent=1, ensure_ascii=False) + "\n")
     cols = ("sampled", *COUNTED)
-    head = "| group | population | " + " | ".join(cols) + " | survived, run [95 % CI] | after new tests [95 % CI] |"
+    head = ("| group | population | " + " | ".join(cols)
+            + " | survived, run [95 % CI] | after new tests [95 % CI] | worst case: not run = survived |")
     lines = ["# Mutation testing on a random sample (mutmut)", "",
              f"Sample: the first {summary['n_per_group']} of each group's mutants shuffled by "
              f"`numpy.random.default_rng({summary['seed']})` (`results/mutation/sample.json`). "
              f"Command: `{command}` (mutmut {meta['mutmut']}); generated by "
              "`python -m experiments.mutation_sample summary`.", "",
-             "Surviving fraction = (survived + no tests) / (sampled - equivalent); timeouts and "
-             "segfaults (suspicious) count as killed. Intervals: Clopper-Pearson 95 %.", "",
+             "Surviving fraction = (survived + no tests) / (sampled - equivalent - not run); timeouts and "
+             "segfaults (suspicious) count as killed; the worst case counts every sampled mutant that "
+             "was not run as a survivor: (survived + no tests + not run) / (sampled - equivalent). "
+             "Intervals: Clopper-Pearson 95 %.", "",
              head, "|---" * (len(cols) + 4) + "|"]
     for name, row in {**summary["groups"], "pooled": summary["pooled"]}.items():
         pop = sample["groups"][name]["population"] if name in sample["groups"] else sum(
             g["population"] for g in sample["groups"].values())
         lines.append(f"| `{name}` | {pop} | " + " | ".join(str(row[c]) for c in cols)
-                     + f" | {_pct(row['run'])} | {_pct(row['after_new_tests'])} |")
+                     + f" | {_pct(row['run'])} | {_pct(row['after_new_tests'])} | {_pct(row['worst_case'])} |")
     w = summary["population_weighted"]
     lines += ["", f"Population-weighted over the groups (weights N_g / N; {w['run']['method']}, "
-              f"so >= 95 %): run {_pct(w['run'])}, after the new tests {_pct(w['after_new_tests'])}.", ""]
-    for status in ("survived", "no tests", "killed later", "equivalent"):
+              f"so >= 95 %): run {_pct(w['run'])}, after the new tests {_pct(w['after_new_tests'])}, "
+              f"worst case {_pct(w['worst_case'])}.", ""]
+    for status in ("survived", "no tests", "killed later", "equivalent", "not run"):
         rows = [r for r in listed if r["status"] == status]
         lines += [f"## {status.capitalize()} ({len(rows)})", ""]
         if rows:
             why = "killed by (the mutant rerun against it fails)" if status == "killed later" else "why"
             lines += [f"| mutant | file:line | mutation | {why} |", "|---|---|---|---|"]
-            lines += [f"| `{r['mutant'].rpartition('.')[2]}` | `{r['file']}:{r['line']}` | {r['mutation']} | "
+            lines += [f"| `{r['mutant'].rpartition('.')[2]}` | `{r['file']}:{r.get('line', '?')}` | {r['mutation']} | "
                       f"{r['why']} |" for r in rows]
         lines.append("")
     (out / "sample_summary.md").write_text("\n".join(lines))
@@ -212,6 +231,8 @@ def main(argv=None) -> None:
     parser.add_argument("--n", type=int, default=None, help="mutants per group (default: sample.json's n)")
     parser.add_argument("--start", type=int, default=0, help="names: skip each group's first START (a batch)")
     parser.add_argument("--reserve", type=int, default=200, help="shuffled names kept per group")
+    parser.add_argument("--allow-missing", action="store_true",
+                        help="summary: count sampled mutants without a verdict as `not run` (and give the worst case)")
     parser.add_argument("--command", default="nice -n 15 mutmut run --max-children 1 <the sample's names>")
     args = parser.parse_args(argv)
     if args.step == "draw":
@@ -234,7 +255,7 @@ def main(argv=None) -> None:
         return
     equivalent = load_named(args.out / "equivalent.csv", "why")
     new_kills = load_named(args.out / "new_kills.csv", "test")
-    summary = summarize(sample, recorded, equivalent, new_kills, args.n)
+    summary = summarize(sample, recorded, equivalent, new_kills, args.n, args.allow_missing)
     write(summary, sample, {**equivalent, **new_kills}, args.command, args.out)
     print(json.dumps({m: r["run"] for m, r in summary["groups"].items()}))
 

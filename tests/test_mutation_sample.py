@@ -84,3 +84,20 @@ def test_summary_rejects_unjudged_or_misfiled_mutants():
     name = sample["groups"][ms.MODULES[0]]["order"][0]
     with pytest.raises(ValueError, match="listed as equivalent but mutmut says killed"):
         ms.summarize(sample, recorded, {name: "why"}, {})
+
+
+def test_mutants_not_run_are_an_error_or_the_worst_case():
+    records = _records((4, 4, 4, 4))
+    for r in records:
+        r["status"] = "killed"
+    sample = ms.draw(records, 0, 4, 4)
+    missing = sample["groups"][ms.MODULES[2]]["order"][:2]
+    for r in records:
+        if r["mutant"] in missing:
+            r["status"] = "not checked"
+    recorded = ms.record(sample, records, 4, {}, "run")
+    with pytest.raises(ValueError, match="no recorded verdict"):
+        ms.summarize(sample, recorded, {}, {})
+    row = ms.summarize(sample, recorded, {}, {}, allow_missing=True)["groups"][ms.MODULES[2]]
+    assert (row["not run"], row["non_equivalent"], row["run"]["survivors"]) == (2, 2, 0)
+    assert (row["worst_case"]["survivors"], row["worst_case"]["n"]) == (2, 4)
