@@ -1,5 +1,7 @@
 """Gaussian belief: Kalman update vs float64 NumPy, E[Sigma'] vs Monte Carlo."""
 
+import re
+
 import chex
 import jax
 import jax.numpy as jnp
@@ -77,6 +79,8 @@ def test_update_is_batched_like_looped_and_compiles_once():
 
 def test_bad_input_raises():
     belief = GaussianBelief(jnp.zeros(2), jnp.eye(2))
+    with pytest.raises(ValueError, match=re.escape("belief: mean must be [D] and cov [D, D], got (2,), (2, 3)")):
+        kalman_update(GaussianBelief(jnp.zeros(2), jnp.ones((2, 3))), jnp.ones((1, 2)), jnp.eye(1), jnp.ones(1))
     with pytest.raises(ValueError, match="obs_matrix"):
         kalman_update(belief, jnp.ones((1, 3)), jnp.eye(1), jnp.ones(1))
     with pytest.raises(ValueError, match="obs_cov"):

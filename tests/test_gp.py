@@ -401,3 +401,16 @@ def test_bad_observations_raise_naming_the_argument(gp):
         gpm.posterior_mean_var(gp, jnp.array([[1, 2]]), values, mask)
     with pytest.raises(ValueError, match="cell"):
         gpm.path_conditional(belief, cells, values, mask, -1)
+
+
+def test_fft_size_is_the_smallest_5_smooth_integer_at_least_n():
+    from pajax.beliefs.gp.field import _fft_size
+
+    def smooth(m):
+        for p in (2, 3, 5):
+            while m % p == 0:
+                m //= p
+        return m == 1
+
+    for n in range(0, 130):
+        assert _fft_size(n) == min(m for m in range(1, 2 * n + 2) if m >= n and smooth(m)), n

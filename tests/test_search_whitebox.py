@@ -13,6 +13,7 @@ state (known exactly where the root belief is a point and the moves are determin
 
 import dataclasses
 import math
+import re
 
 import jax
 import jax.numpy as jnp
@@ -234,8 +235,15 @@ def test_pomcpow_best_action_is_max_q_last_tie_wins():
     assert pomcpow_best_action(tree) == 2  # inserted after 0, same v
     assert pomcpow_best_action(make_tree([(3, 1, -math.inf), (1, 1, -math.inf)], 2)) == 1
     assert pomcpow_best_action(make_tree([], 0)) == -1
-    with pytest.raises(ValueError, match="NaN"):
+    with pytest.raises(ValueError, match="^a root action value is NaN$"):  # the whole message
         pomcpow_best_action(make_tree([(0, 1, 1.0), (1, 1, math.nan)], 2))
+
+
+@pytest.mark.parametrize("cls", [POMCPConfig, POMCPOWConfig])
+def test_max_depth_one_is_allowed_and_zero_is_not(cls):
+    assert cls(max_depth=1).max_depth == 1
+    with pytest.raises(ValueError, match=f"^{re.escape('max_depth must be an integer >= 1, got 0')}$"):
+        cls(max_depth=0)
 
 
 def test_pomcp_best_action_counts_untried_root_actions_at_zero():

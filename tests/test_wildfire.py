@@ -380,6 +380,9 @@ def test_reset_fuel_fire_wind_and_belief(default):
     np.testing.assert_array_equal(burning, expected)
     assert np.all(np.abs(np.asarray(env.wind)) <= 1.0)
     np.testing.assert_array_equal(np.asarray(env.counters), [100] * 4)
+    # int32, not weakly typed: a weak leaf would give every jitted consumer of the state a
+    # second signature (and a second compilation) once env_step returns strong int32 counters
+    assert env.counters.dtype == jnp.int32 and not env.counters.weak_type
     np.testing.assert_array_equal(np.asarray(belief.cells), np.asarray(env.cells))
     np.testing.assert_allclose(np.asarray(belief.wind.cov), np.eye(2) / 3.0, rtol=1e-6)
 
