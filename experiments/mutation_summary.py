@@ -80,8 +80,8 @@ def summarize(records: list[dict], equivalent: dict[str, str], new_kills: dict[s
         if unknown:
             raise ValueError(f"{name}: mutants not in mutants/: {unknown}")
         for r in records:
-            if r["mutant"] in listed:
-                if r["status"] != "survived":
+            if r["mutant"] in listed and r["status"] != "not checked":  # the lists span runs
+                if r["status"] not in ("survived", "no tests"):
                     raise ValueError(f"{name}: {r['mutant']} is {r['status']}, not a survivor")
                 r["status"] = status
     by_module = {m: Counter() for m in MODULES}
