@@ -33,7 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
-from experiments.mutation_summary import MODULES, OUT, load_mutants, load_named, mutation_text
+from experiments.mutation_summary import MODULES, OUT, load_mutants, load_named, mutation_text, status_sections
 
 SEED = 20261221
 SAMPLE = OUT / "sample.json"
@@ -209,15 +209,7 @@ def write(summary: dict, sample: dict, notes: dict[str, str], command: str, out:
     lines += ["", f"Population-weighted over the groups (weights N_g / N; {w['run']['method']}, "
               f"so >= 95 %): run {_pct(w['run'])}, after the new tests {_pct(w['after_new_tests'])}, "
               f"worst case {_pct(w['worst_case'])}.", ""]
-    for status in ("survived", "no tests", "killed later", "equivalent", "not run"):
-        rows = [r for r in listed if r["status"] == status]
-        lines += [f"## {status.capitalize()} ({len(rows)})", ""]
-        if rows:
-            why = "killed by (the mutant rerun against it fails)" if status == "killed later" else "why"
-            lines += [f"| mutant | file:line | mutation | {why} |", "|---|---|---|---|"]
-            lines += [f"| `{r['mutant'].rpartition('.')[2]}` | `{r['file']}:{r.get('line', '?')}` | {r['mutation']} | "
-                      f"{r['why']} |" for r in rows]
-        lines.append("")
+    lines += status_sections(listed, ("survived", "no tests", "killed later", "equivalent", "not run"))
     (out / "sample_summary.md").write_text("\n".join(lines))
 
 
