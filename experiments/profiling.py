@@ -52,7 +52,8 @@ def timed_device_calls(totals: dict, counts: dict | None = None):
 def profile_parts(problem, config, beliefs, queries: int) -> dict[str, float]:
     """One warm planning step of ``config`` for the ``[B]`` ``beliefs``, split by part (see
     the module docstring): ms per simulation per episode for each of :data:`PARTS`, and
-    the calls per simulation of each batched call (``calls_sample``, ... ``calls_scoring``)."""
+    the calls per simulation of each batched call (``calls_sample``, ... ``calls_scoring``),
+    ``scored_nodes`` (PA-POMCPOW's scorings in all B trees) and ``ms_per_scored_node``."""
     batch = len(jax.tree_util.tree_leaves(beliefs)[0])
     plan(problem, config, jax.random.split(jax.random.key(1), batch), beliefs)  # compile
     totals: dict[str, float] = {}
@@ -71,4 +72,6 @@ def profile_parts(problem, config, beliefs, queries: int) -> dict[str, float]:
     for name in ("sample", "step", "rollout", "scoring"):
         parts[f"calls_{name}"] = counts.get(name, 0) / queries
     parts["scored_nodes"] = sum(s.scored_nodes for s in stats if s is not None and s.scored_nodes is not None)
+    scoring_ms = totals["scoring"] * 1e3
+    parts["ms_per_scored_node"] = scoring_ms / parts["scored_nodes"] if parts["scored_nodes"] else None
     return parts

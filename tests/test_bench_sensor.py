@@ -57,3 +57,17 @@ def test_bench_sensor_rejects_a_bad_tree_parallel():
                          capture_output=True, text=True, timeout=120)
     assert out.returncode == 2
     assert "--tree-parallel: expected positive integers" in out.stderr
+
+
+@pytest.mark.slow  # end-to-end script run; CI runs it with -m slow
+def test_bench_sensor_profile_splits_the_step_and_prices_a_scored_node():
+    out = subprocess.run([sys.executable, "-m", "experiments.bench_sensor", "--quick", "--profile"],
+                         capture_output=True, text=True, check=True, timeout=600)
+    figures = json.loads(out.stdout.strip().splitlines()[-1])
+    queries = figures["queries"]
+    for batch in (1, 4):
+        parts = figures["profile_pa_pomcpow_ms"][f"12_B{batch}"]
+        assert abs(sum(parts[k] for k in ("sample", "step", "rollout", "scoring", "host")) - parts["total"]) < 1e-9
+        assert parts["scored_nodes"] >= batch  # every root is scored
+        scoring_ms = parts["scoring"] * queries * batch  # back from ms per simulation per episode
+        assert parts["ms_per_scored_node"] == pytest.approx(scoring_ms / parts["scored_nodes"])
