@@ -11,8 +11,9 @@
     random rank: what PA-POMCPOW runs with ``tie_break="random"``), one belief;
     (c) ``select_priority`` with k = 16 (one lambda); (d) floors, the least work each
     figure needs: the update's one pass over the factors (``proj @ factors``, [C] x [C, N],
-    which reads every factor), and one fused score + argmax pass over the 2N actions
-    (SelectActions without pruning makes |Lambda| such passes), and one call of a jitted
+    which reads every factor), and one score pass over the 2N actions with the max and the
+    lowest id at the max (one round of SelectActions; without pruning it makes |Lambda|
+    such rounds), and one call of a jitted
     scalar ``x + 1`` (the cost of any device call here). Times are medians
     of jitted calls after warm-up (microseconds). The synthetic beliefs are GP posteriors
     after 10-60 random observations under the sensor task's prior
@@ -108,15 +109,22 @@ def _stack(trees):
 
 
 def bench_floors(side, num_obs, repeats):
-    """(update floor, one-pass floor) in us: one pass over the [C, N] factors; one fused
-    score + argmax pass over the 2N actions."""
+    """(update floor, one-pass floor) in us: one pass over the [C, N] factors; one score
+    pass over the 2N actions reduced as one SelectActions round reduces it (the max, then
+    the lowest id at the max: on XLA's CPU backend ``jnp.argmax`` costs 2-4x more)."""
     belief = _belief(jax.random.key(side * 1000 + num_obs), side, num_obs)
     proj = belief.factors[:, side * side // 2 + 1]
     matvec = jax.jit(lambda p, f: p @ f)
     update_floor = _median_us(matvec, proj, belief.factors, repeats=repeats)
     reward = jnp.concatenate([belief.mean - 1.0, jnp.zeros_like(belief.mean)])
     info = jnp.concatenate([belief.var, belief.var])
-    one_pass = jax.jit(lambda r, i, lam: jnp.argmax(r + lam * i))
+    ids = jnp.arange(reward.shape[0], dtype=jnp.int32)
+
+    def one_round(r, i, lam):
+        row = r + lam * i
+        return jnp.min(jnp.where(row == jnp.max(row), ids, ids.shape[0]))
+
+    one_pass = jax.jit(one_round)
     pass_floor = _median_us(one_pass, reward, info, jnp.float32(0.5), repeats=repeats)
     return update_floor, pass_floor
 
@@ -183,7 +191,7 @@ def main(argv=None) -> dict:
         result["floor_update_pass_us"][f"N{n_cells}_n60"] = round(update_floor, 1)
         result["floor_one_score_pass_us"][f"N{n_cells}"] = round(pass_floor, 1)
         rows.append(f"| floor: one pass over the factors (n=60) | {n_cells} | | {update_floor:.1f} | | |")
-        rows.append(f"| floor: one score + argmax pass (A={2 * n_cells}) | {n_cells} | | {pass_floor:.1f} | | |")
+        rows.append(f"| floor: one selection round (A={2 * n_cells}) | {n_cells} | | {pass_floor:.1f} | | |")
         one, per, naive, priority, ranked = bench_scoring(side, repeats)
         result["score_priority16_us"][f"N{n_cells}"] = round(priority, 1)
         result["score_select_ranked_us"][f"N{n_cells}"] = round(ranked, 1)
