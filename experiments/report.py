@@ -3,6 +3,7 @@
     python -m experiments.report results/table1/table1.jsonl [--out results/table1/table1.md]
         [--score total_reward | discounted_return | loss]
     python -m experiments.report results/table2/*.jsonl --score loss   # Table 2
+    python -m experiments.report A.jsonl B.jsonl --paired 'pa_pomcpow (tree_parallel=8)' pa_pomcpow
 
 Tables: scores (Table 1: mean +- standard error of the episode score per task point x
 budget x planner; ``--score`` picks it (:data:`SCORES`): ``total_reward``, the default,
@@ -11,7 +12,10 @@ the undiscounted total reward, as the paper's Table 2 reports the wildfire task;
 title names it), the tree depth of the first planning step (paper: "initial tree from 500
 simulations over 100 realizations"), the depth measures of :mod:`experiments.depth` where
 the records carry them (``run_depth``), the agreement of repeated searches
-(``run_agreement``), and the planning time per simulation. Rows are
+(``run_agreement``), the planning time per simulation, and with ``--paired VARIANT BASE``
+the per-seed differences of two planner columns over the seeds both hold (a paired
+comparison: common seeds share initial states, so their difference has a smaller SE than
+the two means' difference). Rows are
 the records' task points (labelled by the task's registry entry, e.g. "25×25"), columns
 their planners with any overrides; a task's policies (Greedy, Expert) do not search, so
 their figure is the same for every budget. Every figure is computed from the records;
@@ -44,7 +48,8 @@ from pajax.sweep import point_id
 from pajax.sweep.provenance import settings_conflict
 
 __all__ = ["SCORES", "agreement_table", "drop_duplicates", "check_settings", "depth_measures_table", "depth_table",
-           "full_report", "load_records", "mean_se", "score_table", "sources_table", "split_scope", "timing_table"]
+           "full_report", "load_records", "mean_se", "paired_table", "score_table", "sources_table", "split_scope",
+           "timing_table"]
 
 # The score a table reports: its title (what it measures), the record's field and whether
 # the score is minus that field.
@@ -361,6 +366,37 @@ def agreement_table(records: list[dict]) -> str:
     return "\n".join(lines)
 
 
+def paired_table(records: list[dict], pairs: Sequence[tuple[str, str]], score: str = "total_reward") -> str:
+    """Paired differences ``variant - base`` of ``score`` over the seeds both hold, per task
+    point and budget: mean ± SE (n) of the per-seed differences. ``pairs``: (variant, base)
+    planner columns as the score table names them (e.g. ``"pa_pomcpow (tree_parallel=8)"``,
+    ``"pa_pomcpow"``). A column of no record is a ValueError naming it."""
+    value = _score_of(score)
+    searching = [r for r in records if not _is_policy(r)]
+    present = set(_planners_present(searching))
+    for variant, base in pairs:
+        for name in (variant, base):
+            if name not in present:
+                raise ValueError(f"--paired {variant!r} {base!r}: no searching planner {name!r} in the records "
+                                 f"(present: {sorted(present)})")
+    by_cell = _group(searching, lambda r: (_task_key(r), _planner(r), int(r["budget"])))
+    tasks = _task_order(_task_key(r) for r in searching)
+    budgets = sorted({int(r["budget"]) for r in searching})
+    lines = ["| Task | Calls | " + " | ".join(f"{v} − {b}" for v, b in pairs) + " |",
+             "|" + "---|" * (len(pairs) + 2)]
+    for task in tasks:
+        for budget in budgets:
+            cells = []
+            for variant, base in pairs:
+                a = {r["seed"]: value(r) for r in by_cell.get((task, variant, budget), [])}
+                b = {r["seed"]: value(r) for r in by_cell.get((task, base, budget), [])}
+                mean, se, n = mean_se([a[k] - b[k] for k in sorted(a.keys() & b.keys())])
+                cells.append(f"{_fmt(mean, se)} (n={n})" if n else "–")
+            if any(c != "–" for c in cells):
+                lines.append(f"| {_task_label(task)} | {budget} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
 def split_scope(records: list[dict]) -> tuple[list[dict], list[dict]]:
     """(whole-episode records, first-step-only records of ``run_first_step`` /
     ``run_depth``); agreement records are in neither."""
@@ -386,12 +422,14 @@ def sources_table(records: list[dict]) -> str:
     return "\n".join(lines)
 
 
-def full_report(records: list[dict], score: str = "total_reward") -> str:
+def full_report(records: list[dict], score: str = "total_reward",
+                pairs: Sequence[tuple[str, str]] = ()) -> str:
     """Scores (``score``, see :data:`SCORES`) and timing from whole episodes; the depth
     table from first-step-only records where there are any, else from the whole episodes'
     first steps; the depth measures and the agreement tables where records carry them;
     the records of every cell. Counts a repeated (point, seed) once and refuses
-    contradictory repeats and cells of mixed settings (see the module docstring)."""
+    contradictory repeats and cells of mixed settings (see the module docstring). ``pairs``
+    adds :func:`paired_table` after the scores."""
     _score_of(score)
     records = drop_duplicates(records)
     check_settings(records)
@@ -399,6 +437,9 @@ def full_report(records: list[dict], score: str = "total_reward") -> str:
     parts = []
     if episodes:
         parts += [f"## Scores ({SCORES[score][0]}, mean ± SE)", score_table(episodes, score)]
+    if pairs:
+        parts += ["", f"## Paired differences over the seeds both hold ({SCORES[score][0]}, mean ± SE)",
+                  paired_table(episodes, pairs, score)]
     depth_pool = first_steps or episodes
     if any("first_step" in r and int(r["budget"]) == 500 for r in depth_pool):
         parts += ["", "## Max tree depth of the first planning step (500 simulations)",
@@ -424,9 +465,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--score", choices=sorted(SCORES), default="total_reward",
                         help="the score table's figure: total_reward (Table 1), discounted_return (the "
                              "authors' protocol) or loss = -total reward (Table 2)")
+    parser.add_argument("--paired", nargs=2, action="append", default=[], metavar=("VARIANT", "BASE"),
+                        help="also a table of per-seed differences VARIANT - BASE (planner columns as the "
+                             "score table names them, e.g. 'pa_pomcpow (tree_parallel=8)' pa_pomcpow); "
+                             "repeatable")
     args = parser.parse_args(argv)
     try:
-        text = full_report(load_records(args.jsonl), score=args.score)
+        text = full_report(load_records(args.jsonl), score=args.score, pairs=[tuple(p) for p in args.paired])
     except (ValueError, OSError) as err:
         print(f"report: error: {err}", file=sys.stderr)
         return 2

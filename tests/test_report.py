@@ -360,3 +360,38 @@ def test_a_setting_only_newer_records_carry_joins_the_cell_and_a_changed_one_doe
          for r in _point_records(3)]
     with pytest.raises(ValueError, match=r"planner\.tree_parallel 1 vs 4"):
         report.full_report(a + b + c)
+
+
+def test_paired_differences_over_common_seeds_against_numpy(tmp_path, capsys):
+    rng = np.random.default_rng(11)
+    records = []
+    planners = (({"name": "pa_pomcpow"}, range(9)), ({"name": "pa_pomcpow", "tree_parallel": 8}, range(3, 12)),
+                ({"name": "pomcp"}, range(9)))
+    for planner, seeds in planners:
+        for budget in (100, 1000):
+            for seed in seeds:
+                records.append({"task": {"name": "sensor_placement", "grid": 25}, "planner": planner,
+                                "budget": budget, "seed": seed, "total_reward": float(seed + rng.normal()),
+                                "planning_time_s": [0.1], "simulations": [budget]})
+    variant = "pa_pomcpow (tree_parallel=8)"
+    table = report.paired_table(records, [(variant, "pa_pomcpow"), ("pomcp", "pa_pomcpow")])
+    cells = [[c.strip() for c in line.strip("|").split("|")] for line in table.splitlines()[2:]]
+    rows = {tuple(row[:2]): row[2:] for row in cells}
+    assert set(rows) == {("25×25", "100"), ("25×25", "1000")}
+    for budget in (100, 1000):
+        def scores(name, b=budget):
+            return {r["seed"]: r["total_reward"] for r in records
+                    if report._planner(r) == name and r["budget"] == b}
+        for column, (a, b) in enumerate(((variant, "pa_pomcpow"), ("pomcp", "pa_pomcpow"))):
+            sa, sb = scores(a), scores(b)
+            d = np.array([sa[k] - sb[k] for k in sorted(set(sa) & set(sb))])
+            assert len(d) == (6 if a == variant else 9)  # only the common seeds
+            expected = f"{d.mean():.2f} ± {d.std(ddof=1) / np.sqrt(len(d)):.2f} (n={len(d)})"
+            assert rows[("25×25", str(budget))][column] == expected
+    with pytest.raises(ValueError, match=r"no searching planner 'pomcpow'"):
+        report.paired_table(records, [("pomcpow", "pa_pomcpow")])
+    path = tmp_path / "r.jsonl"
+    _write_jsonl(path, records)
+    assert report.main([str(path), "--paired", variant, "pa_pomcpow"]) == 0
+    out = capsys.readouterr().out
+    assert "## Paired differences" in out and f"| {variant} − pa_pomcpow |" in out
