@@ -19,7 +19,9 @@ module turns them into a problem and a planner config (or a policy):
   ``record_grad`` (bool) of the Gumbel method, ``dynamic`` (``{"reserve", "min_visits",
   "margin", "max_revisions"}``, any subset: the method's rule wrapped in a
   :class:`~pajax.search.DynamicSubset`), ``score`` (``"paper"`` or ``{"name": "linear",
-  "features": [...], "weights": [[...], [...]]}``) and ``next`` ("best" / "uniform");
+  "features": [...], "weights": [[...], [...]]}``), ``params_from`` (the path of a
+  training run's ``params.json``, relative to the project root: its learned score and
+  Gumbel settings, see :func:`learned_planner`) and ``next`` ("best" / "uniform");
   ``tree_parallel`` (int, default 1) runs that many simulations of a tree concurrently (a
   different search: see :mod:`pajax.search.driver`). A task's policies (Greedy, Expert) are
   planners too, with no settings.
@@ -33,7 +35,9 @@ from __future__ import annotations
 import dataclasses
 import enum
 import importlib
+import json
 import math
+import pathlib
 from typing import Any, Callable, Mapping
 
 import numpy as np
@@ -54,8 +58,8 @@ from pajax.search import (
     next_uniform,
 )
 
-__all__ = ["PLANNERS", "TASKS", "TaskEntry", "build", "describe_task", "make_planner", "planner_names", "task_entry",
-           "to_json"]
+__all__ = ["PLANNERS", "PROJECT_ROOT", "TASKS", "TaskEntry", "build", "describe_task", "learned_planner",
+           "make_planner", "planner_names", "task_entry", "to_json"]
 
 TASKS: dict[str, str] = {
     "sensor_placement": "experiments.sensor_config",
@@ -223,11 +227,47 @@ def _typed_options(name: str, settings: dict[str, Any]) -> dict[str, Any]:
     return settings
 
 
+PROJECT_ROOT = pathlib.Path(__file__).resolve().parents[1]  # a relative params_from is resolved here
+_LEARNED_FIELDS = ("method", "gumbel_k", "temperature", "record_grad", "lambdas", "score")
+
+
+def learned_planner(path: str) -> dict[str, Any]:
+    """The planner overrides of a training run's ``params.json`` (``"planner"``:
+    :meth:`pajax.learn.ScoreSpace.planner_json`); ``path`` relative to the project root."""
+    if not isinstance(path, str) or not path:
+        raise ValueError(f"planner.params_from: expected the path of a params.json, got {path!r}")
+    full = pathlib.Path(path) if pathlib.Path(path).is_absolute() else PROJECT_ROOT / path
+    try:
+        planner = json.loads(full.read_text()).get("planner")
+    except (OSError, json.JSONDecodeError, AttributeError) as err:
+        raise ValueError(f"planner.params_from: cannot read {full}: {err}") from None
+    if not isinstance(planner, dict) or not planner or set(planner) - set(_LEARNED_FIELDS):
+        raise ValueError(f"planner.params_from: {full} has no 'planner' of the fields {list(_LEARNED_FIELDS)}")
+    return planner
+
+
+def _with_learned(name: str, overrides: dict[str, Any]) -> dict[str, Any]:
+    """``overrides`` with a ``params_from`` replaced by the learned planner's settings (the
+    spec's own settings win, except ``score``, which the file must give alone)."""
+    if "params_from" not in overrides:
+        return overrides
+    overrides = dict(overrides)
+    path = overrides.pop("params_from")
+    if name != "pa_pomcpow":
+        raise ValueError(f"planner.params_from: only for pa_pomcpow, not {name}")
+    if "score" in overrides:
+        raise ValueError("planner.params_from: gives the score; drop planner.score")
+    return {**learned_planner(path), **overrides}
+
+
 def make_planner(task: str, name: str, budget: int, *, preset: str | None = None, **overrides: Any):
     """The planner ``name`` for ``task`` with ``budget`` tree queries: a config with the
     task's planner overrides (those of ``preset`` if given) and then ``overrides``
-    applied; a policy for a baseline."""
+    applied; a policy for a baseline. ``params_from`` (PA-POMCPOW): the path of a
+    training run's ``params.json``, whose learned score (and Gumbel settings) are
+    compiled in; the resolved config (``to_json``) holds its exact weights."""
     entry = task_entry(task)
+    overrides = _with_learned(name, overrides)
     task_overrides = entry.overrides_for(preset)
     if name in entry.policies:
         if overrides:

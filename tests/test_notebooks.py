@@ -42,6 +42,7 @@ def test_the_notebooks_exist():
         "02_sensor_placement.ipynb",
         "03_differentiable_scores.ipynb",
         "04_wildfire.ipynb",
+        "05_learned_scores.ipynb",
     ]
 
 

@@ -37,8 +37,10 @@ search jits and vmaps them. A minimal problem (a noisy coin you may guess or pee
 Add ``score_terms`` (a ``pajax.scoring.ScoreTerms``) to use PA-POMCPOW.
 """
 
+from pajax.problems.bandit import ScoredBandit
 from pajax.problems.base import EnvStep, Problem, Step, uniform_valid_action
 from pajax.problems.light_dark import LightDark, LightDarkState
 from pajax.problems.tiger import Tiger
 
-__all__ = ["EnvStep", "LightDark", "LightDarkState", "Problem", "Step", "Tiger", "uniform_valid_action"]
+__all__ = ["EnvStep", "LightDark", "LightDarkState", "Problem", "ScoredBandit", "Step", "Tiger",
+           "uniform_valid_action"]

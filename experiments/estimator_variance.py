@@ -1,0 +1,88 @@
+"""REINFORCE against ES on the same episode budget, where the true gradient is known.
+
+    python -m experiments.estimator_variance [--episodes 2048] [--batch 16]
+
+On :class:`pajax.problems.ScoredBandit` (the exact-gradient problem of tests/test_learn.py,
+at theta = (-0.5, 0), k = 2, tau = 0.5) both estimators get the same number of episodes:
+REINFORCE in lockstep batches of ``--batch`` at theta, ES in ``episodes / 2`` antithetic
+pairs of one episode a side (sigma 0.2; one lockstep batch per side, the run-time params
+being shared by a batch). Printed per estimator: the estimate and its SE, the exact
+gradient (finite differences of the enumerated expected return), the wall time, and
+``|SE|^2 x seconds`` (the variance one second of that estimator would reach).
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+from pajax.episodes import run_episodes
+from pajax.learn import TrainConfig, Trainer, reinforce
+from pajax.problems import ScoredBandit
+from pajax.search import GumbelSelection, LinearScore, PAPOMCPOWConfig
+
+__all__ = ["exact_gradient", "main"]
+
+THETA, K, TAU, SIGMA = (-0.5, 0.0), 2, 0.5, 0.2
+
+
+def _config(grad: bool) -> PAPOMCPOWConfig:
+    return PAPOMCPOWConfig(tree_queries=K, max_depth=1, lambdas=(1.0,), normalize=False,
+                           selection=GumbelSelection(k=K, temperature=TAU, grad=grad),
+                           score=LinearScore(("f0", "f1"), weights=(THETA, (0.0, 0.0))))
+
+
+def _exact_return(problem: ScoredBandit, theta) -> float:
+    return problem.expected_return(np.asarray(theta, np.float64) @ np.asarray(problem.features) / TAU, K)
+
+
+def exact_gradient(problem: ScoredBandit, eps: float = 1e-5) -> np.ndarray:
+    """Central finite differences of the enumerated expected return at THETA."""
+    theta = np.asarray(THETA, np.float64)
+    return np.asarray([(_exact_return(problem, theta + eps * e) - _exact_return(problem, theta - eps * e)) / (2 * eps)
+                       for e in np.eye(len(theta))])
+
+
+def _reinforce(problem, episodes: int, batch: int):
+    trainer = Trainer(problem, _config(True), TrainConfig(batch=batch), max_steps=1)
+    begin = time.perf_counter()
+    records = []
+    for start in range(0, episodes, batch):
+        seeds = 20_000 + start + np.arange(batch)
+        records += run_episodes(problem, trainer.planner, seeds, 1, params=trainer.space.params(THETA))
+    wall = time.perf_counter() - begin
+    returns, grads = trainer.episode_terms(records)
+    groups = np.stack([reinforce(returns[i:i + batch], grads[i:i + batch]).grad for i in range(0, episodes, batch)])
+    return groups.mean(axis=0), groups.std(axis=0, ddof=1) / np.sqrt(len(groups)), wall
+
+
+def _es(problem, episodes: int):
+    config = TrainConfig(estimator="es", pairs=episodes // 2, pair_batch=1, sigma=SIGMA)
+    trainer = Trainer(problem, _config(False), config, max_steps=1)
+    begin = time.perf_counter()
+    est = trainer.estimate(np.asarray(THETA, np.float32), 0)
+    return est.grad, est.se, time.perf_counter() - begin
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--episodes", type=int, default=2048)
+    parser.add_argument("--batch", type=int, default=16)
+    args = parser.parse_args(argv)
+    problem = ScoredBandit()
+    _reinforce(problem, 2 * args.batch, args.batch)  # compile outside the timings
+    _es(problem, 4)
+    print(f"exact gradient {np.round(exact_gradient(problem), 4).tolist()}, {args.episodes} episodes each")
+    print("| estimator | estimate | SE | wall s | SE^2 x s |")
+    print("|---|---|---|---|---|")
+    for name, (grad, se, wall) in (("REINFORCE", _reinforce(problem, args.episodes, args.batch)),
+                                   ("ES", _es(problem, args.episodes))):
+        print(f"| {name} | {np.round(grad, 4).tolist()} | {np.round(se, 4).tolist()} | {wall:.1f} "
+              f"| {float(np.sum(se ** 2)) * wall:.4g} |")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,101 @@
+"""The training configs of ``python -m experiments.train_score`` (issue 13, item 3).
+
+A config is ``{"task": task dict, "planner": planner dict, "budget": tree queries,
+"train": TrainConfig fields}`` (the task and planner dicts as in a sweep spec:
+:mod:`experiments.registry`). What the paper leaves open is chosen here, each with its
+reason; ``--config PATH.json`` takes a file of the same form instead.
+
+Seed ranges: training uses seeds from ``train.seed_start`` >= 20,000
+(:data:`pajax.learn.TRAIN_SEED_START`) upward, ``seeds_per_iteration`` per iteration
+(grid25: 20,000-20,399 for 25 iterations of 16); never the report seeds 0-99 nor the
+tuning seeds 10,000-19,999 of the recommended configuration.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+__all__ = ["CONFIGS", "FEATURES_SENSOR"]
+
+# Every sensor feature (docs/learned_scores.md): the two paper terms, the GP posterior's mean
+# and std, the placement flag and the distance to the placed sensors.
+FEATURES_SENSOR = ("reward", "info", "mean", "std", "place", "sensor_distance")
+
+# theta starts at reward + info, i.e. the paper's score at lambda = 1 (the middle of the
+# hand-set Lambda = 0.0 ... 1.9): chosen because it is the paper's score family, so training
+# starts from a member of it and the learned weights on the other features start at 0.
+_INITIAL = [[1.0, 1.0, 0.0, 0.0, 0.0, 0.0], [0.0] * len(FEATURES_SENSOR)]
+
+_PLANNER_25: dict[str, Any] = {
+    "name": "pa_pomcpow",
+    "method": "gumbel",
+    # |E(h)| = 20, the size of the paper's Lambda (20 values), so E(h) is as large as the
+    # hand-set subset method's.
+    "gumbel_k": 20,
+    # tau = 0.1 on normalised terms (each feature in [-1, 1], the score reward + info in
+    # [-2, 2]): chosen because an action 0.1 below the best score then has e^-1 of its
+    # weight, so E(h) holds the best-scored actions and random ones among exact ties (the GP
+    # terms tie by the hundreds far from the data), close to the subset method's random
+    # tie-break; tau = 1 would draw nearly uniformly among 1,250 actions. The norm of theta
+    # can sharpen or flatten the draw further (logits = theta . phi / tau).
+    "temperature": 0.1,
+    "record_grad": True,
+    "lambdas": [1.0],  # one lambda: the info head is 0, so its value does not matter
+    "score": {"name": "linear", "features": list(FEATURES_SENSOR), "weights": _INITIAL},
+}
+
+_TRAIN_25: dict[str, Any] = {
+    "estimator": "reinforce",
+    # 25 iterations of 16 episodes: chosen to fit the 1-hour target on this 2-core machine
+    # (16 episodes of 25x25 at 100 calls took ~2 min under load in the recommended
+    # exploration, results/recommended/exploration.md, E2).
+    "iterations": 25,
+    "batch": 16,
+    # Adam step 0.05: the weights are O(1) (normalised features), so 20 consistent steps can
+    # move a weight by ~1, while one noisy step moves each by at most ~0.05.
+    "learning_rate": 0.05,
+    "seed_start": 20_000,
+    "checkpoint_every": 2,
+    "score": "total_reward",  # Table 1's figure
+    # Each step's draws against the return from that step on: unbiased (a draw cannot change
+    # earlier rewards) and of less variance than the whole return over ~46-step episodes.
+    "reward_to_go": True,
+}
+
+CONFIGS: dict[str, dict[str, Any]] = {
+    # 25x25 under the recommended configuration (issue 12, item 5: the configuration where
+    # search carries signal), at 100 calls per step (Table 1's smallest budget: the cheapest
+    # to train on).
+    "grid25": {
+        "task": {"name": "sensor_placement", "grid": 25, "preset": "recommended"},
+        "planner": _PLANNER_25,
+        "budget": 100,
+        "train": _TRAIN_25,
+    },
+    # The same with evolution strategies: 4 antithetic directions x 2 episodes a side (16
+    # episodes per iteration, as grid25) on the same seeds; sigma = 0.1, a tenth of the unit
+    # weight of the initial score (chosen: large enough that a perturbation changes some
+    # E(h) draws, small enough to stay near theta).
+    "grid25_es": {
+        "task": {"name": "sensor_placement", "grid": 25, "preset": "recommended"},
+        "planner": {**_PLANNER_25, "record_grad": False},
+        "budget": 100,
+        "train": {**_TRAIN_25, "estimator": "es", "pairs": 4, "pair_batch": 2, "sigma": 0.1},
+    },
+    # A few minutes on 25x25 (notebooks/05_learned_scores.ipynb): 20 calls per step, short
+    # episodes (4 placements), 8 episodes per iteration, seeds from 30,000.
+    "grid25_quick": {
+        "task": {"name": "sensor_placement", "grid": 25, "preset": "recommended", "horizon": 4,
+                 "max_observations": 12},
+        "planner": _PLANNER_25,
+        "budget": 20,
+        "train": {**_TRAIN_25, "iterations": 6, "batch": 8, "learning_rate": 0.1, "seed_start": 30_000},
+    },
+    # Seconds: the CLI's tests (an 8x8 grid, 2 placements).
+    "smoke": {
+        "task": {"name": "sensor_placement", "grid": 8, "horizon": 2, "max_observations": 5, "delta": 1},
+        "planner": {**_PLANNER_25, "gumbel_k": 4},
+        "budget": 6,
+        "train": {**_TRAIN_25, "iterations": 3, "batch": 2, "checkpoint_every": 1, "seed_start": 90_000},
+    },
+}
