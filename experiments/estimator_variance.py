@@ -8,7 +8,8 @@ REINFORCE in lockstep batches of ``--batch`` at theta, ES in ``episodes / 2`` an
 pairs of one episode a side (sigma 0.2; one lockstep batch per side, the run-time params
 being shared by a batch). Printed per estimator: the estimate and its SE, the exact
 gradient (finite differences of the enumerated expected return), the wall time, and
-``|SE|^2 x seconds`` (the variance one second of that estimator would reach).
+``|SE|^2 x seconds`` (the variance one second of that estimator would reach); ES estimates
+the gradient of the smoothed objective, also printed.
 """
 
 from __future__ import annotations
@@ -23,7 +24,7 @@ from pajax.learn import TrainConfig, Trainer, reinforce
 from pajax.problems import ScoredBandit
 from pajax.search import GumbelSelection, LinearScore, PAPOMCPOWConfig
 
-__all__ = ["exact_gradient", "main"]
+__all__ = ["exact_gradient", "main", "smoothed_gradient"]
 
 THETA, K, TAU, SIGMA = (-0.5, 0.0), 2, 0.5, 0.2
 
@@ -43,6 +44,16 @@ def exact_gradient(problem: ScoredBandit, eps: float = 1e-5) -> np.ndarray:
     theta = np.asarray(THETA, np.float64)
     return np.asarray([(_exact_return(problem, theta + eps * e) - _exact_return(problem, theta - eps * e)) / (2 * eps)
                        for e in np.eye(len(theta))])
+
+
+def smoothed_gradient(problem: ScoredBandit, samples: int = 20_000) -> np.ndarray:
+    """The gradient ES estimates, of ``E_eps J(THETA + SIGMA eps)``: antithetic Monte Carlo
+    over the enumerated J (``default_rng(7)``)."""
+    theta = np.asarray(THETA, np.float64)
+    eps = np.random.default_rng(7).standard_normal((samples, len(theta)))
+    diff = np.asarray([_exact_return(problem, theta + SIGMA * e) - _exact_return(problem, theta - SIGMA * e)
+                       for e in eps])
+    return (diff[:, None] * eps).mean(axis=0) / (2 * SIGMA)
 
 
 def _reinforce(problem, episodes: int, batch: int):
@@ -74,7 +85,8 @@ def main(argv=None) -> int:
     problem = ScoredBandit()
     _reinforce(problem, 2 * args.batch, args.batch)  # compile outside the timings
     _es(problem, 4)
-    print(f"exact gradient {np.round(exact_gradient(problem), 4).tolist()}, {args.episodes} episodes each")
+    print(f"exact gradient {np.round(exact_gradient(problem), 4).tolist()}, smoothed (sigma {SIGMA}) "
+          f"{np.round(smoothed_gradient(problem), 4).tolist()}; {args.episodes} episodes each")
     print("| estimator | estimate | SE | wall s | SE^2 x s |")
     print("|---|---|---|---|---|")
     for name, (grad, se, wall) in (("REINFORCE", _reinforce(problem, args.episodes, args.batch)),

@@ -82,6 +82,17 @@ CONFIGS: dict[str, dict[str, Any]] = {
         "budget": 100,
         "train": {**_TRAIN_25, "estimator": "es", "pairs": 4, "pair_batch": 2, "sigma": 0.1},
     },
+    # grid25 from E[r] alone (lambda = 0, the first member of the hand-set Lambda), chosen
+    # after the grid25 run: its start E[r] + I draws E(h) almost only among observations
+    # (normalised, every observation's reward is 0 and its information is high), so the
+    # planner seldom places and the returns sit at 0 (results/learned/README.md).
+    "grid25_reward": {
+        "task": {"name": "sensor_placement", "grid": 25, "preset": "recommended"},
+        "planner": {**_PLANNER_25, "score": {"name": "linear", "features": list(FEATURES_SENSOR),
+                                             "weights": [[1.0] + [0.0] * 5, [0.0] * 6]}},
+        "budget": 100,
+        "train": {**_TRAIN_25, "iterations": 10},
+    },
     # A few minutes on 25x25 (notebooks/05_learned_scores.ipynb): 20 calls per step, short
     # episodes (4 placements), 8 episodes per iteration, seeds from 30,000.
     "grid25_quick": {
