@@ -254,7 +254,7 @@ def _deterministic(lines):
 @pytest.mark.parametrize("estimator", ["reinforce", "es"])
 def test_a_killed_run_resumes_where_it_stopped(tmp_path, estimator):
     config = TrainConfig(estimator=estimator, iterations=5, batch=4, pairs=2, pair_batch=1, checkpoint_every=2,
-                         learning_rate=0.3)
+                         learning_rate=0.3, sigma=1.0)
 
     def trainer():
         return Trainer(BANDIT, _config(grad=estimator == "reinforce"), config, max_steps=1)
@@ -267,6 +267,7 @@ def test_a_killed_run_resumes_where_it_stopped(tmp_path, estimator):
     with open(curve, "a") as f:
         f.write('{"iteration": 4, "mean_ret')  # a torn line from a kill mid-write
     resumed = train(trainer(), tmp_path / "killed", {"name": "bandit"})
+    assert any(any(line["grad"]) for line in read_curve(curve)[3:])  # the resumed steps move theta
     assert resumed.iteration == whole.iteration == 5
     np.testing.assert_array_equal(np.asarray(resumed.theta), np.asarray(whole.theta))
     assert _deterministic(read_curve(curve)) == _deterministic(read_curve(tmp_path / "whole" / "curve.jsonl"))
