@@ -5,22 +5,29 @@ Steps (see docs/test_mutations.md)::
     python -m experiments.mutation_sample draw [--seed 20261221] [--n 40]
     nice -n 15 mutmut run --max-children 1 $(python -m experiments.mutation_sample names)
     python -m experiments.mutation_sample record            # mutmut's verdicts -> sample_run.json
+    python -m experiments.mutation_sample drift             # same mutants as drawn? -> sample_drift.json
     python -m experiments.mutation_sample summary
 
 ``draw`` reads every generated mutant name from ``mutants/**/*.py.meta`` (after mutmut's
 generation step), shuffles each group's sorted names with ``numpy.random.default_rng(seed)``
 (groups in the order of ``MODULES``) and writes ``results/mutation/sample.json``: the seed,
 each group's population and its first ``--reserve`` names in shuffled order. The sample is
-the first ``n`` of each shuffled list, so a larger ``n`` extends it and stays uniform.
-``names`` prints the sample (``--start k``: each group's names k to n, one batch of an
-extension). ``record`` copies mutmut's verdicts for the sample into ``sample_run.json``
-(``--as recheck``: a later ``mutmut run`` of the survivors against the new tests), so that
-later runs, which reset verdicts when tests change, cannot alter them. ``summary`` applies
-the reviewed lists (``equivalent.csv``: excluded; ``new_kills.csv``: survivors killed by
-tests written after the run) and writes ``sample_summary.{md,json}`` with Clopper-Pearson
-95 % intervals for the surviving fraction, survivors over non-equivalent mutants, per group
-and overall. Timeouts and segfaults count as killed (mutmut's convention: the mutant's tests
-did not pass); a mutant that no selected test reaches (``no tests``) counts as a survivor.
+the first ``n`` of each shuffled list, so a larger ``n`` extends it and stays uniform
+(``n`` in sample.json: the sample size so far, the default of the other steps; a batch
+that extends the sample raises it). ``names`` prints the sample (``--start k``: each
+group's names k to n, one batch of an extension; ``--pending``: only those without a
+recorded verdict, to resume a batch). ``record`` copies mutmut's verdicts for the sample
+into ``sample_run.json``, with the mutation as it read (``--as recheck``: a later ``mutmut
+run`` of the survivors against the new tests), so that later runs, which reset verdicts
+when tests change, cannot alter them. ``drift`` checks, for a batch run at a later commit
+than the draw (``--commit``), whether each name still denotes the mutant that was drawn
+(mutmut numbers a function's mutants in order, so an edited function renumbers them).
+``summary`` applies the reviewed lists (``equivalent.csv``: excluded; ``new_kills.csv``:
+survivors killed by tests written after the run) and writes ``sample_summary.{md,json}``
+with Clopper-Pearson 95 % intervals for the surviving fraction, survivors over
+non-equivalent mutants, per group and overall. Timeouts and segfaults count as killed
+(mutmut's convention: the mutant's tests did not pass); a mutant that no selected test
+reaches (``no tests``) counts as a survivor.
 """
 
 from __future__ import annotations
@@ -33,11 +40,20 @@ from pathlib import Path
 
 import numpy as np
 
-from experiments.mutation_summary import MODULES, OUT, load_mutants, load_named, mutation_text, status_sections
+from experiments.mutation_summary import (
+    MODULES,
+    OUT,
+    edit_text,
+    load_mutants,
+    load_named,
+    mutation_text,
+    status_sections,
+)
 
 SEED = 20261221
 SAMPLE = OUT / "sample.json"
 RECORD = OUT / "sample_run.json"
+DRIFT = OUT / "sample_drift.json"
 KILLED = ("killed", "timeout", "suspicious")
 COUNTED = ("killed", "timeout", "suspicious", "survived", "no tests", "killed later", "equivalent", "not run")
 
@@ -89,6 +105,68 @@ def record(sample: dict, records: list[dict], n: int | None, previous: dict, lab
     for name, r in got.items():
         kept.setdefault(name, r)
     out[label] = dict(sorted(kept.items()))
+    return out
+
+
+_GENERATED: dict = {}  # source text -> the module (libcst) that mutmut generates from it
+
+
+def _source_at(path: str, commit: str) -> str | None:
+    """``path``'s text at ``commit`` (None if it did not exist there)."""
+    shown = subprocess.run(["git", "show", f"{commit}:{path}"], capture_output=True, text=True)
+    return shown.stdout if shown.returncode == 0 else None
+
+
+def _mutated_functions(name: str, path: str, code: str | None) -> tuple[str, str] | None:
+    """``(original, mutant)`` source of mutant ``name``'s function as mutmut generates it from
+    ``code``; None if ``code`` has no such mutant."""
+    import libcst as cst
+    from mutmut.mutation.diff_apply import read_mutant_function, read_original_function
+    from mutmut.mutation.file_mutation import mutate_file_contents
+
+    if code is None:
+        return None
+    if code not in _GENERATED:
+        _GENERATED[code] = cst.parse_module(mutate_file_contents(path, code).code)
+    try:
+        functions = [read(_GENERATED[code], name) for read in (read_original_function, read_mutant_function)]
+    except FileNotFoundError:
+        return None
+    orig, mutant = (cst.Module([f]).code.strip() for f in functions)
+    return orig, mutant
+
+
+def _edit(functions: tuple[str, str] | None) -> str | None:
+    """``old -> new`` of an ``(original, mutant)`` pair."""
+    from difflib import unified_diff
+
+    if functions is None:
+        return None
+    orig, mutant = (f.split("\n") for f in functions)
+    return edit_text("\n".join(unified_diff(orig, mutant, lineterm="")))
+
+
+def drift(names: list[str], drawn: str, run: str, source_at=_source_at) -> dict[str, dict]:
+    """Per mutant name: is it the same mutant at commit ``run`` as at ``drawn``, where it was drawn?
+
+    mutmut numbers the mutants of each function in order, so a name denotes the same mutant
+    wherever its function is unchanged. ``same``: the file or the function is unchanged;
+    ``same edit``: the function changed but the mutated lines read the same; ``other edit``:
+    the name now denotes another mutation of the function; ``absent``: no such mutant at
+    ``run``. ``source_at(path, commit)``: a file's text (None if absent).
+    """
+    out = {}
+    for name in names:
+        path = _source_path(name)
+        then, now = (source_at(path, commit) for commit in (drawn, run))
+        if then == now:
+            out[name] = {"file": path, "drift": "same"}
+            continue
+        old, new = (_mutated_functions(name, path, code) for code in (then, now))
+        edits = _edit(old), _edit(new)
+        kind = ("absent" if new is None else "same" if old is not None and old[0] == new[0]
+                else "same edit" if edits[0] == edits[1] else "other edit")
+        out[name] = {"file": path, "drift": kind, "drawn": edits[0], "run": edits[1]}
     return out
 
 
@@ -177,14 +255,31 @@ def _pct(f: dict) -> str:
     return f"{100 * f['fraction']:.1f} % [{100 * lo:.1f}, {100 * hi:.1f}]"
 
 
-def write(summary: dict, sample: dict, notes: dict[str, str], command: str, out: Path) -> None:
+def _listed_text(r: dict, moved: dict) -> str:
+    """The mutation of a listed mutant: as recorded when it ran, else as generated now."""
+    if "mutation" in r:
+        return r["mutation"]
+    if moved["drift"] == "absent":
+        return f"(no such mutant at this commit; drawn as {moved['drawn']})"
+    return mutation_text(r["mutant"], r["file"])
+
+
+def write(summary: dict, sample: dict, notes: dict[str, str], command: str, out: Path,
+          drifts: dict | None = None) -> None:
+    """``sample_summary.{md,json}``; ``drifts``: ``drift``'s verdicts (sample_drift.json), noted per mutant."""
     from importlib.metadata import version
 
+    drifts = drifts or {}
+    for name, v in summary["mutants"].items():
+        if name in drifts:
+            v["drift"] = drifts[name]["drift"]
     listed = [v for v in summary["mutants"].values() if v["status"] not in KILLED]
     for r in listed:
         r.setdefault("file", _source_path(r["mutant"]))
-        r["mutation"] = mutation_text(r["mutant"], r["file"])
-        r["why"] = notes.get(r["mutant"], "")
+        moved = drifts.get(r["mutant"], {"drift": "same"})
+        r["mutation"] = _listed_text(r, moved)
+        drifted = "" if moved["drift"] == "same" else f"drift: {moved['drift']}; drawn as {moved['drawn']}"
+        r["why"] = notes.get(r["mutant"], drifted)
     meta = {"command": command, "mutmut": version("mutmut")}
     (out / "sample_summary.json").write_text(json.dumps({**meta, **summary}, indent=1, ensure_ascii=False) + "\n")
     cols = ("sampled", *COUNTED)
@@ -215,13 +310,15 @@ def write(summary: dict, sample: dict, notes: dict[str, str], command: str, out:
 
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("step", choices=("draw", "names", "record", "summary"))
+    parser.add_argument("step", choices=("draw", "names", "record", "drift", "summary"))
     parser.add_argument("--as", dest="label", choices=("run", "recheck"), default="run", help="record: which run")
     parser.add_argument("--mutants", type=Path, default=Path("mutants"))
     parser.add_argument("--out", type=Path, default=OUT)
     parser.add_argument("--seed", type=int, default=SEED)
     parser.add_argument("--n", type=int, default=None, help="mutants per group (default: sample.json's n)")
     parser.add_argument("--start", type=int, default=0, help="names: skip each group's first START (a batch)")
+    parser.add_argument("--pending", action="store_true", help="names: only those without a recorded verdict")
+    parser.add_argument("--commit", default="HEAD", help="drift: the commit the mutants were run at")
     parser.add_argument("--reserve", type=int, default=200, help="shuffled names kept per group")
     parser.add_argument("--allow-missing", action="store_true",
                         help="summary: count sampled mutants without a verdict as `not run` (and give the worst case)")
@@ -236,19 +333,32 @@ def main(argv=None) -> None:
         return
     sample = json.loads((args.out / SAMPLE.name).read_text())
     if args.step == "names":
-        print("\n".join(x for names in sampled(sample, args.n).values() for x in names[args.start:]))
+        done = json.loads((args.out / RECORD.name).read_text()).get("run", {}) if args.pending else {}
+        print("\n".join(x for names in sampled(sample, args.n).values() for x in names[args.start:] if x not in done))
+        return
+    if args.step == "drift":
+        names = [x for group in sampled(sample, args.n).values() for x in group[args.start:]]
+        path = args.out / DRIFT.name
+        found = json.loads(path.read_text()) if path.exists() else {}
+        found.update(drift(names, sample["commit"], args.commit))
+        path.write_text(json.dumps(dict(sorted(found.items())), indent=1, ensure_ascii=False) + "\n")
+        print(json.dumps(Counter(found[x]["drift"] for x in names)))
         return
     path = args.out / RECORD.name
     recorded = json.loads(path.read_text()) if path.exists() else {}
     if args.step == "record":
         recorded = record(sample, load_mutants(args.mutants), args.n, recorded, args.label)
+        for name, r in recorded[args.label].items():  # the mutation as it read when run (code changes later)
+            if r["status"] not in KILLED and "mutation" not in r:
+                r["mutation"] = mutation_text(name, r["file"])
         path.write_text(json.dumps(recorded, indent=1, ensure_ascii=False) + "\n")
         print(json.dumps(Counter(r["status"] for r in recorded[args.label].values())))
         return
     equivalent = load_named(args.out / "equivalent.csv", "why")
     new_kills = load_named(args.out / "new_kills.csv", "test")
     summary = summarize(sample, recorded, equivalent, new_kills, args.n, args.allow_missing)
-    write(summary, sample, {**equivalent, **new_kills}, args.command, args.out)
+    drifts = json.loads((args.out / DRIFT.name).read_text()) if (args.out / DRIFT.name).exists() else {}
+    write(summary, sample, {**equivalent, **new_kills}, args.command, args.out, drifts)
     print(json.dumps({m: r["run"] for m, r in summary["groups"].items()}))
 
 

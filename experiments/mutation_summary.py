@@ -66,7 +66,12 @@ def mutation_text(name: str, path: str) -> str:
     """The mutated line as ``old -> new`` (from mutmut's diff of the function)."""
     from mutmut.mutation.diff_apply import get_diff_for_mutant
 
-    lines = get_diff_for_mutant(name, path=path).splitlines()[2:]
+    return edit_text(get_diff_for_mutant(name, path=path))
+
+
+def edit_text(diff: str) -> str:
+    """``old -> new`` from a unified diff of a function and its mutant."""
+    lines = diff.splitlines()[2:]
     old = " / ".join(x[1:].strip() for x in lines if x.startswith("-"))
     new = " / ".join(x[1:].strip() for x in lines if x.startswith("+"))
     return f"`{old}` -> `{new}`"

@@ -101,3 +101,62 @@ def test_mutants_not_run_are_an_error_or_the_worst_case():
     row = ms.summarize(sample, recorded, {}, {}, allow_missing=True)["groups"][ms.MODULES[2]]
     assert (row["not run"], row["non_equivalent"], row["run"]["survivors"]) == (2, 2, 0)
     assert (row["worst_case"]["survivors"], row["worst_case"]["n"]) == (2, 4)
+
+
+_DRAWN = """\
+def f(x):
+    return x + 1
+
+
+def k(x):
+    z = x * 3
+    return z
+
+
+def u(x):
+    return x * 2
+
+
+def h(x):
+    return x - 1
+"""
+
+_RUN = """\
+def f(x):
+    y = 2
+    return x + y
+
+
+def k(x):
+    z = x * 3
+    w = 0
+    return z + w
+
+
+def u(x):
+    return x * 2
+"""
+
+
+def test_drift_tells_which_names_still_denote_the_drawn_mutant():
+    files = {("pajax/search/fake_a/__init__.py", "drawn"): _DRAWN, ("pajax/search/fake_a/__init__.py", "run"): _RUN,
+             ("pajax/search/fake_b/__init__.py", "drawn"): _DRAWN, ("pajax/search/fake_b/__init__.py", "run"): _DRAWN}
+    names = [f"pajax.search.fake_a.x_{f}__mutmut_1" for f in "fkuh"] + ["pajax.search.fake_b.x_h__mutmut_1"]
+    out = ms.drift(names, "drawn", "run", lambda path, commit: files[path, commit])
+    assert [out[x]["drift"] for x in names] == ["other edit", "same edit", "same", "absent", "same"]
+    f = out[names[0]]
+    assert f["drawn"] == "`return x + 1` -> `return x - 1`" and f["run"] != f["drawn"]
+    assert out[names[1]]["drawn"] == out[names[1]]["run"] and out[names[3]]["run"] is None
+
+
+def test_names_pending_leaves_out_the_judged(tmp_path, capsys):
+    import json
+
+    records = _records((3, 3, 3, 3))
+    sample = ms.draw(records, 0, 2, 3)
+    (tmp_path / "sample.json").write_text(json.dumps(sample))
+    judged = sample["groups"][ms.MODULES[1]]["order"][0]
+    (tmp_path / "sample_run.json").write_text(json.dumps({"run": {judged: {"status": "killed"}}}))
+    ms.main(["names", "--out", str(tmp_path), "--n", "2", "--pending"])
+    pending = capsys.readouterr().out.split()
+    assert pending == [x for m in ms.MODULES for x in sample["groups"][m]["order"][:2] if x != judged]
