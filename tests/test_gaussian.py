@@ -87,6 +87,10 @@ def test_bad_input_raises():
         expected_posterior_cov(belief, jnp.ones((1, 2)), jnp.eye(2))
     with pytest.raises(ValueError, match="obs "):
         kalman_update(belief, jnp.ones((1, 2)), jnp.eye(1), jnp.ones(2))
-    with pytest.raises(ValueError, match="belief.mean"):
-        kalman_update(GaussianBelief(jnp.array([jnp.nan, 0.0]), jnp.eye(2)), jnp.ones((1, 2)),
-                      jnp.eye(1), jnp.ones(1))
+    nan_mean = GaussianBelief(jnp.array([jnp.nan, 0.0]), jnp.eye(2))
+    nan_cov = GaussianBelief(jnp.zeros(2), jnp.array([[1.0, jnp.nan], [jnp.nan, 1.0]]))
+    h, r = jnp.ones((1, 2)), jnp.eye(1)
+    for name, args in (("belief.mean", (nan_mean, h, r)), ("belief.cov", (nan_cov, h, r)),
+                       ("obs_matrix", (belief, h.at[0, 0].set(jnp.inf), r)), ("obs_cov", (belief, h, r * jnp.nan))):
+        with pytest.raises(ValueError, match=f"^{re.escape(name)} contains NaN or inf$"):  # the whole message
+            kalman_update(*args, jnp.ones(1))

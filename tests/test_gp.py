@@ -414,3 +414,18 @@ def test_fft_size_is_the_smallest_5_smooth_integer_at_least_n():
 
     for n in range(0, 130):
         assert _fft_size(n) == min(m for m in range(1, 2 * n + 2) if m >= n and smooth(m)), n
+
+
+@pytest.mark.parametrize("height,width", [(5, 4), (4, 5), (6, 7)])
+def test_circulant_embedding_reproduces_the_kernel_at_every_grid_offset(height, width):
+    """The torus must be at least 2 (side - 1) wide, or offsets wrap: its covariance of cell
+    (0, 0) with (i, j), from the stored eigenvalues, equals the kernel at (i, j) on the grid."""
+    from pajax.beliefs.gp.field import _circulant_embedding, _kernel_float64
+
+    embedding = _circulant_embedding("squared_exponential", 1.0, 2.0, height, width)
+    eigenvalues = embedding.sqrt_eigenvalues.astype(np.float64) ** 2 * embedding.sqrt_eigenvalues.size
+    torus = np.fft.ifft2(eigenvalues).real  # [m1, m2]: cov((0, 0), (i, j)) on the torus
+    rows, cols = np.meshgrid(np.arange(height), np.arange(width), indexing="ij")
+    want = _kernel_float64("squared_exponential", 1.0, 2.0, np.stack([rows, cols], -1).reshape(-1, 2))
+    np.testing.assert_allclose(torus[:height, :width], want.reshape(height, width),
+                               atol=2e-6 + embedding.error_bound)

@@ -474,6 +474,8 @@ def test_bad_input_raises_naming_the_argument():
      "terms.reward must be a non-empty [A] vector, got (0,)"),
     (lambda: sc.action_scores(ScoreTerms(jnp.zeros(3), jnp.zeros(3), jnp.zeros(3)), 1.0),
      "terms.valid must be boolean, got float32"),
+    (lambda: sc.action_scores(ScoreTerms(jnp.zeros(3), jnp.zeros(2), jnp.zeros(3, bool)), 1.0),
+     "terms.reward, terms.info and terms.valid must have the same shape [A], got (3,), (2,), (3,)"),
     (lambda: sc.action_scores(terms_of(np.zeros(3), np.zeros(3)), jnp.ones(2)), "lam must be a scalar, got shape (2,)"),
     (lambda: sc.expected_reward_finite(jnp.ones((2, 2)), jnp.ones((2, 3))),
      "probs must be [S] and reward_table [S, A]"),
