@@ -845,7 +845,8 @@ def _start_and_signal(command, env, calls_file, sig, delay):
 def test_sigterm_and_sigint_exit_as_documented_and_the_sweep_resumes(tmp_path, toy_dir, toy, calls_file, sig, code,
                                                                       line):
     """SIGTERM used to kill the process (no message; returncode -15, 143 in a shell)."""
-    raw = make_raw(tmp_path, tasks=[{"name": "grid", "sleep": 0.3}], planners=[{"name": "pomcp"}], budgets=[10])
+    # the runner call outlasts the signal even when a loaded machine delays this process (0.3 s did not)
+    raw = make_raw(tmp_path, tasks=[{"name": "grid", "sleep": 1.0}], planners=[{"name": "pomcp"}], budgets=[10])
     spec_path = write_spec(tmp_path, raw)
     env = subprocess_env(toy_dir, calls_file)
     returned, err = _start_and_signal(sweep_command(spec_path), env, calls_file, sig, 0.05)
