@@ -845,11 +845,13 @@ def _start_and_signal(command, env, calls_file, sig, delay):
 def test_sigterm_and_sigint_exit_as_documented_and_the_sweep_resumes(tmp_path, toy_dir, toy, calls_file, sig, code,
                                                                       line):
     """SIGTERM used to kill the process (no message; returncode -15, 143 in a shell)."""
-    # the runner call outlasts the signal even when a loaded machine delays this process (0.3 s did not)
-    raw = make_raw(tmp_path, tasks=[{"name": "grid", "sleep": 1.0}], planners=[{"name": "pomcp"}], budgets=[10])
+    raw = make_raw(tmp_path, tasks=[{"name": "grid", "sleep": 0.3}], planners=[{"name": "pomcp"}], budgets=[10])
     spec_path = write_spec(tmp_path, raw)
     env = subprocess_env(toy_dir, calls_file)
-    returned, err = _start_and_signal(sweep_command(spec_path), env, calls_file, sig, 0.05)
+    # SIGINT ignored on entry, as in a job started with & from a script (this suite run in
+    # the background, where it once exited 0): the sweep still stops with 130
+    command = ["/bin/sh", "-c", 'trap "" INT; exec "$@"', "sh", *sweep_command(spec_path)]
+    returned, err = _start_and_signal(command, env, calls_file, sig, 0.05)
     assert returned == code
     assert err.strip().splitlines()[-1] == line
     done = subprocess.run(sweep_command(spec_path), env=env, capture_output=True)

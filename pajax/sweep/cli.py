@@ -144,13 +144,24 @@ def _on_sigterm(signum, frame) -> None:
     raise _Terminated()
 
 
+def _install_handlers() -> dict:
+    """SIGTERM raises ``_Terminated``; SIGINT raises ``KeyboardInterrupt`` even where the
+    process inherited it ignored (a job started with ``&`` from a script, or under nohup:
+    ``kill -INT`` still interrupts as documented). Returns the previous handlers ({} off the
+    main thread, where the handlers stay as they are)."""
+    previous = {}
+    try:
+        for sig, handler in ((signal.SIGTERM, _on_sigterm), (signal.SIGINT, signal.default_int_handler)):
+            previous[sig] = signal.signal(sig, handler)
+    except ValueError:  # not the main thread
+        pass
+    return previous
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """The command line; returns the exit status (see the module docstring)."""
     args = _parser().parse_args(argv)
-    try:
-        previous = signal.signal(signal.SIGTERM, _on_sigterm)
-    except ValueError:  # not the main thread: SIGTERM keeps its handler
-        previous = None
+    previous = _install_handlers()
     try:
         _command(args)
     except SpecError as err:
@@ -171,6 +182,6 @@ def main(argv: Sequence[str] | None = None) -> int:
               f"finished batches are kept, run again to resume", file=sys.stderr)
         return 1
     finally:
-        if previous is not None:
-            signal.signal(signal.SIGTERM, previous)
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
     return 0
