@@ -49,8 +49,9 @@ def _mean_se(terms: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _returns_se(returns: np.ndarray) -> tuple[float, float]:
-    flat = returns.reshape(-1)
-    return float(flat.mean()), float(flat.std(ddof=1) / np.sqrt(flat.size))
+    """Mean and standard error of all the returns, as floats."""
+    mean, se = _mean_se(returns.reshape(-1))
+    return float(mean), float(se)
 
 
 def reinforce(returns, score_grads) -> Estimate:
