@@ -120,9 +120,12 @@ def _source_at(path: str, commit: str) -> str | None:
 def _mutated_functions(name: str, path: str, code: str | None) -> tuple[str, str] | None:
     """``(original, mutant)`` source of mutant ``name``'s function as mutmut generates it from
     ``code``; None if ``code`` has no such mutant."""
-    import libcst as cst
-    from mutmut.mutation.diff_apply import read_mutant_function, read_original_function
-    from mutmut.mutation.file_mutation import mutate_file_contents
+    try:
+        import libcst as cst
+        from mutmut.mutation.diff_apply import read_mutant_function, read_original_function
+        from mutmut.mutation.file_mutation import mutate_file_contents
+    except ModuleNotFoundError as err:
+        raise SystemExit(f"drift regenerates the mutants with mutmut: pip install -e '.[mutation]' ({err})")
 
     if code is None:
         return None

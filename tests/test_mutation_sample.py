@@ -139,6 +139,7 @@ def u(x):
 
 
 def test_drift_tells_which_names_still_denote_the_drawn_mutant():
+    pytest.importorskip("mutmut", reason="drift regenerates mutants with mutmut (the 'mutation' extra)")
     files = {("pajax/search/fake_a/__init__.py", "drawn"): _DRAWN, ("pajax/search/fake_a/__init__.py", "run"): _RUN,
              ("pajax/search/fake_b/__init__.py", "drawn"): _DRAWN, ("pajax/search/fake_b/__init__.py", "run"): _DRAWN}
     names = [f"pajax.search.fake_a.x_{f}__mutmut_1" for f in "fkuh"] + ["pajax.search.fake_b.x_h__mutmut_1"]
