@@ -161,3 +161,18 @@ def test_names_pending_leaves_out_the_judged(tmp_path, capsys):
     ms.main(["names", "--out", str(tmp_path), "--n", "2", "--pending"])
     pending = capsys.readouterr().out.split()
     assert pending == [x for m in ms.MODULES for x in sample["groups"][m]["order"][:2] if x != judged]
+
+
+def test_summary_names_its_own_sample_file_and_draw_commit(tmp_path):
+    pytest.importorskip("mutmut", reason="write reads mutmut's version (the 'mutation' extra)")
+    records = _records((1, 1, 1, 1))
+    for r in records:
+        r["status"] = "killed"
+    sample = {**ms.draw(records, 0, 1, 1), "commit": "abcdef0123456789"}
+    summary = ms.summarize(sample, ms.record(sample, records, 1, {}, "run"), {}, {})
+    out = tmp_path / "batch"
+    out.mkdir()
+    ms.write(summary, sample, {}, "cmd", out)
+    text = (out / "sample_summary.md").read_text()
+    assert f"(`{out / 'sample.json'}`, drawn at `abcdef0`)" in text
+    assert f"`python -m experiments.mutation_sample summary --out {out}`" in text
