@@ -207,3 +207,22 @@ def test_default_features_are_the_score_terms():
     terms = problem.score_terms(belief, belief)
     assert isinstance(terms, ScoreTerms) and tuple(out.values) == ("reward", "info")
     np.testing.assert_array_equal(out.values["info"], terms.info)
+
+
+def test_linear_score_features_are_float32_whatever_their_type():
+    """A problem may return integer, boolean or half-precision features (a count, a flag,
+    a stored map): LinearScore scores them as float32 values, normalized or not."""
+    class Mixed:
+        def score_features(self, ctx, node_belief):
+            values = {"count": jnp.asarray([0, 3, 1], jnp.int32), "flag": jnp.asarray([True, False, True]),
+                      "half": jnp.asarray([0.5, -2.0, 1.0], jnp.float16)}
+            return ScoreFeatures(values, jnp.ones(3, bool))
+
+    for features in (("count", "flag"), ("half", "flag"), ("half",)):
+        score = LinearScore(features, weights=(tuple(1.0 for _ in features), tuple(0.0 for _ in features)))
+        for normalize in (False, True):
+            raw = score.raw(Mixed(), None, None, None, normalize=normalize)
+            assert raw.values.dtype == jnp.float32, (features, normalize)
+    raw = LinearScore(("count", "flag", "half"), weights=((1.0, 0.0, 0.0), (0.0, 1.0, 0.0))).raw(
+        Mixed(), None, None, None, normalize=False)
+    np.testing.assert_array_equal(raw.values, [[0.0, 3.0, 1.0], [1.0, 0.0, 1.0], [0.5, -2.0, 1.0]])

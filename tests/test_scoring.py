@@ -517,10 +517,53 @@ def test_shape_errors_name_the_argument(call, message):
      "mean must be [D], a_matrix [A, D] and offset [A]"),
     (lambda: sc.expected_reward_linear(jnp.asarray([1.0, np.nan]), jnp.ones((3, 2)), jnp.ones(3)),
      "mean contains NaN or inf"),
+    (lambda: sc.expected_reward_gp(jnp.zeros(4), jnp.asarray([0, 4]), jnp.zeros(2)),
+     "action_cells must lie in [0, 4)"),
 ])
 def test_value_errors_name_the_argument(call, message):
     with pytest.raises(ValueError, match=f"^{re.escape(message)}$"):
         call()
+
+
+def test_finite_terms_accept_zero_probabilities():
+    """A certain belief and a noiseless sensor hold zeros, which are valid probabilities:
+    a perfect sensor gains the whole entropy, a certain belief gains nothing."""
+    probs = jnp.asarray([0.25, 0.75], jnp.float32)
+    perfect = jnp.asarray([np.eye(2), np.full((2, 2), 0.5)], jnp.float32)  # [A, S, O]
+    got = sc.info_gain_finite(probs, perfect)
+    np.testing.assert_allclose(got, [ref_entropy(np.asarray(probs)), 0.0], atol=1e-6)
+    certain = jnp.asarray([1.0, 0.0], jnp.float32)
+    np.testing.assert_allclose(sc.info_gain_finite(certain, perfect), [0.0, 0.0], atol=1e-6)
+    table = jnp.asarray([[1.0, -2.0], [5.0, 7.0]], jnp.float32)  # [S, A]
+    np.testing.assert_allclose(sc.expected_reward_finite(certain, table), [1.0, -2.0])
+
+
+def test_support_layout_hand_computed():
+    """5 weights, 3 supports at 0, 2, 4: each weight's neighbouring supports and its
+    fractional position between them (0 at a support, 1/2 halfway)."""
+    from pajax.scoring.select import _support_layout
+
+    layout = _support_layout(5, 3)
+    np.testing.assert_array_equal(layout.positions, [0, 2, 4])
+    np.testing.assert_array_equal(layout.is_support, [True, False, True, False, True])
+    np.testing.assert_array_equal(layout.left, [0, 0, 1, 1, 2])
+    np.testing.assert_array_equal(layout.right, [0, 1, 1, 2, 2])
+    np.testing.assert_array_equal(layout.frac, [0.0, 0.5, 0.0, 0.5, 0.0])
+
+
+def test_block_priority_ranks_by_the_largest_margin_over_the_picks():
+    """Two weights with pick scores t = (10, 0), blocks of 4 ids. Block 0 may beat pick 0
+    by 1, block 1 pick 1 by 2, block 2 is cleared for both (its best margin -1 is mapped
+    to -2), block 3 is empty; an unknown pick score (-inf) makes every block needed."""
+    from pajax.scoring.select import _block_priority
+
+    upper = jnp.asarray([[11.0, 3.0, 5.0, 0.0], [-5.0, 2.0, -1.0, 0.0]], jnp.float32)  # [L, nb]
+    some = jnp.asarray([True, True, True, False])
+    picks = jnp.asarray([0, 1], jnp.int32)
+    got = _block_priority(upper, upper, some, picks, jnp.asarray([10.0, 0.0]), 4)
+    np.testing.assert_array_equal(got, [1.0, 2.0, -2.0, -np.inf])
+    unknown = _block_priority(upper, upper, some, picks, jnp.asarray([10.0, -np.inf]), 4)
+    np.testing.assert_array_equal(unknown, [np.inf, np.inf, np.inf, -np.inf])
 
 
 def test_masked_everything_inside_jit_returns_sentinel():

@@ -270,6 +270,11 @@ def test_bad_config_names_the_field(field, value):
         SensorPlacement(**{field: value})
 
 
+def test_bad_score_form_message_lists_the_forms():
+    with pytest.raises(ValueError, match=r"^score_form must be one of \('paper', 'authors'\), got 'x'$"):
+        SensorPlacement(score_form="x")
+
+
 def test_incremental_rollout_matches_the_generic_rollout(problem):
     """The task's O(CK + K^2) rollout has the distribution of the base class's rollout."""
     from pajax.problems.base import Problem

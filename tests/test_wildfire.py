@@ -616,6 +616,20 @@ def test_obs_key_resolution_rerounds_the_wind_codes(default):
         Wildfire(rollout_policy="greedy")
 
 
+def test_encode_obs_round_trips_and_stores_sigma_as_float32(default):
+    """sigma's float32 bits go into the header whatever its type (an int 2 is 2.0, not
+    the int32 bits 2); codes, counters and cells come back as given."""
+    cells = jnp.asarray(np.arange(1600).reshape(40, 40) % 200, jnp.uint8)
+    codes, counters = jnp.asarray([37, -13], jnp.int32), jnp.asarray([5, 0, 7, 100], jnp.int32)
+    for sigma in (2, 0.3, np.float64(0.3), np.float16(0.5), jnp.float32(0.3)):
+        got = default.decode_obs(default.encode_obs(codes, sigma, counters, cells))
+        assert np.asarray(got.noise_std).dtype == np.float32
+        assert float(got.noise_std) == float(np.float32(sigma)), sigma
+        np.testing.assert_array_equal(got.codes, codes)
+        np.testing.assert_array_equal(got.counters, counters)
+        np.testing.assert_array_equal(got.cells, cells)
+
+
 def test_rollout_has_the_law_of_the_generic_rollout(small):
     """The override's return against Problem.rollout's (a scan of ``step``, a fresh
     uniform per cell and sub-step): the same mean and spread (Monte Carlo)."""
@@ -731,6 +745,11 @@ def test_expert_rings_the_zone_nearest_the_fire_then_the_next():
     f[16, 16] = 0  # zone 3's ring started
     started = belief.replace(cells=encode_cells(jnp.asarray(f), high))
     assert int(expert(started)) == 16 * 20 + 17  # zone 3's clearable ring cell nearest (4, 12)
+    # A ring cell with 1 unit of fuel left is still clearable (fuel > 0).
+    low = fuel.copy()
+    low[16, 16] = 1
+    fire = encode_cells(jnp.asarray(low), jnp.asarray(burning))
+    assert int(expert(belief.replace(cells=fire, counters=jnp.full(4, 100, jnp.int32)))) == 16 * 20 + 16
     # A zone whose counter is 0 is skipped.
     fresh = belief.replace(cells=encode_cells(jnp.asarray(fuel), jnp.asarray(burning)),
                            counters=jnp.asarray([100, 100, 100, 0], jnp.int32))
