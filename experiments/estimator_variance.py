@@ -4,9 +4,10 @@
 
 On :class:`pajax.problems.ScoredBandit` (the exact-gradient problem of tests/test_learn.py,
 at theta = (-0.5, 0), k = 2, tau = 0.5) both estimators get the same number of episodes:
-REINFORCE in lockstep batches of ``--batch`` at theta, ES in ``episodes / 2`` antithetic
-pairs of one episode a side (sigma 0.2; one lockstep batch per side, the run-time params
-being shared by a batch). Printed per estimator: the estimate and its SE, the exact
+REINFORCE in lockstep batches of ``--batch`` at theta, ES in lockstep batches of
+``--batch`` too, each ``batch / 2`` antithetic pairs of one episode a side (sigma 0.2; both
+sides in the batch, with per-episode run-time params); the SE is over the batches' estimates
+for both. Printed per estimator: the estimate and its SE, the exact
 gradient (finite differences of the enumerated expected return), the wall time, and
 ``|SE|^2 x seconds`` (the variance one second of that estimator would reach); ES estimates
 the gradient of the smoothed objective, also printed.
@@ -56,6 +57,12 @@ def smoothed_gradient(problem: ScoredBandit, samples: int = 20_000) -> np.ndarra
     return (diff[:, None] * eps).mean(axis=0) / (2 * SIGMA)
 
 
+def _over_groups(estimates) -> tuple[np.ndarray, np.ndarray]:
+    """The mean of the batches' gradient estimates and its standard error."""
+    groups = np.stack(estimates)
+    return groups.mean(axis=0), groups.std(axis=0, ddof=1) / np.sqrt(len(groups))
+
+
 def _reinforce(problem, episodes: int, batch: int):
     trainer = Trainer(problem, _config(True), TrainConfig(batch=batch), max_steps=1)
     begin = time.perf_counter()
@@ -65,16 +72,16 @@ def _reinforce(problem, episodes: int, batch: int):
         records += run_episodes(problem, trainer.planner, seeds, 1, params=trainer.space.params(THETA))
     wall = time.perf_counter() - begin
     returns, grads = trainer.episode_terms(records)
-    groups = np.stack([reinforce(returns[i:i + batch], grads[i:i + batch]).grad for i in range(0, episodes, batch)])
-    return groups.mean(axis=0), groups.std(axis=0, ddof=1) / np.sqrt(len(groups)), wall
+    return (*_over_groups([reinforce(returns[i:i + batch], grads[i:i + batch]).grad
+                           for i in range(0, episodes, batch)]), wall)
 
 
-def _es(problem, episodes: int):
-    config = TrainConfig(estimator="es", pairs=episodes // 2, pair_batch=1, sigma=SIGMA)
+def _es(problem, episodes: int, batch: int):
+    config = TrainConfig(estimator="es", pairs=batch // 2, pair_batch=1, sigma=SIGMA)
     trainer = Trainer(problem, _config(False), config, max_steps=1)
     begin = time.perf_counter()
-    est = trainer.estimate(np.asarray(THETA, np.float32), 0)
-    return est.grad, est.se, time.perf_counter() - begin
+    grads = [trainer.estimate(np.asarray(THETA, np.float32), i).grad for i in range(episodes // batch)]
+    return (*_over_groups(grads), time.perf_counter() - begin)
 
 
 def main(argv=None) -> int:
@@ -84,13 +91,13 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     problem = ScoredBandit()
     _reinforce(problem, 2 * args.batch, args.batch)  # compile outside the timings
-    _es(problem, 4)
+    _es(problem, 2 * args.batch, args.batch)
     print(f"exact gradient {np.round(exact_gradient(problem), 4).tolist()}, smoothed (sigma {SIGMA}) "
           f"{np.round(smoothed_gradient(problem), 4).tolist()}; {args.episodes} episodes each")
     print("| estimator | estimate | SE | wall s | SE^2 x s |")
     print("|---|---|---|---|---|")
     for name, (grad, se, wall) in (("REINFORCE", _reinforce(problem, args.episodes, args.batch)),
-                                   ("ES", _es(problem, args.episodes))):
+                                   ("ES", _es(problem, args.episodes, args.batch))):
         print(f"| {name} | {np.round(grad, 4).tolist()} | {np.round(se, 4).tolist()} | {wall:.1f} "
               f"| {float(np.sum(se ** 2)) * wall:.4g} |")
     return 0

@@ -16,8 +16,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from pajax.checks import MAX_SEED, check, check_bool, check_int
-from pajax.search import device, plan
-from pajax.search.driver import resolve_params
+from pajax.search import device
+from pajax.search.driver import plan_resolved, resolve_params
 from pajax.search.inputs import check_problem, checked_values, finite_flag
 from pajax.search.stats import SearchStats
 
@@ -162,7 +162,9 @@ def run_episodes(problem, config, keys_or_seeds, max_steps: int, *, keep_tree: b
         max_steps: the step limit (an integer >= 1).
         keep_tree: keep every search tree in the stats (memory!).
         params: the planner's run-time parameters (see :func:`pajax.search.plan`), the
-            same for every step; changing them between calls never recompiles.
+            same for every step: one pytree for all episodes, or
+            :class:`~pajax.search.PerEpisode` with a leading ``[B]`` axis (row b for
+            episode b); changing them between calls never recompiles.
         progress: optional ``progress(steps_done, steps_total)``, called after every
             lockstep step with the (episode, step) pairs done so far across the batch and
             the most there can be (``max_steps`` for a running episode, its length for a
@@ -184,11 +186,11 @@ def run_episodes(problem, config, keys_or_seeds, max_steps: int, *, keep_tree: b
           f"got {type(config).__name__}")
     check(progress is None or callable(progress), "progress", f"must be a function or None, got {progress!r}")
     check(not (is_policy and params is not None), "params", f"must be None for a policy, got {params!r}")
+    batch = len(keys)
     if not is_policy:
-        resolve_params(config, params)  # bad params raise before the first step
+        params = resolve_params(config, params, batch)  # bad params raise before the first step
     check_bool(keep_tree, "keep_tree")
     check_problem(problem, ("reset", "env_step", "update_belief"))
-    batch = len(keys)
     checks = _Checks(problem, keys_or_seeds)
     reset, env_step, update_belief = env_calls(problem)
     env_state, belief = reset(fold_keys(keys, 0))
@@ -205,8 +207,8 @@ def run_episodes(problem, config, keys_or_seeds, max_steps: int, *, keep_tree: b
         else:
             try:
                 with checked_values():  # checked after reset and after every update
-                    actions, stats = plan(problem, config, plan_keys, belief, params=params, keep_tree=keep_tree,
-                                          active=~done)
+                    actions, stats = plan_resolved(problem, config, plan_keys, belief, params, keep_tree=keep_tree,
+                                                   active=~done)
             except ValueError as err:
                 raise ValueError(f"{err} (run_episodes, step {t})") from err
         share = (time.perf_counter() - start) / max(int((~done).sum()), 1)

@@ -9,9 +9,10 @@ dJ/dtheta (:mod:`pajax.learn.estimators`) and takes one optax step on ``-g``.
   :func:`pajax.search.stats.selection_totals`) against the return from that step on
   (``reward_to_go``; else every draw of the episode against its whole return).
 * ``"es"``: ``pairs`` antithetic directions, ``pair_batch`` episodes on each side (the
-  same seeds on both sides), one lockstep batch per side: the run-time params are shared
-  by a batch, so ES runs ``2 pairs`` batches of ``pair_batch`` where REINFORCE runs one of
-  ``batch``.
+  same seeds on both sides), all ``2 pairs pair_batch`` episodes in one lockstep batch
+  with per-episode params (:class:`pajax.search.PerEpisode`: each episode its side's
+  theta); an episode does not depend on its batch, so this gives the same returns as one
+  batch per side (as before), at the cost of one batch.
 
 **Seeds.** Iteration ``i`` (0-based) uses the seeds ``seed_start + i n`` to ``seed_start +
 (i + 1) n - 1`` with ``n`` = :meth:`TrainConfig.seeds_per_iteration`; ``seed_start`` must
@@ -154,9 +155,8 @@ class Trainer:
         theta = jnp.asarray(self.space.initial() if theta is None else theta, jnp.float32)
         return TrainState(theta, self.optimizer.init(theta), 0, 0.0)
 
-    def _returns(self, theta, seeds, progress) -> tuple[np.ndarray, list]:
-        records = self.run(self.problem, self.planner, seeds, self.max_steps, params=self.space.params(theta),
-                           progress=progress)
+    def _returns(self, params, seeds, progress) -> tuple[np.ndarray, list]:
+        records = self.run(self.problem, self.planner, seeds, self.max_steps, params=params, progress=progress)
         return np.asarray([getattr(r, self.config.score) for r in records], np.float64), records
 
     def episode_terms(self, records) -> tuple[np.ndarray, np.ndarray]:
@@ -184,15 +184,12 @@ class Trainer:
         """The gradient estimate of iteration ``iteration`` at ``theta``."""
         config, seeds = self.config, self.config.seeds(iteration)
         if config.estimator == "reinforce":
-            return reinforce(*self.episode_terms(self._returns(theta, seeds, progress)[1]))
+            return reinforce(*self.episode_terms(self._returns(self.space.params(theta), seeds, progress)[1]))
         noise = config.noise(iteration, self.space.size)
-        theta = np.asarray(theta, np.float64)
-        plus, minus = [], []
-        for j, chunk in enumerate(np.split(seeds, config.pairs)):
-            step = config.sigma * noise[j]
-            plus.append(self._returns((theta + step).astype(np.float32), chunk, progress)[0])
-            minus.append(self._returns((theta - step).astype(np.float32), chunk, progress)[0])
-        return evolution_strategies(np.stack(plus), np.stack(minus), noise, config.sigma)
+        thetas, seeds = es_batch(np.asarray(theta, np.float64), config.sigma * noise, seeds)
+        returns = self._returns(self.space.params_per_episode(thetas), seeds, progress)[0]
+        sides = returns.reshape(config.pairs, 2, -1)  # [P, plus/minus, pair_batch]
+        return evolution_strategies(sides[:, 0], sides[:, 1], noise, config.sigma)
 
     def step(self, state: TrainState, progress=None) -> tuple[TrainState, dict]:
         """One iteration: ``(next state, its learning-curve line)``."""
@@ -212,6 +209,21 @@ class Trainer:
             "params_after": np.asarray(theta, np.float64).tolist(),
         }
         return TrainState(theta, opt_state, state.iteration + 1, state.elapsed_s + wall), line
+
+
+def es_batch(theta, steps, seeds) -> tuple[np.ndarray, np.ndarray]:
+    """ES's one lockstep batch: ``(thetas [2 P m, F] float32, seeds [2 P m])``, pair j's
+    ``theta + steps[j]`` on its m seeds, then ``theta - steps[j]`` on the same seeds.
+
+    Args:
+        theta: [F] float64; steps: [P, F] the perturbations ``sigma eps_j``; seeds: [P m],
+            pair j's the j-th chunk of m.
+    """
+    chunks = np.split(np.asarray(seeds), len(steps))
+    m = len(chunks[0])
+    sides = np.stack([theta + steps, theta - steps], axis=1).astype(np.float32)  # [P, 2, F]
+    thetas = np.repeat(sides, m, axis=1).reshape(-1, len(theta))  # [P, 2, m, F] flattened
+    return thetas, np.concatenate([np.concatenate([chunk, chunk]) for chunk in chunks])
 
 
 # ---------------------------------------------------------------------- files

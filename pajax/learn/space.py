@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 
 from pajax.checks import check
-from pajax.search import GumbelSelection, LinearScore, PAParams, PAPOMCPOWConfig
+from pajax.search import GumbelSelection, LinearScore, PAParams, PAPOMCPOWConfig, PerEpisode
 
 __all__ = ["ScoreSpace"]
 
@@ -58,6 +58,11 @@ class ScoreSpace:
               f"must be {self.size} finite weights, got {theta.tolist()}")
         info = np.asarray(self.config.score.weights[1], np.float32)
         return PAParams(score_weights=np.stack([theta, info]))
+
+    def params_per_episode(self, thetas) -> PerEpisode:
+        """One episode's params per row of ``thetas`` [B, F] (each as :meth:`params`)."""
+        rows = [self.params(theta) for theta in np.asarray(thetas)]
+        return PerEpisode(PAParams(score_weights=np.stack([row.score_weights for row in rows])))
 
     def score_grad(self, grad: Any) -> np.ndarray:
         """The theta part of a recorded ``sum grad log p`` (a PAParams, or ``None`` for an

@@ -2,10 +2,13 @@
 
 ``plan(problem, config, keys [B], beliefs, params=None) -> (actions [B], stats)`` is the
 entry point; ``config`` picks the planner (:class:`POMCPConfig`, :class:`POMCPOWConfig`,
-:class:`PAPOMCPOWConfig`, or a new planner's config: see :mod:`pajax.search.parts`).
+:class:`PAPOMCPOWConfig`, or a new planner's config: see :mod:`pajax.search.parts`);
+``params`` is shared by the B episodes, or ``PerEpisode(params)`` with a leading ``[B]``
+axis gives each episode its own.
 """
 
 from pajax.search.config import ActionSet
+from pajax.search.device import PerEpisode
 from pajax.search.driver import plan
 from pajax.search.parts import PlannerParts, SearchView, StepNeeds
 from pajax.search.pomcp import POMCPConfig
@@ -34,6 +37,7 @@ __all__ = [
     "POMCPConfig",
     "POMCPOWConfig",
     "PaperScore",
+    "PerEpisode",
     "PlannerParts",
     "PrioritySelection",
     "SearchStats",

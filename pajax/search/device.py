@@ -16,6 +16,12 @@ Three ways to batch a function ``fn(problem, *args)`` of one episode:
 * :func:`gathered`: like :func:`mapped` for K requests of B episodes: request ``j``
   reads the batched ``ctx`` at row ``rows[j]`` on the device.
 
+The ``shared`` argument of :func:`mapped` and :func:`gathered` (a planner's ``params``) is
+one pytree for every episode, or a :class:`PerEpisode` of the same pytree with a leading
+``[B]`` axis on every leaf: then episode ``b`` (request ``j``: row ``rows[j]``) reads row
+``b``, sliced on the device like ``ctx``. Each form has its own compiled call, so the
+shared one is the same computation whether or not per-episode params were ever used.
+
 ``static`` is a tuple of hashable settings passed before the batched args
 (``fn(problem, *static, *args)``), e.g. a planner config. Compiled calls are cached per
 (function, static problem, static) in a bounded LRU cache (:data:`CACHE_SIZE` entries),
@@ -33,11 +39,37 @@ from typing import Any, Callable, Hashable
 import jax
 import numpy as np
 
-__all__ = ["CACHE_SIZE", "cached", "gathered", "mapped", "split_problem", "to_host", "vmapped",
+__all__ = ["CACHE_SIZE", "PerEpisode", "cached", "gathered", "mapped", "split_problem", "to_host", "vmapped",
            "vmapped_shape", "with_fields"]
 
 CACHE_SIZE = 64
 _CACHE: collections.OrderedDict = collections.OrderedDict()
+
+
+@dataclasses.dataclass(frozen=True)
+class PerEpisode:
+    """Run-time ``params`` per episode: ``params`` is the pytree of one episode's params
+    with a leading ``[B]`` axis on every leaf (row ``b``: episode ``b``'s)."""
+
+    params: Any
+
+
+def _row(tree, row):
+    return jax.tree_util.tree_map(lambda x: x[row], tree)
+
+
+def _dispatch(key: tuple, build: Callable[[bool], Callable], arrays) -> Callable:
+    """``call(shared, *args)``: the jitted ``build(per_episode)`` (cached under ``key`` and
+    the form), ``per_episode`` if ``shared`` is a :class:`PerEpisode` (passed unwrapped)."""
+    jitted: dict[bool, Callable] = {}
+
+    def call(shared, *args):
+        per_episode = isinstance(shared, PerEpisode)
+        if per_episode not in jitted:
+            jitted[per_episode] = cached((*key, per_episode), lambda: build(per_episode))
+        return jitted[per_episode](arrays, shared.params if per_episode else shared, *args)
+
+    return call
 
 
 def _is_array(value: Any) -> bool:
@@ -117,37 +149,41 @@ def vmapped_shape(problem, fn: Callable, in_axes: tuple, *args):
 
 def mapped(problem, fn: Callable, static: tuple = ()) -> Callable:
     """``call(shared, *args)``: ``fn(problem, *static, shared, *xs)`` for each entry of the
-    ``[B]`` args, in turn, inside one call."""
+    ``[B]`` args, in turn, inside one call (``shared`` a :class:`PerEpisode`: its row b
+    for entry b)."""
     skeleton, arrays = split_problem(problem)
 
-    def build():
+    def build(per_episode: bool):
         one = _bind(skeleton, fn, static)
+        if per_episode:
+            return jax.jit(lambda arrays, shared, *args: jax.lax.map(lambda xs: one(arrays, *xs), (shared, *args)))
         return jax.jit(lambda arrays, shared, *args: jax.lax.map(lambda xs: one(arrays, shared, *xs), args))
 
-    jitted = cached(("mapped", fn, skeleton, static), build)
-    return lambda *args: jitted(arrays, *args)
+    return _dispatch(("mapped", fn, skeleton, static), build, arrays)
 
 
 def gathered(problem, fn: Callable, static: tuple = ()) -> Callable:
     """``call(shared, rows [K], ctx [B], *args [K])``: ``fn(problem, *static, shared,
     ctx[rows[j]], *args[j])`` for K requests, one after another inside one call.
 
-    ``shared`` (e.g. run-time ``params``) is the same for every request. Each request's
-    ``ctx`` is sliced on the device, never gathered into a copy or sent to the host.
+    ``shared`` (e.g. run-time ``params``) is the same for every request, or a
+    :class:`PerEpisode` whose row ``rows[j]`` request ``j`` reads. Each request's ``ctx``
+    (and per-episode params) is sliced on the device, never gathered into a copy or sent
+    to the host.
     """
     skeleton, arrays = split_problem(problem)
 
-    def build():
+    def build(per_episode: bool):
         one = _bind(skeleton, fn, static)
 
         def call(arrays, shared, rows, ctx, *args):
             def body(inputs):
                 row, *rest = inputs
-                return one(arrays, shared, jax.tree_util.tree_map(lambda x: x[row], ctx), *rest)
+                own = _row(shared, row) if per_episode else shared
+                return one(arrays, own, _row(ctx, row), *rest)
 
             return jax.lax.map(body, (rows, *args))
 
         return jax.jit(call)
 
-    jitted = cached(("gathered", fn, skeleton, static), build)
-    return lambda *args: jitted(arrays, *args)
+    return _dispatch(("gathered", fn, skeleton, static), build, arrays)

@@ -44,14 +44,14 @@ import numpy as np
 from pajax.checks import check, check_bool
 from pajax.search import device
 from pajax.search.config import search_depth
-from pajax.search.device import to_host
+from pajax.search.device import PerEpisode, to_host
 from pajax.search.inputs import check_plan_inputs
 from pajax.search.parts import PlannerParts, SearchView, StepNeeds
 from pajax.search.requests import Answer, RolloutRequest, StepBatch, StepRequest
 from pajax.search.stats import SearchStats, summarize_tree
 from pajax.search.tree import HostRandom, RowStore, Tree
 
-__all__ = ["check_depth", "plan"]
+__all__ = ["check_depth", "plan", "plan_resolved", "resolve_params"]
 
 SAMPLE_TAG, ROLLOUT_TAG, STEP_TAG = 0, 1, 2
 
@@ -274,9 +274,15 @@ class _Lockstep:
         return self.parts.tree_stats(self.state, b, self.trees[b])
 
 
-def resolve_params(config, params):
+def resolve_params(config, params, batch: int | None = None):
     """``params`` checked by ``config.check_params`` (``None``: ``config.default_params()``);
-    a config with neither takes no run-time parameters, so ``params`` must be ``None``."""
+    a config with neither takes no run-time parameters, so ``params`` must be ``None``.
+
+    A :class:`~pajax.search.device.PerEpisode` is checked row by row (each row as one
+    episode's params) and every leaf's leading axis must be ``batch`` (B); the checked
+    rows come back stacked, as a ``PerEpisode``."""
+    if isinstance(params, PerEpisode):
+        return _resolve_per_episode(config, params, batch)
     takes_params = hasattr(config, "default_params")
     default = config.default_params() if takes_params else None
     if params is None:
@@ -285,6 +291,27 @@ def resolve_params(config, params):
     check(takes_params or check_params is not None, "params",
           f"must be None: {type(config).__name__} takes no run-time parameters, got {params!r}")
     return check_params(params) if check_params is not None else params
+
+
+def _resolve_per_episode(config, params: PerEpisode, batch: int | None) -> PerEpisode:
+    """:func:`resolve_params` of per-episode ``params`` ([B] leading axis on every leaf)."""
+    check(hasattr(config, "default_params") or hasattr(config, "check_params"), "params",
+          f"must be None: {type(config).__name__} takes no run-time parameters, got a PerEpisode")
+    leaves = jax.tree_util.tree_flatten_with_path(params.params)[0]
+    check(bool(leaves), "params", f"PerEpisode needs array leaves with a leading [B] axis, got {params.params!r}")
+    for path, leaf in leaves:
+        shape = np.shape(leaf)
+        check(len(shape) >= 1 and shape[0] == batch, f"params{jax.tree_util.keystr(path)}",
+              f"(per episode) must have a leading axis of size B = {batch}, got shape {shape}")
+    host = jax.tree_util.tree_map(np.asarray, params.params)
+    check_params = getattr(config, "check_params", lambda row: row)
+    rows = []
+    for b in range(int(batch)):
+        try:
+            rows.append(check_params(jax.tree_util.tree_map(lambda x: x[b], host)))
+        except ValueError as err:
+            raise ValueError(f"{err} (per-episode params, episode {b})") from None
+    return PerEpisode(jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *rows))
 
 
 def plan(problem, config, keys, beliefs, *, params=None, keep_tree: bool = False, active=None):
@@ -298,8 +325,10 @@ def plan(problem, config, keys, beliefs, *, params=None, keep_tree: bool = False
         keys: ``[B]`` JAX keys, one per episode (this planning step's).
         beliefs: the B beliefs stacked as one pytree (leaves ``[B, ...]``).
         params: run-time parameters (a pytree of arrays, e.g. PA-POMCPOW's
-            :class:`pajax.search.prioritized.PAParams`); traced, so changing them never
-            recompiles. ``None``: ``config.default_params()``.
+            :class:`pajax.search.prioritized.PAParams`), the same for every episode; or
+            :class:`~pajax.search.device.PerEpisode` of that pytree with a leading
+            ``[B]`` axis on every leaf, row b for episode b. Traced, so changing them
+            never recompiles. ``None``: ``config.default_params()``.
         keep_tree: return each episode's host-side tree in its stats.
         active: optional ``[B]`` bool; inactive episodes are padded (no search, action 0).
 
@@ -315,7 +344,20 @@ def plan(problem, config, keys, beliefs, *, params=None, keep_tree: bool = False
     """
     keys = check_plan_inputs(problem, config, keys, beliefs, active)
     check_bool(keep_tree, "keep_tree")
-    params = resolve_params(config, params)
+    return _search(problem, config, keys, beliefs, resolve_params(config, params, len(keys)), keep_tree, active)
+
+
+def plan_resolved(problem, config, keys, beliefs, params, *, keep_tree: bool = False, active=None):
+    """:func:`plan` with ``params`` already checked by :func:`resolve_params` (what
+    :func:`pajax.episodes.run_episodes` does once per run, not once per step: checking
+    per-episode params row by row is not free); the other inputs are checked as by ``plan``."""
+    keys = check_plan_inputs(problem, config, keys, beliefs, active)
+    check_bool(keep_tree, "keep_tree")
+    return _search(problem, config, keys, beliefs, params, keep_tree, active)
+
+
+def _search(problem, config, keys, beliefs, params, keep_tree: bool, active):
+    """The lockstep search of :func:`plan` on checked inputs."""
     start = time.perf_counter()
     search = _Lockstep(problem, config, config.parts(), keys, beliefs, active, params)
     depths: list[list[int]] = [[] for _ in range(len(keys))]

@@ -41,7 +41,9 @@ class SearchView:
     Attributes:
         problem: the problem (for its static facts and hooks on the host).
         config: the planner's config.
-        params: the run-time parameters (a pytree of arrays, traced in device calls).
+        params: the run-time parameters (a pytree of arrays, traced in device calls), or
+            a :class:`~pajax.search.device.PerEpisode` of them (``[B]`` rows): pass it as
+            is as the ``shared`` argument of ``device.mapped``/``device.gathered``.
         ctx: the ``[B]`` planning contexts, on the device.
         num_trees: B.
         num_slots: B W (W = ``config.tree_parallel``): the most requests of one kind
