@@ -22,6 +22,7 @@ import numpy as np
 
 from pajax.episodes import run_episodes
 from pajax.learn import TrainConfig, Trainer, reinforce
+from pajax.learn.estimators import mean_se
 from pajax.problems import ScoredBandit
 from pajax.search import GumbelSelection, LinearScore, PAPOMCPOWConfig
 
@@ -57,12 +58,6 @@ def smoothed_gradient(problem: ScoredBandit, samples: int = 20_000) -> np.ndarra
     return (diff[:, None] * eps).mean(axis=0) / (2 * SIGMA)
 
 
-def _over_groups(estimates) -> tuple[np.ndarray, np.ndarray]:
-    """The mean of the batches' gradient estimates and its standard error."""
-    groups = np.stack(estimates)
-    return groups.mean(axis=0), groups.std(axis=0, ddof=1) / np.sqrt(len(groups))
-
-
 def _reinforce(problem, episodes: int, batch: int):
     trainer = Trainer(problem, _config(True), TrainConfig(batch=batch), max_steps=1)
     begin = time.perf_counter()
@@ -72,8 +67,8 @@ def _reinforce(problem, episodes: int, batch: int):
         records += run_episodes(problem, trainer.planner, seeds, 1, params=trainer.space.params(THETA))
     wall = time.perf_counter() - begin
     returns, grads = trainer.episode_terms(records)
-    return (*_over_groups([reinforce(returns[i:i + batch], grads[i:i + batch]).grad
-                           for i in range(0, episodes, batch)]), wall)
+    return (*mean_se(np.stack([reinforce(returns[i:i + batch], grads[i:i + batch]).grad
+                               for i in range(0, episodes, batch)])), wall)
 
 
 def _es(problem, episodes: int, batch: int):
@@ -81,7 +76,7 @@ def _es(problem, episodes: int, batch: int):
     trainer = Trainer(problem, _config(False), config, max_steps=1)
     begin = time.perf_counter()
     grads = [trainer.estimate(np.asarray(THETA, np.float32), i).grad for i in range(episodes // batch)]
-    return (*_over_groups(grads), time.perf_counter() - begin)
+    return (*mean_se(np.stack(grads)), time.perf_counter() - begin)
 
 
 def main(argv=None) -> int:

@@ -111,6 +111,11 @@ def record(sample: dict, records: list[dict], n: int | None, previous: dict, lab
 _GENERATED: dict = {}  # source text -> the module (libcst) that mutmut generates from it
 
 
+def _json_or_empty(path: Path) -> dict:
+    """``path``'s JSON, or {} if there is no such file yet."""
+    return json.loads(path.read_text()) if path.exists() else {}
+
+
 def _source_at(path: str, commit: str) -> str | None:
     """``path``'s text at ``commit`` (None if it did not exist there)."""
     shown = subprocess.run(["git", "show", f"{commit}:{path}"], capture_output=True, text=True)
@@ -344,13 +349,13 @@ def main(argv=None) -> None:
     if args.step == "drift":
         names = [x for group in sampled(sample, args.n).values() for x in group[args.start:]]
         path = args.out / DRIFT.name
-        found = json.loads(path.read_text()) if path.exists() else {}
+        found = _json_or_empty(path)
         found.update(drift(names, sample["commit"], args.commit))
         path.write_text(json.dumps(dict(sorted(found.items())), indent=1, ensure_ascii=False) + "\n")
         print(json.dumps(Counter(found[x]["drift"] for x in names)))
         return
     path = args.out / RECORD.name
-    recorded = json.loads(path.read_text()) if path.exists() else {}
+    recorded = _json_or_empty(path)
     if args.step == "record":
         recorded = record(sample, load_mutants(args.mutants), args.n, recorded, args.label)
         for name, r in recorded[args.label].items():  # the mutation as it read when run (code changes later)
@@ -362,7 +367,7 @@ def main(argv=None) -> None:
     equivalent = load_named(args.out / "equivalent.csv", "why")
     new_kills = load_named(args.out / "new_kills.csv", "test")
     summary = summarize(sample, recorded, equivalent, new_kills, args.n, args.allow_missing)
-    drifts = json.loads((args.out / DRIFT.name).read_text()) if (args.out / DRIFT.name).exists() else {}
+    drifts = _json_or_empty(args.out / DRIFT.name)
     write(summary, sample, {**equivalent, **new_kills}, args.command, args.out, drifts)
     print(json.dumps({m: r["run"] for m, r in summary["groups"].items()}))
 

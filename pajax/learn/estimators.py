@@ -23,7 +23,7 @@ import numpy as np
 
 from pajax.checks import check, check_positive_float
 
-__all__ = ["Estimate", "evolution_strategies", "reinforce"]
+__all__ = ["Estimate", "evolution_strategies", "mean_se", "reinforce"]
 
 
 class Estimate(NamedTuple):
@@ -43,14 +43,14 @@ class Estimate(NamedTuple):
     episodes: int
 
 
-def _mean_se(terms: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def mean_se(terms: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Mean and standard error over the leading axis: [n, ...] -> ([...], [...])."""
     return terms.mean(axis=0), terms.std(axis=0, ddof=1) / np.sqrt(terms.shape[0])
 
 
 def _returns_se(returns: np.ndarray) -> tuple[float, float]:
     """Mean and standard error of all the returns, as floats."""
-    mean, se = _mean_se(returns.reshape(-1))
+    mean, se = mean_se(returns.reshape(-1))
     return float(mean), float(se)
 
 
@@ -79,7 +79,7 @@ def reinforce(returns, score_grads) -> Estimate:
           "and score_grads must be finite")
     count = returns.shape[0]
     baseline = (returns.sum(axis=0) - returns) / (count - 1)
-    grad, se = _mean_se(((returns - baseline)[:, :, None] * grads).sum(axis=1))
+    grad, se = mean_se(((returns - baseline)[:, :, None] * grads).sum(axis=1))
     return Estimate(grad, se, *_returns_se(returns[:, 0]), count)
 
 
@@ -103,5 +103,5 @@ def evolution_strategies(returns_plus, returns_minus, noise, sigma: float) -> Es
     check(bool(np.all(np.isfinite(plus))) and bool(np.all(np.isfinite(minus))), "returns_plus",
           "and returns_minus must be finite")
     diff = plus.mean(axis=1) - minus.mean(axis=1)
-    grad, se = _mean_se(diff[:, None] * noise / (2.0 * sigma))
+    grad, se = mean_se(diff[:, None] * noise / (2.0 * sigma))
     return Estimate(grad, se, *_returns_se(np.concatenate([plus, minus])), plus.size + minus.size)
