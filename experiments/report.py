@@ -348,21 +348,49 @@ def depth_measures_table(records: list[dict]) -> str:
     return "\n".join(lines)
 
 
+def _class_cells(rs: list[dict], cell: str, steps: set) -> tuple[str, str]:
+    """The class rank correlation (mean ± SE (n)) and the mean shared classes of one cell's
+    agreement records; "–" each where no record holds them (written before the field, or a
+    problem without classes). Adds the cell's rounding step to ``steps``; two steps in one
+    cell are a ValueError naming it."""
+    held = [r for r in rs if r.get("shared_classes") is not None]
+    if not held:
+        return "–", "–"
+    cell_steps = {r.get("class_resolution") for r in held}
+    if len(cell_steps) > 1:
+        raise ValueError(f"{cell}: agreement records with class_resolution {sorted(map(str, cell_steps))}; "
+                         f"one cell needs one rounding step")
+    steps |= cell_steps
+    rho, se, n = mean_se([r["class_rank_correlation"] for r in held if r["class_rank_correlation"] is not None])
+    shared, _, _ = mean_se([r["shared_classes"] for r in held])
+    return f"{_fmt(rho, se)} (n={n})", _fmt(shared, math.nan, 1)
+
+
 def agreement_table(records: list[dict]) -> str:
     """The agreement of repeated searches (``run_agreement`` records): rows task point x
     planner x budget; the rate at which the searches chose the same action, the mean
-    Spearman rho of their root Q ± SE (over the seeds where it is defined: n), the mean
-    number of shared root actions and the mean root visit entropy (nats)."""
-    lines = ["| Task | Planner | Calls | Agreement | Rank correlation | Shared actions | Root entropy |",
-             "|---|---|---|---|---|---|---|"]
+    Spearman rho of their root Q ± SE (over the seeds where it is defined: n), the same for
+    the class rank correlation (over classes of root actions with equal rounded features,
+    :mod:`experiments.diagnostics`), the mean number of shared root actions and of shared
+    classes, and the mean root visit entropy (nats). The class columns read "–" where no
+    record holds them (records written before them, problems without classes); a note
+    under the table names the classes' rounding step."""
+    lines = ["| Task | Planner | Calls | Agreement | Rank correlation | Class rank correlation | Shared actions | "
+             "Shared classes | Root entropy |", "|---|---|---|---|---|---|---|---|---|"]
+    steps: set = set()
     for task, planner, budget, rs in _points([r for r in records if r.get("scope") == "agreement"]):
         agree = sum(bool(r["agree"]) for r in rs) / len(rs)
         rho, rho_se, n_rho = mean_se([r["rank_correlation"] for r in rs if r["rank_correlation"] is not None])
         shared, _, _ = mean_se([r["shared_actions"] for r in rs])
         entropy, _, _ = mean_se([h for r in rs for h in r["root_entropy"] if h is not None])
         label = PLANNER_LABEL.get(planner, planner)
+        class_rho, shared_classes = _class_cells(rs, f"{_task_label(task)} {label} {budget}", steps)
         lines.append(f"| {_task_label(task)} | {label} | {budget} | {agree:.2f} (n={len(rs)}) | "
-                     f"{_fmt(rho, rho_se)} (n={n_rho}) | {_fmt(shared, math.nan, 1)} | {_fmt(entropy, math.nan)} |")
+                     f"{_fmt(rho, rho_se)} (n={n_rho}) | {class_rho} | {_fmt(shared, math.nan, 1)} | "
+                     f"{shared_classes} | {_fmt(entropy, math.nan)} |")
+    if steps:
+        lines += ["", "Classes: root actions whose features (`action_class_features`) agree after rounding to "
+                  f"multiples of {', '.join(f'{x:g}' for x in sorted(steps))} (`class_resolution`)."]
     return "\n".join(lines)
 
 

@@ -2,7 +2,9 @@
 agreement of repeated searches on problems whose answer is known."""
 
 import math
+from types import SimpleNamespace
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -85,6 +87,8 @@ def test_searches_that_must_agree():
         assert r["agree"] and r["chosen"] == [OPEN_RIGHT, OPEN_RIGHT]
         assert r["shared_actions"] == 3 and r["rank_correlation"] == pytest.approx(1.0)
         assert all(0.0 <= h <= math.log(3) for h in r["root_entropy"])
+        assert r["class_rank_correlation"] is None and r["shared_classes"] is None  # Tiger: no classes
+        assert r["root_classes"] is None and r["class_resolution"] is None
 
 
 def test_searches_that_cannot_agree():
@@ -120,3 +124,140 @@ def test_bad_arguments_name_the_field():
 
     with pytest.raises(ValueError, match="config"):
         diagnostics.plan_agreement(Tiger(), Policy(), [0])
+
+
+# ---------------------------------------------------------------------- class rank correlation
+
+
+def _search(actions, n, q):
+    """A hand-built search: what :func:`diagnostics.agreement` reads of a SearchStats."""
+    return SimpleNamespace(action=int(actions[int(np.argmax(n))]), root_actions=np.asarray(actions),
+                           root_n=np.asarray(n), root_q=np.asarray(q, np.float64), max_depth=1)
+
+
+def test_class_rank_correlation_sees_agreeing_classes_through_noisy_ties():
+    """6 classes of 8 actions; both searches' Q are the class level (spaced 0.01) plus noise of
+    std 1 that sums to 0 within each class: the class means are the levels in both, so the
+    class rho is 1, while the plain rho over the 48 actions is noise."""
+    rng = np.random.default_rng(3)
+    classes = np.repeat(np.arange(6), 8)[rng.permutation(48)]  # [A] class ids, shuffled
+    levels = 0.01 * rng.permutation(6)
+    searches = []
+    for _ in range(2):
+        noise = rng.normal(size=48)
+        for c in range(6):
+            noise[classes == c] -= noise[classes == c].mean()
+        order = rng.permutation(48)  # insertion order differs between the searches
+        searches.append(_search(order, np.full(48, 5), (levels[classes] + noise)[order]))
+    record = diagnostics.agreement(searches, classes)
+    assert record["class_rank_correlation"] == pytest.approx(1.0)
+    assert record["shared_classes"] == 6 and record["root_classes"] == [6, 6]
+    assert abs(record["rank_correlation"]) < 0.4 and record["shared_actions"] == 48
+    reversed_b = _search(searches[1].root_actions, searches[1].root_n,
+                         (-levels[classes] + noise)[order])  # class order reversed in one search
+    rho, shared = diagnostics.class_rank_correlation(searches[0], reversed_b, classes)
+    assert shared == 6 and rho == pytest.approx(-1.0)
+
+
+def test_class_values_are_visit_weighted_means():
+    classes = np.array([0, 0, 1, 2, 1, 2, 3])  # 7 actions, 4 classes
+    values = diagnostics.class_values([4, 1, 2, 0, 6], [3, 1, 2, 0, 4], [1.0, 5.0, -2.0, 9.0, 0.5], classes)
+    # class 1: actions 4 (n 3, Q 1) and 2 (n 2, Q -2); class 0: actions 1 (n 1, Q 5) and 0 (n 0);
+    # class 3: action 6 (n 4, Q 0.5); class 2: no root action
+    assert values == pytest.approx({1: (3 * 1.0 + 2 * -2.0) / 5, 0: 5.0, 3: 0.5})
+    assert diagnostics.class_values([0], [0], [9.0], classes) == {}  # no visits: no value
+
+
+def test_fewer_than_three_shared_classes_give_none():
+    classes = np.array([0, 0, 0, 1, 1, 2, 2])
+    a = _search([0, 1, 2, 3], [2, 2, 2, 2], [0.1, 0.2, 0.3, 0.4])  # classes 0, 1
+    b = _search([2, 1, 0, 4, 5], [2, 2, 2, 2, 2], [0.3, 0.1, 0.2, 0.5, 0.6])  # classes 0, 1, 2
+    record = diagnostics.agreement([a, b], classes)
+    assert record["class_rank_correlation"] is None and record["shared_classes"] == 2
+    assert record["root_classes"] == [2, 3]
+    assert record["rank_correlation"] is not None and record["shared_actions"] == 3
+    none = diagnostics.agreement([a, b])
+    assert none["class_rank_correlation"] is None and none["shared_classes"] is None and none["root_classes"] is None
+    assert {k: v for k, v in none.items() if not k.endswith("classes") and k != "class_rank_correlation"} == {
+        k: v for k, v in record.items() if not k.endswith("classes") and k != "class_rank_correlation"}
+
+
+def test_action_classes_round_to_the_resolution():
+    features = np.array([[1.0, 0.0], [1.0, 4e-4], [1.0, -4e-4], [1.0, 6e-4], [0.0, 0.0], [1.0, 0.0]])
+    assert diagnostics.action_classes(features, 1e-3).tolist() == [1, 1, 1, 2, 0, 1]
+    assert len(set(diagnostics.action_classes(features, 1e-9).tolist())) == 5
+    with pytest.raises(ValueError, match="features"):
+        diagnostics.action_classes(np.zeros(3))
+    with pytest.raises(ValueError, match="features"):
+        diagnostics.action_classes(np.array([[np.nan]]))
+    with pytest.raises(ValueError, match="resolution"):
+        diagnostics.action_classes(features, 0.0)
+
+
+def _posterior_float64(problem, cells, values):
+    """The GP posterior (mean, std) of every cell, float64 NumPy, from the kernel's formula
+    ``variance exp(-r / length_scale)`` and the noise variance."""
+    rows, cols = np.divmod(np.arange(problem.num_cells), problem.width)
+    xy = np.stack([rows, cols], axis=1).astype(np.float64)
+
+    def kernel(a, b):
+        r = np.sqrt(((a[:, None, :] - b[None, :, :]) ** 2).sum(-1))
+        return problem.variance * np.exp(-r / problem.length_scale)
+
+    k_xc = kernel(xy, xy[cells])
+    gram = kernel(xy[cells], xy[cells]) + problem.noise_std ** 2 * np.eye(len(cells))
+    mean = k_xc @ np.linalg.solve(gram, values)
+    var = problem.variance - np.einsum("nc,nc->n", k_xc, np.linalg.solve(gram, k_xc.T).T)
+    return mean, np.sqrt(var)
+
+
+def test_sensor_class_features_group_cells_of_equal_posterior():
+    """9x9 grid, prior variance 2, two observations symmetric about the middle row and column:
+    the hook's features are the float64 posterior in prior-std units, and its classes are the
+    classes of that posterior (so the mirror images of a cell share its class)."""
+    from pajax.beliefs import gp as gpb
+    from pajax.tasks.sensor_placement import SensorBelief, SensorPlacement
+
+    problem = SensorPlacement(height=9, width=9, length_scale=2.0, variance=2.0)
+    cells, values = np.array([4 * 9 + 2, 4 * 9 + 6]), np.array([0.7, 0.7])
+    gp = gpb.condition_many(gpb.init_belief(problem.prior, 4), jnp.asarray(cells), jnp.asarray(values, jnp.float32))
+    belief = SensorBelief(gp=gp, blocked=jnp.zeros(problem.num_cells, bool), num_placed=jnp.int32(0),
+                          num_obs=jnp.int32(2))
+    features = np.asarray(problem.action_class_features(belief))
+    mean, std = _posterior_float64(problem, cells, values)
+    scale = np.sqrt(problem.variance)
+    assert features.shape == (2 * problem.num_cells, 3)
+    np.testing.assert_array_equal(features[:, 0], np.repeat([1.0, 0.0], problem.num_cells))
+    np.testing.assert_allclose(features[:, 1], np.tile(mean / scale, 2), atol=2e-6)
+    np.testing.assert_allclose(features[:, 2], np.tile(std / scale, 2), atol=3e-5)  # float32 at std 0.035
+    expected = np.stack([np.repeat([1.0, 0.0], problem.num_cells), np.tile(mean / scale, 2),
+                         np.tile(std / scale, 2)], axis=1)
+    got = diagnostics.action_classes(features)
+    want = diagnostics.action_classes(expected)
+    same_got, same_want = got[:, None] == got[None, :], want[:, None] == want[None, :]
+    np.testing.assert_array_equal(same_got, same_want)  # the same partition
+    mirror = (8 - np.arange(81) // 9) * 9 + (8 - np.arange(81) % 9)  # (r, c) -> (8 - r, 8 - c)
+    np.testing.assert_array_equal(got[:81], got[mirror])
+    assert 2 * 15 <= len(set(got.tolist())) < 2 * 81  # ties merged, not everything
+
+
+def test_belief_classes_come_from_the_problems_hook():
+    """[B] beliefs: one class array per belief from the sensor task's features; Tiger has no
+    hook, so no classes."""
+    from pajax.beliefs import gp as gpb
+    from pajax.tasks.sensor_placement import SensorBelief, SensorPlacement
+
+    problem = SensorPlacement(height=5, width=5, length_scale=1.0)
+    beliefs = []
+    for cell in (0, 12):  # a corner and the middle
+        gp = gpb.condition_many(gpb.init_belief(problem.prior, 2), jnp.array([cell]), jnp.array([0.5]))
+        beliefs.append(SensorBelief(gp=gp, blocked=jnp.zeros(25, bool), num_placed=jnp.int32(0),
+                                    num_obs=jnp.int32(1)))
+    batch = jax.tree_util.tree_map(lambda *x: jnp.stack(x), *beliefs)
+    classes = diagnostics.belief_classes(problem, batch, 1e-3)
+    assert len(classes) == 2
+    for got, belief in zip(classes, beliefs):
+        want = diagnostics.action_classes(problem.action_class_features(belief), 1e-3)
+        np.testing.assert_array_equal(got[:, None] == got[None, :], want[:, None] == want[None, :])
+    assert len(set(classes[1].tolist())) < len(set(classes[0].tolist()))  # the middle's 4-fold symmetry
+    assert diagnostics.belief_classes(Tiger(), _belief_after_listens(1, 2), 1e-3) is None

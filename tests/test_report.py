@@ -395,3 +395,31 @@ def test_paired_differences_over_common_seeds_against_numpy(tmp_path, capsys):
     assert report.main([str(path), "--paired", variant, "pa_pomcpow"]) == 0
     out = capsys.readouterr().out
     assert "## Paired differences" in out and f"| {variant} − pa_pomcpow |" in out
+
+
+def test_agreement_table_class_columns_read_old_and_new_records():
+    """Records without the class fields (written before them) show "–"; new ones their mean
+    ± SE over the seeds where the class rho is defined; two rounding steps in a cell are refused."""
+    rng = np.random.default_rng(8)
+    task = {"name": "sensor_placement", "grid": 25, "preset": "recommended"}
+
+    def record(planner, seed, **extra):
+        return {"scope": "agreement", "task": task, "planner": {"name": planner}, "budget": 1000, "seed": seed,
+                "agree": False, "rank_correlation": float(rng.normal()), "shared_actions": 10.0,
+                "root_entropy": [1.0, 1.0], **extra}
+
+    old = [record("pomcp", seed) for seed in range(4)]
+    new = [record("pa_pomcpow", seed, class_rank_correlation=None if seed == 0 else float(rng.normal()),
+                  shared_classes=float(seed + 1), root_classes=[seed + 2, seed + 2], class_resolution=1e-3)
+           for seed in range(5)]
+    table = report.agreement_table(old + new)
+    pomcp = [line for line in table.splitlines() if "| POMCP |" in line][0].split(" | ")
+    assert pomcp[5] == "–" and pomcp[7] == "–"
+    pa = [line for line in table.splitlines() if "PA-POMCPOW" in line][0].split(" | ")
+    rhos = [r["class_rank_correlation"] for r in new[1:]]
+    assert pa[5] == f"{np.mean(rhos):.2f} ± {np.std(rhos, ddof=1) / 2:.2f} (n=4)" and pa[7] == "3.0"
+    assert "multiples of 0.001" in table
+    assert "multiples" not in report.agreement_table(old)
+    with pytest.raises(ValueError, match="class_resolution"):
+        report.agreement_table(new + [record("pa_pomcpow", 9, class_rank_correlation=0.5, shared_classes=3.0,
+                                             root_classes=[3, 3], class_resolution=1e-2)])

@@ -113,7 +113,8 @@ def test_bad_preset_names_the_field(task, field):
 
 
 @pytest.mark.parametrize("spec", ["table1_authors", "table1_authors_greedy", "table1_authors_lambda21",
-                                  "depth_authors", "agreement", "table1_recommended", "agreement_recommended"])
+                                  "depth_authors", "agreement", "table1_recommended", "agreement_recommended",
+                                  "agreement_classes_recommended"])
 def test_new_specs_validate(spec):
     import json
     import pathlib
@@ -126,7 +127,7 @@ def test_new_specs_validate(spec):
     check_points(parsed, points)
     assert parsed.seeds == tuple(range(100))
     presets = {"agreement": None, "depth_authors": "authors_trees", "table1_recommended": "recommended",
-               "agreement_recommended": "recommended"}
+               "agreement_recommended": "recommended", "agreement_classes_recommended": "recommended"}
     assert all(p.task.get("preset") == presets.get(spec, "authors") for p in points)
 
 
@@ -143,6 +144,8 @@ def test_depth_and_agreement_records_match_the_first_step(planner):
         assert m["depth"]["true_depth"] == f["first_step"]["max_depth"]
         assert m["depth"]["layout"] == ("basicpomcp" if planner == "pomcp" else "pomcpow")
     assert agreement[0]["scope"] == "agreement" and agreement[0]["chosen"][0] == first[1]["actions"][0]
+    assert agreement[0]["class_resolution"] == 1e-3  # the sensor task has classes
+    assert all(1 <= c <= n for c, n in zip(agreement[0]["root_classes"], agreement[0]["root_actions"]))
     with pytest.raises(ValueError, match="planner"):
         sensor_runner.run_depth(task, {"name": "greedy"}, 1, [0])
 

@@ -195,6 +195,16 @@ class Problem:
         terms = self.score_terms(ctx, node_belief)
         return ScoreFeatures({"reward": terms.reward, "info": terms.info}, terms.valid)
 
+    # ------------------------------------------------------------------ diagnostics
+    def action_class_features(self, belief: PyTree) -> Array | None:
+        """``[A, F]`` features of every action at ``belief`` (the belief a search plans
+        from) such that actions with equal features are interchangeable there, their values
+        equal up to what the features leave out; on a scale where a difference of about
+        1e-3 is immaterial. :mod:`experiments.diagnostics` groups root actions into classes
+        of equal (rounded) features. Default ``None``: the problem defines no classes."""
+        del belief
+        return None
+
     # ------------------------------------------------------------------ leaf estimate
     def rollout(
         self, key: PRNGKey, ctx: PyTree, state: PyTree, steps: Array, max_steps: int

@@ -607,6 +607,18 @@ class SensorPlacement(Problem):
                   "sensor_distance": both(distance)}
         return ScoreFeatures(values, terms.valid)
 
+    # ------------------------------------------------------------------ diagnostics
+    def action_class_features(self, belief: SensorBelief) -> Array:
+        """``[2N, 3]`` features of every action at ``belief``: 1 for a placement, 0 for an
+        observation; the latent GP posterior mean and std at the action's cell, both in units
+        of the prior std ``sqrt(variance)`` (float32, as the belief holds them). What they
+        leave out: where the cell lies (the grid's edge, the exclusion zones)."""
+        scale = math.sqrt(self.variance)
+        mean = belief.gp.mean / scale
+        std = jnp.sqrt(jnp.maximum(belief.gp.var, 0.0)) / scale
+        place = jnp.concatenate([jnp.ones_like(mean), jnp.zeros_like(mean)])
+        return jnp.stack([place, jnp.concatenate([mean, mean]), jnp.concatenate([std, std])], axis=1)
+
 
 def greedy_action(problem: SensorPlacement, belief: SensorBelief) -> Array:
     """The Greedy baseline: place a sensor at the valid cell of highest posterior mean."""
