@@ -1,6 +1,7 @@
 """experiments.diagnostics: Spearman against SciPy, entropy against NumPy, and the
 agreement of repeated searches on problems whose answer is known."""
 
+import functools
 import math
 from types import SimpleNamespace
 
@@ -211,19 +212,31 @@ def _posterior_float64(problem, cells, values):
     return mean, np.sqrt(var)
 
 
+@functools.cache
+def _sensor_problem():
+    from pajax.tasks.sensor_placement import SensorPlacement
+
+    return SensorPlacement(height=9, width=9, length_scale=2.0, variance=2.0)
+
+
+def _sensor_belief(cells, values):
+    """The 9x9 problem's belief after observing ``values`` at ``cells`` (two each)."""
+    from pajax.beliefs import gp as gpb
+    from pajax.tasks.sensor_placement import SensorBelief
+
+    problem = _sensor_problem()
+    gp = gpb.condition_many(gpb.init_belief(problem.prior, 4), jnp.asarray(cells), jnp.asarray(values, jnp.float32))
+    return SensorBelief(gp=gp, blocked=jnp.zeros(problem.num_cells, bool), num_placed=jnp.int32(0),
+                        num_obs=jnp.int32(len(cells)))
+
+
 def test_sensor_class_features_group_cells_of_equal_posterior():
     """9x9 grid, prior variance 2, two observations symmetric about the middle row and column:
     the hook's features are the float64 posterior in prior-std units, and its classes are the
     classes of that posterior (so the mirror images of a cell share its class)."""
-    from pajax.beliefs import gp as gpb
-    from pajax.tasks.sensor_placement import SensorBelief, SensorPlacement
-
-    problem = SensorPlacement(height=9, width=9, length_scale=2.0, variance=2.0)
+    problem = _sensor_problem()
     cells, values = np.array([4 * 9 + 2, 4 * 9 + 6]), np.array([0.7, 0.7])
-    gp = gpb.condition_many(gpb.init_belief(problem.prior, 4), jnp.asarray(cells), jnp.asarray(values, jnp.float32))
-    belief = SensorBelief(gp=gp, blocked=jnp.zeros(problem.num_cells, bool), num_placed=jnp.int32(0),
-                          num_obs=jnp.int32(2))
-    features = np.asarray(problem.action_class_features(belief))
+    features = np.asarray(problem.action_class_features(_sensor_belief(cells, values)))
     mean, std = _posterior_float64(problem, cells, values)
     scale = np.sqrt(problem.variance)
     assert features.shape == (2 * problem.num_cells, 3)
@@ -236,28 +249,25 @@ def test_sensor_class_features_group_cells_of_equal_posterior():
     want = diagnostics.action_classes(expected)
     same_got, same_want = got[:, None] == got[None, :], want[:, None] == want[None, :]
     np.testing.assert_array_equal(same_got, same_want)  # the same partition
-    mirror = (8 - np.arange(81) // 9) * 9 + (8 - np.arange(81) % 9)  # (r, c) -> (8 - r, 8 - c)
-    np.testing.assert_array_equal(got[:81], got[mirror])
+    rows, cols = np.divmod(np.arange(81), 9)
+    for mirror in ((8 - rows) * 9 + cols, rows * 9 + 8 - cols):  # about the middle row, column
+        np.testing.assert_array_equal(got[:81], got[mirror])
+        np.testing.assert_array_equal(got[81:], got[81 + mirror])
     assert 2 * 15 <= len(set(got.tolist())) < 2 * 81  # ties merged, not everything
 
 
 def test_belief_classes_come_from_the_problems_hook():
     """[B] beliefs: one class array per belief from the sensor task's features; Tiger has no
     hook, so no classes."""
-    from pajax.beliefs import gp as gpb
-    from pajax.tasks.sensor_placement import SensorBelief, SensorPlacement
-
-    problem = SensorPlacement(height=5, width=5, length_scale=1.0)
-    beliefs = []
-    for cell in (0, 12):  # a corner and the middle
-        gp = gpb.condition_many(gpb.init_belief(problem.prior, 2), jnp.array([cell]), jnp.array([0.5]))
-        beliefs.append(SensorBelief(gp=gp, blocked=jnp.zeros(25, bool), num_placed=jnp.int32(0),
-                                    num_obs=jnp.int32(1)))
+    problem = _sensor_problem()
+    beliefs = [_sensor_belief(np.array([38, 42]), np.array([0.7, 0.7])),
+               _sensor_belief(np.array([0, 80]), np.array([0.5, -0.3]))]
     batch = jax.tree_util.tree_map(lambda *x: jnp.stack(x), *beliefs)
     classes = diagnostics.belief_classes(problem, batch, 1e-3)
-    assert len(classes) == 2
+    partitions = []
     for got, belief in zip(classes, beliefs):
         want = diagnostics.action_classes(problem.action_class_features(belief), 1e-3)
-        np.testing.assert_array_equal(got[:, None] == got[None, :], want[:, None] == want[None, :])
-    assert len(set(classes[1].tolist())) < len(set(classes[0].tolist()))  # the middle's 4-fold symmetry
+        partitions.append(got[:, None] == got[None, :])
+        np.testing.assert_array_equal(partitions[-1], want[:, None] == want[None, :])
+    assert len(classes) == 2 and not np.array_equal(*partitions)
     assert diagnostics.belief_classes(Tiger(), _belief_after_listens(1, 2), 1e-3) is None
