@@ -115,6 +115,11 @@ def rank_correlation(actions_a, q_a, actions_b, q_b, min_shared: int = 3) -> tup
     return spearman([qa[a] for a in shared], [qb[a] for a in shared]), len(shared)
 
 
+def _check_resolution(resolution, field: str) -> None:
+    if not (isinstance(resolution, (int, float)) and not isinstance(resolution, bool) and resolution > 0):
+        raise ValueError(f"{field}: expected a number > 0, got {resolution!r}")
+
+
 def action_classes(features, resolution: float = CLASS_RESOLUTION) -> np.ndarray:
     """``[A]`` class ids (0, 1, ...) of ``A`` actions from their ``[A, F]`` features: two
     actions share a class when their features, rounded to multiples of ``resolution``, are
@@ -123,8 +128,7 @@ def action_classes(features, resolution: float = CLASS_RESOLUTION) -> np.ndarray
     f = np.asarray(features, np.float64)
     if f.ndim != 2 or not np.all(np.isfinite(f)):
         raise ValueError(f"features: expected a finite [A, F] array, got shape {f.shape}")
-    if not (isinstance(resolution, (int, float)) and not isinstance(resolution, bool) and resolution > 0):
-        raise ValueError(f"resolution: expected a number > 0, got {resolution!r}")
+    _check_resolution(resolution, "resolution")
     keys = np.round(f / resolution) + 0.0  # + 0.0: -0.0 -> 0.0
     _, inverse = np.unique(keys, axis=0, return_inverse=True)
     return inverse.reshape(-1).astype(np.int64)
@@ -244,6 +248,7 @@ def plan_agreement(problem, config, keys_or_seeds, repeats: int = 2, *, beliefs=
         params: the planner's run-time parameters (see :func:`pajax.search.plan`).
         class_resolution: the rounding step of the action classes (:func:`action_classes`).
     """
+    _check_resolution(class_resolution, "class_resolution")
     beliefs, searches = repeated_searches(problem, config, keys_or_seeds, repeats, beliefs=beliefs, params=params)
     classes = belief_classes(problem, beliefs, class_resolution)
     records = []

@@ -125,6 +125,8 @@ def test_bad_arguments_name_the_field():
 
     with pytest.raises(ValueError, match="config"):
         diagnostics.plan_agreement(Tiger(), Policy(), [0])
+    with pytest.raises(ValueError, match="class_resolution"):
+        diagnostics.plan_agreement(Tiger(), POMCPOWConfig(tree_queries=2), [0], class_resolution=-1.0)
 
 
 # ---------------------------------------------------------------------- class rank correlation
