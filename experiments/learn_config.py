@@ -93,6 +93,23 @@ CONFIGS: dict[str, dict[str, Any]] = {
         "budget": 100,
         "train": {**_TRAIN_25, "iterations": 10},
     },
+    # ES from E[r] alone (grid25_reward's start, level with the hand-set Lambda), with 8x
+    # grid25_es's episodes per iteration: 8 antithetic directions x 8 episodes a side = 128
+    # (one lockstep batch since the per-episode params). Chosen after the three runs above:
+    # ES had ~190x less gradient variance per second than REINFORCE, but at 16 episodes its
+    # estimate was no larger than its SE (median |g|/SE 1.0); the SE falls as 1/sqrt(B), so 8x
+    # the batch should lift |g|/SE to ~3 where the gradient is ~1 SE at 16. Adam 0.02 (not
+    # 0.05): a smaller random walk while the estimate is still noisy. Seeds from 21,000, apart
+    # from the other runs' (iteration i: 21,000 + 8 i ... + 7, each on every side).
+    "grid25_reward_es": {
+        "task": {"name": "sensor_placement", "grid": 25, "preset": "recommended"},
+        "planner": {**_PLANNER_25, "record_grad": False,
+                    "score": {"name": "linear", "features": list(FEATURES_SENSOR),
+                              "weights": [[1.0] + [0.0] * 5, [0.0] * 6]}},
+        "budget": 100,
+        "train": {**_TRAIN_25, "estimator": "es", "pairs": 8, "pair_batch": 8, "sigma": 0.1,
+                  "learning_rate": 0.02, "iterations": 12, "seed_start": 21_000},
+    },
     # A few minutes on 25x25 (notebooks/05_learned_scores.ipynb): 20 calls per step, short
     # episodes (4 placements), 8 episodes per iteration, seeds from 30,000.
     "grid25_quick": {
