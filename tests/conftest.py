@@ -24,11 +24,11 @@ _RULES = ("test_dynamic_subset.py", "test_stochastic_selection.py")  # E(h) rule
 _MUTATION_TESTS = {
     "pajax.search.tree.": ("test_tree.py", "test_search_whitebox.py", "test_search.py", "test_tree_parallel.py"),
     "pajax.search.prioritized.": ("test_pa_widening.py", "test_search.py", "test_params.py", "test_parts.py",
-                                  *_RULES, "test_learned_scores.py"),
+                                  *_RULES, "test_learned_scores.py", "test_per_episode_params.py"),
     "pajax.search.selection.": ("test_pa_widening.py", "test_search.py", "test_params.py", "test_parts.py", *_RULES),
     "pajax.search.": ("test_search_whitebox.py", "test_search.py", "test_tree.py", "test_search_light_dark.py",
                       "test_parts.py", "test_params.py", "test_pa_widening.py", *_RULES, "test_learned_scores.py",
-                      "test_tree_parallel.py"),
+                      "test_tree_parallel.py", "test_per_episode_params.py"),
     "pajax.scoring.": ("test_scoring.py", "test_pa_widening.py", "test_stochastic_selection.py"),
     "pajax.beliefs.": ("test_gp.py", "test_gp_fit.py", "test_gaussian.py", "test_kernels.py"),
     "pajax.tasks.": ("test_sensor_placement.py", "test_wildfire.py", "test_learned_scores.py"),

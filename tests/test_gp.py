@@ -399,8 +399,24 @@ def test_bad_observations_raise_naming_the_argument(gp):
         gpm.condition_path(belief, cells, values, jnp.ones(3, bool))
     with pytest.raises(ValueError, match="cells"):
         gpm.posterior_mean_var(gp, jnp.array([[1, 2]]), values, mask)
+    with pytest.raises(ValueError, match=r"^values must have shape \(2,\), got \(3,\)$"):
+        gpm.posterior_mean_var(gp, cells, jnp.array([0.1, 0.2, 0.3]), mask)
     with pytest.raises(ValueError, match="cell"):
         gpm.path_conditional(belief, cells, values, mask, -1)
+
+
+def test_condition_under_jit_marks_only_cells_outside_the_grid(gp):
+    """Traced cells cannot raise: a cell outside [0, N) marks the belief (its values NaN),
+    the first and the last cell do not. A batched belief is refused eagerly."""
+    belief = gpm.init_belief(gp, 4)
+    condition = jax.jit(gpm.condition)
+    for cell in (0, gp.num_cells - 1):
+        assert not np.any(np.isnan(np.asarray(condition(belief, cell, 0.5).values))), cell
+    for cell in (-1, gp.num_cells):
+        assert np.all(np.isnan(np.asarray(condition(belief, cell, 0.5).values))), cell
+    batched = jax.tree_util.tree_map(lambda x: jnp.stack([x, x]), belief)
+    with pytest.raises(ValueError, match=r"^belief: expected one \(unbatched\) belief; vmap the call instead$"):
+        gpm.condition(batched, 0, 0.5)
 
 
 def test_fft_size_is_the_smallest_5_smooth_integer_at_least_n():

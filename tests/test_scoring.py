@@ -566,6 +566,24 @@ def test_block_priority_ranks_by_the_largest_margin_over_the_picks():
     np.testing.assert_array_equal(unknown, [np.inf, np.inf, np.inf, -np.inf])
 
 
+def test_block_bounds_hand_computed():
+    """Weights (0, 1/2, 1), supports at 0 and 1, three blocks: block 0 holds the actions
+    (reward, info) (1/4, 1/8) and (1/8, 3/8), block 1 holds (1/2, 0), block 2 is empty.
+    At the supports both bounds are the block maxima; at 1/2 ``exact`` is the box corner
+    and ``upper`` the chord plus the slack, relative to the largest finite block maximum
+    (1/2) plus 1 x 3/8. The empty block is -inf in both."""
+    from pajax.scoring.select import _SLACK, _block_bounds, _BlockStats, _support_layout
+
+    stats = _BlockStats(some=jnp.asarray([True, True, False]), reward_max=jnp.asarray([0.25, 0.5, -np.inf]),
+                        info_max=jnp.asarray([0.375, 0.0, 0.0]),
+                        hull=jnp.asarray([[0.25, 0.5, -np.inf], [0.5, 0.5, -np.inf]]))  # [S, nb]
+    upper, exact = _block_bounds(stats, jnp.asarray([0.0, 0.5, 1.0]), _support_layout(3, 2))
+    slack = _SLACK * (0.5 + 0.375)
+    np.testing.assert_allclose(exact, [[0.25, 0.5, -np.inf], [0.4375, 0.5, -np.inf], [0.5, 0.5, -np.inf]])
+    np.testing.assert_allclose(upper, [[0.25, 0.5, -np.inf], [0.375 + slack, 0.5, -np.inf], [0.5, 0.5, -np.inf]],
+                               rtol=0, atol=1e-7)
+
+
 def test_masked_everything_inside_jit_returns_sentinel():
     terms = terms_of(np.arange(300.0), np.ones(300), np.zeros(300, bool))
     np.testing.assert_array_equal(jax.jit(sc.select_subset)(terms, LAMBDAS), NO_ACTION)

@@ -8,7 +8,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from pajax.tasks.sensor_placement import SensorPath, SensorPlacement, greedy_action
+from pajax.tasks.sensor_placement import SensorEnvState, SensorPath, SensorPlacement, greedy_action
 
 H = W = 6
 
@@ -81,6 +81,18 @@ def test_env_step_rewards_blocking_and_termination(problem):
     free = int(np.flatnonzero(~np.asarray(env.blocked))[0])
     out = problem.env_step(jax.random.key(9), env, jnp.int32(free))
     assert bool(out.done)  # third placement reaches the horizon of 3
+
+
+def test_env_step_counts_observations_and_ends_at_the_cap(problem):
+    n = problem.num_cells
+    env = SensorEnvState(field=jnp.linspace(-1.0, 1.0, n), blocked=jnp.zeros(n, bool),
+                         num_placed=jnp.int32(0), num_obs=jnp.int32(problem.num_initial))
+    observe = jnp.int32(n + 5)  # observing never blocks, so every step is valid
+    for t in range(problem.max_observations - problem.num_initial):
+        out = problem.env_step(jax.random.key(t), env, observe)
+        env = out.env_state
+        assert int(env.num_obs) == problem.num_initial + t + 1
+        assert bool(out.done) == (t + 1 == problem.max_observations - problem.num_initial)
 
 
 def test_update_belief_matches_direct_posterior(problem):

@@ -186,6 +186,17 @@ def test_search_records_each_scored_node_and_the_root_record_is_exact():
     assert grad.task is None and selection_totals([None]) == (0.0, None)
 
 
+def test_recorded_draw_pads_with_minus_one_past_the_valid_actions():
+    """Tiger has 3 actions, the draw k = 4 slots: each record holds a permutation of the
+    3 actions, then -1 (no pick)."""
+    config = _tiger_config(selection=GumbelSelection(k=4, grad=False))
+    _, stats = plan(Tiger(), config, jax.random.split(jax.random.key(4), 1), jnp.full((1, 2), 0.5, jnp.float32))
+    actions = stats[0].selection["actions"]
+    assert len(actions) == stats[0].scored_nodes > 0
+    np.testing.assert_array_equal(np.sort(actions[:, :3], axis=1), np.tile([0, 1, 2], (len(actions), 1)))
+    np.testing.assert_array_equal(actions[:, 3], -1)
+
+
 def test_stochastic_search_depends_only_on_the_key():
     problem = Tiger(num_extra_actions=6)
     config = _tiger_config(selection=GumbelSelection(k=3, grad=False))
