@@ -11,23 +11,20 @@ step, records per seed the plain and the class rank correlation
 from __future__ import annotations
 
 import json
-import math
 import sys
 
 import numpy as np
 
 from experiments import diagnostics
 from experiments.registry import build
+from experiments.report import mean_se
 
 RESOLUTIONS = (1e-9, 1e-6, 1e-4, 1e-3, 1e-2, 1e-1)
 
 
 def _mean_se(xs):
-    xs = [x for x in xs if x is not None]
-    if not xs:
-        return "–"
-    se = np.std(xs, ddof=1) / math.sqrt(len(xs)) if len(xs) > 1 else math.nan
-    return f"{np.mean(xs):.2f} ± {se:.2f} (n={len(xs)})"
+    mean, se, n = mean_se([x for x in xs if x is not None])
+    return "–" if n == 0 else f"{mean:.2f} ± {se:.2f} (n={n})"
 
 
 def main(grid: int, count: int, out: str) -> None:
