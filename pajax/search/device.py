@@ -39,8 +39,8 @@ from typing import Any, Callable, Hashable
 import jax
 import numpy as np
 
-__all__ = ["CACHE_SIZE", "PerEpisode", "cached", "gathered", "mapped", "split_problem", "to_host", "vmapped",
-           "vmapped_shape", "with_fields"]
+__all__ = ["CACHE_SIZE", "PerEpisode", "cached", "gathered", "mapped", "split_problem", "to_host", "tree_row",
+           "vmapped", "vmapped_shape", "with_fields"]
 
 CACHE_SIZE = 64
 _CACHE: collections.OrderedDict = collections.OrderedDict()
@@ -54,7 +54,9 @@ class PerEpisode:
     params: Any
 
 
-def _row(tree, row):
+def tree_row(tree, row):
+    """Row ``row`` of every leaf of ``tree`` (leaves ``[B, ...]`` -> ``[...]``); on the host
+    or traced on the device."""
     return jax.tree_util.tree_map(lambda x: x[row], tree)
 
 
@@ -179,8 +181,8 @@ def gathered(problem, fn: Callable, static: tuple = ()) -> Callable:
         def call(arrays, shared, rows, ctx, *args):
             def body(inputs):
                 row, *rest = inputs
-                own = _row(shared, row) if per_episode else shared
-                return one(arrays, own, _row(ctx, row), *rest)
+                own = tree_row(shared, row) if per_episode else shared
+                return one(arrays, own, tree_row(ctx, row), *rest)
 
             return jax.lax.map(body, (rows, *args))
 

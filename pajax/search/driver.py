@@ -308,7 +308,7 @@ def _resolve_per_episode(config, params: PerEpisode, batch: int | None) -> PerEp
     rows = []
     for b in range(int(batch)):
         try:
-            rows.append(check_params(jax.tree_util.tree_map(lambda x: x[b], host)))
+            rows.append(check_params(device.tree_row(host, b)))
         except ValueError as err:
             raise ValueError(f"{err} (per-episode params, episode {b})") from None
     return PerEpisode(jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *rows))
