@@ -148,8 +148,8 @@ def test_valid_actions_match_brute_force(problem):
     sensors = [8, 22, 35]
     blocked = _chebyshev_blocked(problem, sensors)
     expected = np.concatenate([~blocked, ~blocked])
-    np.testing.assert_array_equal(np.asarray(problem.valid_actions(belief, state)), expected)
-    terms = problem.score_terms(belief, state)
+    np.testing.assert_array_equal(np.asarray(jax.jit(problem.valid_actions)(belief, state)), expected)
+    terms = jax.jit(problem.score_terms)(belief, state)  # jitted: op by op it takes ~7x longer
     np.testing.assert_array_equal(np.asarray(terms.valid), expected)
 
 
@@ -160,6 +160,7 @@ def test_path_exclusion_matches_brute_force_on_non_square_grids(height, width, d
     problem = SensorPlacement(height=height, width=width, length_scale=1.5, delta=delta, horizon=6,
                               max_observations=12, path_capacity=6, num_initial=1)
     _, belief = problem.reset(jax.random.key(4))
+    valid_actions, score_terms = jax.jit(problem.valid_actions), jax.jit(problem.score_terms)  # ~7x faster
     rng = np.random.default_rng(height * 10 + width)
     for _ in range(5):
         cells = rng.integers(0, problem.num_cells, 6)
@@ -169,8 +170,8 @@ def test_path_exclusion_matches_brute_force_on_non_square_grids(height, width, d
             mask=jnp.asarray(np.arange(6) < used), count=jnp.int32(used))
         blocked = _chebyshev_blocked(problem, cells[:used][placed[:used]])
         expected = np.concatenate([~blocked, ~blocked])
-        np.testing.assert_array_equal(np.asarray(problem.valid_actions(belief, state)), expected)
-        np.testing.assert_array_equal(np.asarray(problem.score_terms(belief, state).valid), expected)
+        np.testing.assert_array_equal(np.asarray(valid_actions(belief, state)), expected)
+        np.testing.assert_array_equal(np.asarray(score_terms(belief, state).valid), expected)
 
 
 def test_rollout_action_is_uniform_over_valid(problem):
