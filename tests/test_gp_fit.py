@@ -190,7 +190,11 @@ def test_fit_bad_inputs_raise():
         gpm.fit_hyperparameters(
             "rbf", x, y, init_params=KernelParams(1.0, 1.0), noise_std=0.1
         )
-    with pytest.raises(ValueError, match="length_scale"):
+    with pytest.raises(ValueError, match=r"^init_params.variance must be a finite value > 0, got -1.0$"):
+        gpm.fit_hyperparameters(
+            "exponential", x, y, init_params=KernelParams(-1.0, 1.0), noise_std=0.1
+        )
+    with pytest.raises(ValueError, match=r"^init_params.length_scale must be a finite value > 0, got -1.0$"):
         gpm.fit_hyperparameters(
             "exponential", x, y, init_params=KernelParams(1.0, -1.0), noise_std=0.1
         )

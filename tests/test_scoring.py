@@ -584,6 +584,22 @@ def test_block_bounds_hand_computed():
                                rtol=0, atol=1e-7)
 
 
+def test_outside_may_win_only_for_an_uncleared_block_outside_the_pool():
+    """One weight, pick 1 (block 0) with score t = 10, blocks of 4 ids: block 1 is cleared by
+    its bound (9 < 10), block 2 by an exact tie that starts after the pick, unless its exact
+    maximum is 11. Only an uncleared block outside the pool may win; the pick's own block
+    (never cleared) is pooled."""
+    from pajax.scoring.select import _outside_may_win
+
+    picks, best = jnp.asarray([1], jnp.int32), jnp.asarray([10.0])
+    upper = jnp.asarray([[11.0, 9.0, 12.0]])  # [L, nb]
+    tied, beats = jnp.asarray([[10.0, 9.0, 10.0]]), jnp.asarray([[10.0, 9.0, 11.0]])
+    pool_0, pool_02 = jnp.asarray([True, False, False]), jnp.asarray([True, False, True])
+    assert not bool(_outside_may_win(upper, tied, picks, best, pool_0, 4))
+    assert bool(_outside_may_win(upper, beats, picks, best, pool_0, 4))
+    assert not bool(_outside_may_win(upper, beats, picks, best, pool_02, 4))
+
+
 def test_masked_everything_inside_jit_returns_sentinel():
     terms = terms_of(np.arange(300.0), np.ones(300), np.zeros(300, bool))
     np.testing.assert_array_equal(jax.jit(sc.select_subset)(terms, LAMBDAS), NO_ACTION)

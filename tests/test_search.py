@@ -248,7 +248,7 @@ def test_no_valid_root_action_raises(config):
 
 
 def test_mismatched_beliefs_raise():
-    with pytest.raises(ValueError, match="beliefs"):
+    with pytest.raises(ValueError, match=r"^beliefs every leaf must have leading size B = 3, got shape \(2, 2\)$"):
         plan(Tiger(), POMCPConfig(tree_queries=5), _keys(3), _belief_after_listens(0, 2))
 
 
