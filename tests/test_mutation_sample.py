@@ -176,3 +176,18 @@ def test_summary_names_its_own_sample_file_and_draw_commit(tmp_path):
     text = (out / "sample_summary.md").read_text()
     assert f"(`{out / 'sample.json'}`, drawn at `abcdef0`)" in text
     assert f"`python -m experiments.mutation_sample summary --out {out}`" in text
+
+
+def test_mutmut_selection_is_the_union_of_the_per_module_test_files():
+    """mutmut runs only ``pytest_add_cli_args_test_selection`` (pyproject.toml), and
+    conftest.py narrows each mutant to its module's files: a file in one list and not the
+    other is a test a mutant never meets (or a selected file no module uses)."""
+    import pathlib
+    import tomllib
+
+    from conftest import _MUTATION_TESTS
+
+    root = pathlib.Path(__file__).resolve().parents[1]
+    selection = tomllib.loads((root / "pyproject.toml").read_text())["tool"]["mutmut"]
+    selected = {pathlib.Path(f).name for f in selection["pytest_add_cli_args_test_selection"]}
+    assert selected == {f for files in _MUTATION_TESTS.values() for f in files}
