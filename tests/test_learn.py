@@ -194,6 +194,9 @@ def test_reinforce_leave_one_out_arithmetic_and_shift_invariance():
     (lambda: ScoreSpace(dataclasses.replace(_config(), lambdas=(1.0, 2.0), selection=SubsetSelection())),
      "planner.method must be 'gumbel'"),
     (lambda: Trainer(BANDIT, _config(grad=False), TrainConfig(), 1), "planner.record_grad must be true"),
+    (lambda: Trainer(BANDIT, dataclasses.replace(_config(), score=LinearScore(("f0", "f9"), ((1.0, 0.0), (0.0, 0.0)))),
+                     TrainConfig(), 1),
+     "score.features ['f9'] not among"),
 ])
 def test_bad_training_input_is_named(build, message):
     with pytest.raises(ValueError, match=re.escape(message)):
@@ -288,6 +291,17 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 
 
 @pytest.mark.slow  # an 8x8 sensor task compiles
+def test_every_training_config_builds_its_trainer():
+    """Each config of experiments/learn_config.py builds (its task, planner, features and
+    train settings are checked at construction), without running an episode."""
+    from experiments.learn_config import CONFIGS
+    from experiments.train_score import make_trainer
+
+    for name, config in CONFIGS.items():
+        trainer = make_trainer(config)
+        assert trainer.space.initial().shape == (len(config["planner"]["score"]["features"]),), name
+
+
 def test_cli_trains_extends_and_plots(tmp_path, capsys):
     from experiments.train_score import main
 

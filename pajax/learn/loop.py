@@ -140,6 +140,7 @@ class Trainer:
     def __init__(self, problem, planner, config: TrainConfig, max_steps: int, run: Callable = run_episodes):
         check(isinstance(config, TrainConfig), "config", f"must be a TrainConfig, got {type(config).__name__}")
         self.space = ScoreSpace(planner)
+        planner.score.check_problem(problem)  # a feature the task lacks fails here, before a run starts
         rule = planner.selection
         if config.estimator == "reinforce":
             check(rule.grad, "planner.record_grad", "must be true for REINFORCE (it reads grad log p)")
