@@ -131,6 +131,24 @@ def test_new_specs_validate(spec):
     assert all(p.task.get("preset") == presets.get(spec, "authors") for p in points)
 
 
+@pytest.mark.parametrize("spec", ["learned_eval", "dynamic_eval", "learned_eval_wildfire", "dynamic_eval_wildfire"])
+def test_issue13_evaluation_specs_validate(spec):
+    """The evaluation specs resolve (a learned planner's params_from file included) on the
+    report seeds 0-99, and every planner is PA-POMCPOW."""
+    import json
+    import pathlib
+
+    from pajax.sweep import check_points, grid_points, parse_spec
+
+    path = pathlib.Path(__file__).resolve().parents[1] / "experiments" / "specs" / f"{spec}.json"
+    parsed = parse_spec(json.loads(path.read_text()))
+    points = grid_points(parsed)
+    check_points(parsed, points)
+    assert parsed.seeds == tuple(range(100))
+    assert {p.planner["name"] for p in points} == {"pa_pomcpow"}
+    assert len(points) == (9 if "wildfire" not in spec else 3 * len(parsed.planners))
+
+
 # The two layouts (PA-POMCPOW's tree is POMCPOW's); the second compiles another planner.
 @pytest.mark.parametrize("planner", ["pomcp", pytest.param("pomcpow", marks=pytest.mark.slow)])
 def test_depth_and_agreement_records_match_the_first_step(planner):
