@@ -15,14 +15,13 @@ from __future__ import annotations
 
 from typing import Any
 
-__all__ = ["CONFIGS", "FEATURES_SENSOR", "FEATURES_WILDFIRE"]
+from pajax.tasks.wildfire import WILDFIRE_FEATURES  # the task's own list of its features
+
+__all__ = ["CONFIGS", "FEATURES_SENSOR"]
 
 # Every sensor feature (docs/learned_scores.md): the two paper terms, the GP posterior's mean
 # and std, the placement flag and the distance to the placed sensors.
 FEATURES_SENSOR = ("reward", "info", "mean", "std", "place", "sensor_distance")
-# Every wildfire feature: the two paper terms, the distances to the fire and to the
-# keep-out zones, and the wind measurement's noise at the cell.
-FEATURES_WILDFIRE = ("reward", "info", "fire_distance", "zone_distance", "noise_std")
 
 # theta starts at reward + info, i.e. the paper's score at lambda = 1 (the middle of the
 # hand-set Lambda = 0.0 ... 1.9): chosen because it is the paper's score family, so training
@@ -121,9 +120,9 @@ CONFIGS: dict[str, dict[str, Any]] = {
     # 25 x 25 one (measured: an iteration of 8 episodes in 3 s), so twice the directions
     # (16 x 8 episodes a side = 256 an iteration) and 30 iterations at Adam 0.05 fit about
     # the same half hour: chosen so the weights can move by up to ~1.5 (30 x 0.05) while
-    # the SE of each estimate is 1/sqrt(2) of grid25_reward_es's. theta on the 5 wildfire features starts at reward +
-    # info, the paper's score at lambda = 1.0, the middle of Table 2's hand-set Lambda
-    # (0.5 ... 1.5): chosen because it is a member of the hand-set family, level with it, and
+    # the SE of each estimate is 1/sqrt(2) of grid25_reward_es's. theta on the 5 wildfire
+    # features starts at reward + info, the paper's score at lambda = 1.0, the middle of
+    # Table 2's hand-set Lambda (0.5 ... 1.5): chosen because it is a member of the hand-set family, level with it, and
     # the other weights start at 0. |E(h)| = 11 = |Lambda| of Table 2, so E(h) is as large as
     # the hand-set subset's; tau = 0.1 as for the sensor task (normalised terms). Seeds from
     # 23,000 (iteration i: 23,000 + 128 i ... + 127, each on both sides of every direction,
@@ -131,8 +130,8 @@ CONFIGS: dict[str, dict[str, Any]] = {
     "wildfire_es": {
         "task": {"name": "wildfire"},
         "planner": {**_PLANNER_25, "record_grad": False, "gumbel_k": 11, "max_depth": 20,
-                    "score": {"name": "linear", "features": list(FEATURES_WILDFIRE),
-                              "weights": [[1.0, 1.0, 0.0, 0.0, 0.0], [0.0] * len(FEATURES_WILDFIRE)]}},
+                    "score": {"name": "linear", "features": list(WILDFIRE_FEATURES),
+                              "weights": [[1.0, 1.0, 0.0, 0.0, 0.0], [0.0] * len(WILDFIRE_FEATURES)]}},
         "budget": 100,
         "train": {**_TRAIN_25, "estimator": "es", "pairs": 16, "pair_batch": 8, "sigma": 0.1,
                   "learning_rate": 0.05, "iterations": 30, "seed_start": 23_000},

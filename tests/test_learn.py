@@ -290,7 +290,6 @@ def test_a_killed_run_resumes_where_it_stopped(tmp_path, estimator):
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 
 
-@pytest.mark.slow  # an 8x8 sensor task compiles
 def test_every_training_config_builds_its_trainer():
     """Each config of experiments/learn_config.py builds (its task, planner, features and
     train settings are checked at construction), without running an episode."""
@@ -302,6 +301,7 @@ def test_every_training_config_builds_its_trainer():
         assert trainer.space.initial().shape == (len(config["planner"]["score"]["features"]),), name
 
 
+@pytest.mark.slow  # an 8x8 sensor task compiles
 def test_cli_trains_extends_and_plots(tmp_path, capsys):
     from experiments.train_score import main
 

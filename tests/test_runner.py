@@ -112,10 +112,8 @@ def test_bad_preset_names_the_field(task, field):
         sensor_runner.validate(task, {"name": "pomcp"}, 10)
 
 
-@pytest.mark.parametrize("spec", ["table1_authors", "table1_authors_greedy", "table1_authors_lambda21",
-                                  "depth_authors", "agreement", "table1_recommended", "agreement_recommended",
-                                  "agreement_classes_recommended"])
-def test_new_specs_validate(spec):
+def _checked_spec(spec):
+    """``(parsed, points)`` of ``experiments/specs/<spec>.json``, its points checked."""
     import json
     import pathlib
 
@@ -125,6 +123,14 @@ def test_new_specs_validate(spec):
     parsed = parse_spec(json.loads(path.read_text()))
     points = grid_points(parsed)
     check_points(parsed, points)
+    return parsed, points
+
+
+@pytest.mark.parametrize("spec", ["table1_authors", "table1_authors_greedy", "table1_authors_lambda21",
+                                  "depth_authors", "agreement", "table1_recommended", "agreement_recommended",
+                                  "agreement_classes_recommended"])
+def test_new_specs_validate(spec):
+    parsed, points = _checked_spec(spec)
     assert parsed.seeds == tuple(range(100))
     presets = {"agreement": None, "depth_authors": "authors_trees", "table1_recommended": "recommended",
                "agreement_recommended": "recommended", "agreement_classes_recommended": "recommended"}
@@ -135,15 +141,7 @@ def test_new_specs_validate(spec):
 def test_issue13_evaluation_specs_validate(spec):
     """The evaluation specs resolve (a learned planner's params_from file included) on the
     report seeds 0-99, and every planner is PA-POMCPOW."""
-    import json
-    import pathlib
-
-    from pajax.sweep import check_points, grid_points, parse_spec
-
-    path = pathlib.Path(__file__).resolve().parents[1] / "experiments" / "specs" / f"{spec}.json"
-    parsed = parse_spec(json.loads(path.read_text()))
-    points = grid_points(parsed)
-    check_points(parsed, points)
+    parsed, points = _checked_spec(spec)
     assert parsed.seeds == tuple(range(100))
     assert {p.planner["name"] for p in points} == {"pa_pomcpow"}
     assert len(points) == (9 if "wildfire" not in spec else 3 * len(parsed.planners))
