@@ -46,6 +46,15 @@ _PLANNER_25: dict[str, Any] = {
     "score": {"name": "linear", "features": list(FEATURES_SENSOR), "weights": _INITIAL},
 }
 
+# The ES runs' sensor planner: theta starts at E[r] alone (from E[r] + I the Gumbel draws fill
+# E(h) with observations and returns stay near 0: results/learned/README.md), no recorded
+# selection gradients (ES does not use them).
+_PLANNER_25_FROM_REWARD: dict[str, Any] = {
+    **_PLANNER_25, "record_grad": False,
+    "score": {"name": "linear", "features": list(FEATURES_SENSOR),
+              "weights": [[1.0] + [0.0] * 5, [0.0] * 6]},
+}
+
 _TRAIN_25: dict[str, Any] = {
     "estimator": "reinforce",
     # 25 iterations of 16 episodes: chosen to fit the 1-hour target on this 2-core machine
@@ -106,9 +115,7 @@ CONFIGS: dict[str, dict[str, Any]] = {
     # every direction: 21,000-21,767 for the 12 iterations).
     "grid25_reward_es": {
         "task": {"name": "sensor_placement", "grid": 25, "preset": "recommended"},
-        "planner": {**_PLANNER_25, "record_grad": False,
-                    "score": {"name": "linear", "features": list(FEATURES_SENSOR),
-                              "weights": [[1.0] + [0.0] * 5, [0.0] * 6]}},
+        "planner": _PLANNER_25_FROM_REWARD,
         "budget": 100,
         "train": {**_TRAIN_25, "estimator": "es", "pairs": 8, "pair_batch": 8, "sigma": 0.1,
                   "learning_rate": 0.02, "iterations": 12, "seed_start": 21_000},
@@ -136,14 +143,20 @@ CONFIGS: dict[str, dict[str, Any]] = {
         "train": {**_TRAIN_25, "estimator": "es", "pairs": 16, "pair_batch": 8, "sigma": 0.1,
                   "learning_rate": 0.05, "iterations": 30, "seed_start": 23_000},
     },
-    # A few minutes on 25x25 (notebooks/05_learned_scores.ipynb): 20 calls per step, short
-    # episodes (4 placements), 8 episodes per iteration, seeds from 30,000.
+    # About a minute on 25x25 (notebooks/05_learned_scores.ipynb): 20 calls per step, short
+    # episodes (4 placements). ES from E[r], as grid25_reward_es (its start and estimator
+    # are the ones that learned on 25x25; from E[r] + I the Gumbel draws fill E(h) with
+    # observations, every episode returns 0 and the ES differences vanish). 8 directions x
+    # 4 episodes a side (32 seeds an iteration, 30 iterations: 30,000-30,959), sigma 0.2 and
+    # Adam 0.1: chosen on these training seeds (session 12) so the curve moves within the
+    # notebook's minutes; a 10-iteration run went from 0.26 to 0.80 mean return.
     "grid25_quick": {
         "task": {"name": "sensor_placement", "grid": 25, "preset": "recommended", "horizon": 4,
                  "max_observations": 12},
-        "planner": _PLANNER_25,
+        "planner": _PLANNER_25_FROM_REWARD,
         "budget": 20,
-        "train": {**_TRAIN_25, "iterations": 6, "batch": 8, "learning_rate": 0.1, "seed_start": 30_000},
+        "train": {**_TRAIN_25, "estimator": "es", "pairs": 8, "pair_batch": 4, "sigma": 0.2,
+                  "iterations": 30, "learning_rate": 0.1, "seed_start": 30_000},
     },
     # Seconds: the CLI's tests (an 8x8 grid, 2 placements).
     "smoke": {
