@@ -129,9 +129,10 @@ CONFIGS: dict[str, dict[str, Any]] = {
     # the same half hour: chosen so the weights can move by up to ~1.5 (30 x 0.05) while
     # the SE of each estimate is 1/sqrt(2) of grid25_reward_es's. theta on the 5 wildfire
     # features starts at reward + info, the paper's score at lambda = 1.0, the middle of
-    # Table 2's hand-set Lambda (0.5 ... 1.5): chosen because it is a member of the hand-set family, level with it, and
-    # the other weights start at 0. |E(h)| = 11 = |Lambda| of Table 2, so E(h) is as large as
-    # the hand-set subset's; tau = 0.1 as for the sensor task (normalised terms). Seeds from
+    # Table 2's hand-set Lambda (0.5 ... 1.5): chosen because it is a member of the hand-set
+    # family, level with it, and the other weights start at 0. |E(h)| = 11 = |Lambda| of
+    # Table 2, so E(h) is as large as the hand-set subset's; tau = 0.1 as for the sensor task
+    # (normalised terms). Seeds from
     # 23,000 (iteration i: 23,000 + 128 i ... + 127, each on both sides of every direction,
     # so 23,000-26,839), apart from every other run and from the report seeds 0-99.
     "wildfire_es": {
