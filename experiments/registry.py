@@ -64,6 +64,7 @@ __all__ = ["PLANNERS", "PROJECT_ROOT", "TASKS", "TaskEntry", "build", "describe_
 TASKS: dict[str, str] = {
     "sensor_placement": "experiments.sensor_config",
     "wildfire": "experiments.wildfire_config",
+    "tiger": "experiments.tiger_config",
 }
 
 PLANNERS: dict[str, type] = {

@@ -19,7 +19,7 @@ def test_first_step_records_equal_the_episodes_first_step():
 
 @pytest.mark.parametrize("task, planner, budget, field", [
     (TASK, {"name": "pa_pomcpow"}, 0, "budget"),
-    ({"name": "tiger"}, {"name": "pomcp"}, 10, "task.name"),
+    ({"name": "tigre"}, {"name": "pomcp"}, 10, "task.name"),
     (TASK, {"name": "greedy", "c": 1.0}, 1, "planner"),
     (TASK, {"name": "pomcpow", "max_depth": 99}, 10, "max_depth"),
 ])
