@@ -1,6 +1,23 @@
 import os
+import shutil
+import tempfile
 
 os.environ.setdefault("XLA_FLAGS", "--xla_force_host_platform_device_count=1")
+
+# JAX's persistent compilation cache, shared by this test session's processes: the pytest
+# process makes a temporary folder (never the user's cache or home) and removes it at the
+# end; pytest-xdist workers and the subprocesses that tests start inherit it through the
+# environment, so one problem compiled by one worker is read from disk by the others. The
+# cache is keyed by the compiled program itself, so it never serves another program.
+# Mutation testing runs without it (each mutant's process compiles afresh).
+_CACHE_OWNER = False
+if os.environ.get("MUTANT_UNDER_TEST") is None:
+    if "PAJAX_TEST_JAX_CACHE" not in os.environ:
+        os.environ["PAJAX_TEST_JAX_CACHE"] = tempfile.mkdtemp(prefix="pajax-test-jax-cache-")
+        _CACHE_OWNER = True
+    os.environ["JAX_COMPILATION_CACHE_DIR"] = os.environ["PAJAX_TEST_JAX_CACHE"]
+    os.environ["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"] = "0"
+    os.environ["JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES"] = "-1"
 
 import jax  # noqa: E402
 
@@ -75,3 +92,8 @@ def pytest_collection_modifyitems(config, items):
     keep = [item for item in items if item.path.name in files]
     config.hook.pytest_deselected(items=[item for item in items if item.path.name not in files])
     items[:] = keep
+
+
+def pytest_unconfigure(config):
+    if _CACHE_OWNER:
+        shutil.rmtree(os.environ["PAJAX_TEST_JAX_CACHE"], ignore_errors=True)

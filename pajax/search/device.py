@@ -129,7 +129,11 @@ def cached(key: Hashable, build: Callable[[], Any]) -> Any:
 
 
 def _bind(skeleton, fn, static: tuple):
-    return lambda arrays, *args: fn(with_fields(skeleton, arrays), *static, *args)
+    def bound(arrays, *args):
+        return fn(with_fields(skeleton, arrays), *static, *args)
+
+    bound.__name__ = bound.__qualname__ = getattr(fn, "__name__", "bound")  # names the compiled call in profiles
+    return bound
 
 
 def vmapped(problem, fn: Callable, in_axes: tuple, static: tuple = ()) -> Callable:
@@ -157,9 +161,14 @@ def mapped(problem, fn: Callable, static: tuple = ()) -> Callable:
 
     def build(per_episode: bool):
         one = _bind(skeleton, fn, static)
-        if per_episode:
-            return jax.jit(lambda arrays, shared, *args: jax.lax.map(lambda xs: one(arrays, *xs), (shared, *args)))
-        return jax.jit(lambda arrays, shared, *args: jax.lax.map(lambda xs: one(arrays, shared, *xs), args))
+
+        def call(arrays, shared, *args):
+            if per_episode:
+                return jax.lax.map(lambda xs: one(arrays, *xs), (shared, *args))
+            return jax.lax.map(lambda xs: one(arrays, shared, *xs), args)
+
+        call.__name__ = call.__qualname__ = one.__name__
+        return jax.jit(call)
 
     return _dispatch(("mapped", fn, skeleton, static), build, arrays)
 
@@ -186,6 +195,7 @@ def gathered(problem, fn: Callable, static: tuple = ()) -> Callable:
 
             return jax.lax.map(body, (rows, *args))
 
+        call.__name__ = call.__qualname__ = one.__name__
         return jax.jit(call)
 
     return _dispatch(("gathered", fn, skeleton, static), build, arrays)

@@ -1,0 +1,288 @@
+"""The regression panel: committed results rerun with today's code, compared paired per seed.
+
+A Monte Carlo planner's results are guarded by their distribution, not their bits: a change
+that only reorders floating-point arithmetic can flip an exact score tie and send an episode
+down another path, yet it must not move the results' distribution. The panel reruns a fixed
+selection of committed sweep points on a fixed seed range and compares each rerun episode
+with the committed episode of the same seed (the same start state and the same keys), so the
+comparison is **paired**: differences between two planners' luck cancel, and what is left
+is the change of the code.
+
+Points (:data:`POINTS`; each with its committed reference file):
+
+* Table 1 (``results/table1/table1.jsonl``: the paper's text protocol, reward = value - 1,
+  undiscounted total; made on an Intel Xeon, so on another CPU type the rerun is also a
+  comparison across CPU types): the 25x25 and 100x100 grids, each planner, 100 and 1,000
+  simulator calls;
+* Table 2 (``results/table2/table2.jsonl``: loss = -total reward, undiscounted):
+  PA-POMCPOW at 100 calls;
+* Tiger (``results/tiger/tiger.jsonl``, :mod:`experiments.tiger_config`): each planner at
+  100 calls, 20 steps, total reward.
+
+Figures compared per point: the protocol's score of an episode (``total_reward``; Table 2's
+loss is its negative, which does not change a paired test) and the episode's mean tree size
+(``nodes`` per planning step), a statistic of the search itself that moves with widening,
+selection and backup bugs even where the score moves little.
+
+Tolerance (derived in ``docs/regression_panel.md``): for each point and figure the paired
+differences d_i = new_i - committed_i of n seeds give t = mean(d) / (sd(d) / sqrt(n)); a test
+fails when |t| exceeds the two-sided Student-t critical value at level alpha / K, where K
+is the number of tests run and alpha = 0.01 (Bonferroni): if the code's distribution is
+unchanged, the whole panel fails by chance with probability at most 1 %. A figure with no
+spread (every d_i equal) fails when that common difference is not 0.
+
+Tiers: ``quick`` (the 100-call points, seeds 0-15 at Table 1 and 2, 0-31 at Tiger: ~6
+minutes on 2 cores) and ``full`` (every point, seeds 0-31: see the README for its cost).
+
+Usage::
+
+    python -m experiments.regress [--tier quick|full] [--only NAME ...] [--out DIR]
+
+Reruns go to ``DIR/<code state>/`` (default ``.regress/``) as resumable sweep outputs, so
+an interrupted panel resumes; the same code state never reruns a finished point. The last
+line of the output is one JSON object with every figure; the exit code is 0 when every
+test passes, 1 when one fails.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import hashlib
+import json
+import math
+import pathlib
+import statistics
+import sys
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+from pajax.sweep import parse_spec, read_records, run_sweep
+from pajax.sweep.provenance import code_state, machine, settings_conflict
+from pajax.sweep.spec import point_id
+
+__all__ = ["ALPHA", "POINTS", "TIERS", "PanelPoint", "compare", "main", "paired_test", "run_panel", "t_critical"]
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+RUNNER = "experiments.runner:run"
+ALPHA = 0.01  # the panel's family-wise false-alarm rate (chosen: one spurious failure in 100 runs)
+
+
+@dataclasses.dataclass(frozen=True)
+class PanelPoint:
+    """One compared sweep point.
+
+    Attributes:
+        name: the point's name on the command line and in the output.
+        reference: the committed JSONL file (relative to the repository root).
+        task, planner, budget: the sweep point, as the reference's records name it.
+        score_sign: +1 where the reported score is the total reward, -1 where it is the
+            loss (Table 2); the test does not depend on it, the printed difference does.
+    """
+
+    name: str
+    reference: str
+    task: Mapping[str, Any]
+    planner: Mapping[str, Any]
+    budget: int
+    score_sign: int = 1
+
+    @property
+    def point_id(self) -> str:
+        return point_id(dict(self.task), dict(self.planner), self.budget)
+
+
+def _table1(grid: int, planner: str, budget: int) -> PanelPoint:
+    return PanelPoint(f"t1-g{grid}-{planner}-{budget}", "results/table1/table1.jsonl",
+                      {"name": "sensor_placement", "grid": grid}, {"name": planner}, budget)
+
+
+PLANNER_NAMES = ("pa_pomcpow", "pomcpow", "pomcp")
+POINTS: tuple[PanelPoint, ...] = (
+    *(_table1(g, p, b) for g in (25, 100) for b in (100, 1000) for p in PLANNER_NAMES),
+    PanelPoint("t2-pa_pomcpow-100", "results/table2/table2.jsonl", {"name": "wildfire"}, {"name": "pa_pomcpow"},
+               100, score_sign=-1),
+    *(PanelPoint(f"tiger-{p}-100", "results/tiger/tiger.jsonl", {"name": "tiger"}, {"name": p}, 100)
+      for p in PLANNER_NAMES),
+)
+
+# tier -> (point filter, seeds per reference kind). Seeds are the lowest of the committed
+# range, fixed in advance (no choice on outcomes).
+TIERS: dict[str, dict[str, Any]] = {
+    "quick": {"budgets": (100,), "seeds": {"sensor_placement": 16, "wildfire": 16, "tiger": 32}},
+    "full": {"budgets": (100, 1000), "seeds": {"sensor_placement": 32, "wildfire": 32, "tiger": 64}},
+}
+
+FIGURES = ("score", "nodes")
+
+
+def t_critical(level: float, dof: int) -> float:
+    """The two-sided critical value of Student's t: P(|T_dof| > t) = ``level``.
+
+    The normal quantile (``statistics.NormalDist``) with the Cornish-Fisher expansion of
+    Hill (1970, Algorithm 396's series) to the fourth order in 1/dof: within 2e-3 of the
+    exact value for dof >= 7 at the levels used here (checked against SciPy in the tests).
+    """
+    if not 0.0 < level < 1.0:
+        raise ValueError(f"level: expected a probability in (0, 1), got {level!r}")
+    if dof < 1:
+        raise ValueError(f"dof: expected a positive integer, got {dof!r}")
+    z = statistics.NormalDist().inv_cdf(1.0 - level / 2.0)
+    g1 = (z ** 3 + z) / 4.0
+    g2 = (5 * z ** 5 + 16 * z ** 3 + 3 * z) / 96.0
+    g3 = (3 * z ** 7 + 19 * z ** 5 + 17 * z ** 3 - 15 * z) / 384.0
+    g4 = (79 * z ** 9 + 776 * z ** 7 + 1482 * z ** 5 - 1920 * z ** 3 - 945 * z) / 92160.0
+    return z + g1 / dof + g2 / dof ** 2 + g3 / dof ** 3 + g4 / dof ** 4
+
+
+def paired_test(differences: Sequence[float], critical: float) -> dict[str, Any]:
+    """Mean, paired standard error, t and verdict of paired differences (see the module
+    docstring): passes when |t| <= ``critical``; with no spread, when the mean is 0."""
+    n = len(differences)
+    if n < 2:
+        raise ValueError(f"differences: a paired test needs at least 2, got {n}")
+    mean = math.fsum(differences) / n
+    sd = math.sqrt(math.fsum((d - mean) ** 2 for d in differences) / (n - 1))
+    se = sd / math.sqrt(n)
+    if se > 1e-12 * max(1.0, abs(mean)):
+        t = mean / se
+    else:
+        t = 0.0 if abs(mean) <= 1e-12 else math.copysign(math.inf, mean)
+    return {"n": n, "mean": mean, "se": se, "t": t, "critical": critical, "passes": abs(t) <= critical}
+
+
+def _figures(record: Mapping[str, Any]) -> dict[str, float]:
+    nodes = record["nodes"]
+    return {"score": float(record["total_reward"]), "nodes": math.fsum(nodes) / len(nodes) if nodes else 0.0}
+
+
+_EXACT = ("total_reward", "steps", "actions", "nodes", "max_depth", "scored_nodes")
+
+
+def compare(point: PanelPoint, fresh: Sequence[Mapping], committed: Sequence[Mapping], critical: float
+            ) -> dict[str, Any]:
+    """The paired comparison of one point's rerun episodes with the committed ones."""
+    by_seed = {r["seed"]: r for r in committed}
+    pairs = [(r, by_seed[r["seed"]]) for r in sorted(fresh, key=lambda r: r["seed"]) if r["seed"] in by_seed]
+    if len(pairs) != len(fresh):
+        missing = sorted(r["seed"] for r in fresh if r["seed"] not in by_seed)
+        raise ValueError(f"{point.name}: the reference {point.reference} lacks seed(s) {missing}")
+    out: dict[str, Any] = {"point": point.name, "n": len(pairs),
+                           "identical": sum(all(a[f] == b[f] for f in _EXACT) for a, b in pairs)}
+    for figure in FIGURES:
+        diffs = [_figures(a)[figure] - _figures(b)[figure] for a, b in pairs]
+        out[figure] = paired_test(diffs, critical)
+        if figure == "score":
+            out["score_mean"] = point.score_sign * math.fsum(_figures(a)["score"] for a, _ in pairs) / len(pairs)
+            out["score_mean_committed"] = point.score_sign * math.fsum(
+                _figures(b)["score"] for _, b in pairs) / len(pairs)
+    out["passes"] = all(out[f]["passes"] for f in FIGURES)
+    return out
+
+
+def _reference(point: PanelPoint, seeds: Sequence[int]) -> list[dict]:
+    """The committed records of ``point`` at ``seeds`` (ValueError if one is missing)."""
+    records = [r for r in read_records(ROOT / point.reference)
+               if r.get("task") == dict(point.task) and r.get("planner") == dict(point.planner)
+               and r.get("budget") == point.budget and r.get("seed") in set(seeds)]
+    found = {r["seed"] for r in records}
+    if found != set(seeds) or len(records) != len(seeds):
+        raise ValueError(f"{point.name}: {point.reference} holds {len(records)} record(s) for seeds "
+                         f"{min(seeds)}-{max(seeds)}, expected one per seed")
+    return records
+
+
+def _state_dir(out: pathlib.Path) -> pathlib.Path:
+    """``out/<code state>``: one folder per commit and uncommitted diff, so reruns of one code
+    state resume and reruns of two never mix."""
+    code = code_state()
+    digest = hashlib.sha256(json.dumps([code.get("commit"), code.get("diff"), code.get("versions")],
+                                       sort_keys=True).encode()).hexdigest()[:12]
+    return out / f"{str(code.get('commit'))[:12]}-{digest}"
+
+
+def _rerun(point: PanelPoint, seeds: Sequence[int], folder: pathlib.Path, progress: bool) -> list[dict]:
+    spec = parse_spec({
+        "name": f"regress-{point.name}", "runner": RUNNER, "tasks": [dict(point.task)],
+        "planners": [dict(point.planner)], "budgets": [point.budget], "seeds": list(seeds),
+        "batch_size": len(seeds), "output": str(folder / f"{point.name}.jsonl"),
+    })
+    run_sweep(spec, progress=progress)
+    return [r for r in read_records(spec.output) if r["seed"] in set(seeds)]
+
+
+def _settings_check(point: PanelPoint, fresh: Sequence[Mapping], committed: Sequence[Mapping]) -> str | None:
+    """Why the rerun's resolved settings differ from the committed ones (None: they agree or
+    the reference predates resolved settings)."""
+    old = next((r["settings"] for r in committed if "settings" in r), None)
+    if old is None or not fresh:
+        return None
+    return settings_conflict([old, fresh[0]["settings"]])
+
+
+def select(tier: str, only: Sequence[str] = ()) -> list[tuple[PanelPoint, tuple[int, ...]]]:
+    """The points of ``tier`` (restricted to the names in ``only``) with their seeds."""
+    if tier not in TIERS:
+        raise ValueError(f"tier: expected one of {sorted(TIERS)}, got {tier!r}")
+    names = {p.name for p in POINTS}
+    unknown = sorted(set(only) - names)
+    if unknown:
+        raise ValueError(f"only: unknown point(s) {unknown}; expected names among {sorted(names)}")
+    spec = TIERS[tier]
+    chosen = [p for p in POINTS if (p.name in only if only else p.budget in spec["budgets"])]
+    return [(p, tuple(range(spec["seeds"][p.task["name"]]))) for p in chosen]
+
+
+def run_panel(tier: str = "quick", only: Sequence[str] = (), out: str | pathlib.Path = ".regress",
+              progress: bool = True, alpha: float = ALPHA) -> dict[str, Any]:
+    """Reruns the selected points and compares them (see the module docstring)."""
+    chosen = select(tier, only)
+    folder = _state_dir(pathlib.Path(out))
+    tests = len(chosen) * len(FIGURES)
+    results = []
+    for point, seeds in chosen:
+        committed = _reference(point, seeds)
+        fresh = _rerun(point, seeds, folder, progress)
+        result = compare(point, fresh, committed, t_critical(alpha / tests, len(seeds) - 1))
+        conflict = _settings_check(point, fresh, committed)
+        if conflict is not None:
+            result.update(passes=False, settings=conflict)
+        results.append(result)
+        print(_row(result), flush=True)
+    return {"tier": tier, "alpha": alpha, "tests": tests, "passes": all(r["passes"] for r in results),
+            "failed": [r["point"] for r in results if not r["passes"]], "code": code_state().get("commit"),
+            "machine": machine()["fingerprint"], "folder": str(folder), "points": results}
+
+
+def _row(r: Mapping[str, Any]) -> str:
+    def fig(f):
+        t = r[f]
+        return f"{t['mean']:+.3f} ± {t['se']:.3f} (t {t['t']:+.2f})"
+
+    verdict = "pass" if r["passes"] else "FAIL" + (f" (settings: {r['settings']})" if "settings" in r else "")
+    return (f"{r['point']:<24} n {r['n']:>3}  identical {r['identical']:>3}  score {r['score_mean']:8.2f} "
+            f"(committed {r['score_mean_committed']:8.2f})  Δscore {fig('score')}  Δnodes {fig('nodes')}  {verdict}")
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--tier", default="quick", choices=sorted(TIERS))
+    parser.add_argument("--only", nargs="+", default=(), metavar="NAME", help="run only these points")
+    parser.add_argument("--out", default=".regress", help="folder of the reruns (default .regress/)")
+    parser.add_argument("--no-progress", action="store_true")
+    args = parser.parse_args(argv)
+    try:
+        summary = run_panel(args.tier, args.only, args.out, progress=not args.no_progress)
+    except ValueError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    critical = summary["points"][0]["score"]["critical"] if summary["points"] else float("nan")
+    print(f"{len(summary['points'])} point(s), {summary['tests']} paired tests at family-wise alpha "
+          f"{summary['alpha']} (|t| <= {critical:.2f}): "
+          + ("all pass" if summary["passes"] else f"FAILED: {', '.join(summary['failed'])}"))
+    print(json.dumps(summary))
+    return 0 if summary["passes"] else 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
