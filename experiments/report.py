@@ -31,7 +31,9 @@ without ``settings``, written before records held them, join any cell). A torn l
 file (a sweep was killed mid-write, or is writing) is skipped with a warning, as the sweep
 skips it; a bad line inside a file, a line without ``task``, ``planner``, ``budget`` and
 ``seed``, a score that is not a finite number (NaN, a bool, a string) and files without
-records are errors.
+records are errors. The settings are compared before repeats are dropped, so a repeat
+holding the same figures under other resolved settings is refused too. When the output
+pipe closes early (``... | head``) the report stops quietly, as UNIX tools do (exit 141).
 """
 
 from __future__ import annotations
@@ -40,6 +42,7 @@ import argparse
 import collections
 import json
 import math
+import os
 import sys
 from collections.abc import Iterable, Sequence
 
@@ -459,8 +462,8 @@ def full_report(records: list[dict], score: str = "total_reward",
     contradictory repeats and cells of mixed settings (see the module docstring). ``pairs``
     adds :func:`paired_table` after the scores."""
     _score_of(score)
+    check_settings(records)  # before the repeats are dropped: a repeat of other settings is a conflict
     records = drop_duplicates(records)
-    check_settings(records)
     episodes, first_steps = split_scope(records)
     parts = []
     if episodes:
@@ -503,10 +506,24 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (ValueError, OSError) as err:
         print(f"report: error: {err}", file=sys.stderr)
         return 2
-    print(text)
     if args.out:
         with open(args.out, "w") as f:
             f.write(text + "\n")
+    return _print_quietly(text)
+
+
+def _print_quietly(text: str) -> int:
+    """Prints ``text``; 0, or 141 (128 + SIGPIPE, as a UNIX tool's) without a traceback
+    when the reader closed the pipe (``| head``)."""
+    try:
+        print(text)
+        sys.stdout.flush()
+    except BrokenPipeError:
+        # Python flushes stdout again at exit: point it at /dev/null so that flush is quiet.
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
+        return 141
     return 0
 
 

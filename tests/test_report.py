@@ -1,7 +1,10 @@
 """experiments.report against NumPy means and standard errors of synthetic records."""
 
 import json
+import os
 import re
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -296,6 +299,30 @@ def test_a_cell_of_mixed_resolved_settings_is_refused_and_legacy_records_join():
     with pytest.raises(ValueError, match=r"the cell \(25×25, POMCP, 100\) mixes records of different resolved settings "
                                          r"\(a given record and a given record: task\.place_cost 1\.0 vs 0\.0\)"):
         report.full_report(a + b + legacy)
+
+
+def test_a_repeat_of_the_same_figures_under_other_settings_is_refused(tmp_path, capsys):
+    """b repeats a's episodes (same figures) under other resolved settings: the repeats
+    were dropped first ("counted 2 repeated record(s) once", n = 2) and the conflict never seen."""
+    settings = {"task": {"place_cost": 1.0}, "planner": {"c": 1.0}}
+    a = _write_jsonl(tmp_path / "a.jsonl", [{**r, "settings": settings} for r in _point_records(2)])
+    b = _write_jsonl(tmp_path / "b.jsonl", [{**r, "settings": {"task": {"place_cost": 0.0}, "planner": {"c": 2.0}}}
+                                            for r in _point_records(2)])
+    with pytest.raises(ValueError, match=rf"^the cell \(25×25, POMCP, 100\) mixes records of different resolved "
+                                         rf"settings \({re.escape(a)} line 1 and {re.escape(b)} line 1: "):
+        report.full_report(report.load_records([a, b]))
+    assert report.main([a, b]) == 2
+    assert "repeated" not in capsys.readouterr().err  # refused before any repeat is dropped
+
+
+def test_a_closed_output_pipe_ends_the_report_quietly(tmp_path):
+    """`report ... | head` ended in a BrokenPipeError traceback."""
+    path = _write_jsonl(tmp_path / "a.jsonl", _point_records(3))
+    child = subprocess.Popen([sys.executable, "-m", "experiments.report", path], stdout=subprocess.PIPE,
+                             stderr=subprocess.PIPE, cwd=os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+    child.stdout.close()  # the reader is gone before the report prints
+    err = child.stderr.read().decode()
+    assert child.wait(timeout=120) == 141 and "Traceback" not in err and "BrokenPipe" not in err, err
 
 
 def test_different_task_settings_are_different_rows():
