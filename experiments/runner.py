@@ -8,15 +8,21 @@ step of ``run``'s episodes for the same seeds. ``run_depth`` is ``run_first_step
 records also carry the three depth measures of :mod:`experiments.depth` (``"depth"``);
 ``run_agreement`` plans each seed's first step twice from the same belief
 (:mod:`experiments.diagnostics`, ``"scope": "agreement"``). ``validate`` checks a point
-before a sweep runs anything. Task and planner dicts name a registered task and planner
-(:mod:`experiments.registry`) and hold overrides of their defaults.
+before a sweep runs anything, and ``estimate`` gives the sizes of one of its episodes (the
+sweep's memory and work caps, :func:`pajax.sweep.check_points`). Task and planner dicts
+name a registered task and planner (:mod:`experiments.registry`) and hold overrides of
+their defaults. ``run`` and ``run_first_step`` were ``experiments.sensor_runner``'s before
+4dce764; their ``aliases`` say so, so the sweep counts the records of those names as theirs.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import functools
+import math
 from typing import Any
 
+import jax
 import numpy as np
 
 from experiments import depth, diagnostics
@@ -25,7 +31,14 @@ from pajax.episodes import run_episodes
 from pajax.search import POMCPConfig
 from pajax.search.driver import check_depth
 
-__all__ = ["make_record", "run", "run_agreement", "run_depth", "run_first_step", "validate"]
+__all__ = ["WORK_FACTOR", "estimate", "make_record", "run", "run_agreement", "run_depth", "run_first_step",
+           "validate"]
+
+# The device memory of an episode, as a multiple of its belief and environment state: the
+# state in, the updated state out, the search's context and one temporary of their size
+# (the sensor task's field draw, the GP conditioning's new factors).
+WORK_FACTOR = 4
+_NODE_BYTES = 256  # the host tree's lists per node (ids, counts, values: Python objects)
 
 
 def _build(task: dict, planner: dict, budget: int):
@@ -54,6 +67,43 @@ def validate(task: dict, planner: dict, budget: int) -> dict:
     except ValueError as err:
         raise ValueError(f"task.{err}") from None
     return {"task": to_json(problem), "planner": to_json(config), "max_steps": int(entry.max_steps(problem))}
+
+
+def _nbytes(tree) -> int:
+    return sum(math.prod(x.shape) * x.dtype.itemsize for x in jax.tree_util.tree_leaves(tree))
+
+
+def _sizes(problem) -> tuple[int, int]:
+    """(bytes of one episode's belief + environment state, bytes of one simulation state),
+    from the shapes of ``reset`` and ``sample_state`` (traced, nothing allocated)."""
+    key = jax.random.key(0)
+    env, belief = jax.eval_shape(problem.reset, key)
+    state = jax.eval_shape(lambda k, b: problem.sample_state(k, problem.context(b)), key, belief)
+    return _nbytes((env, belief)), _nbytes(state)
+
+
+_cached_sizes = functools.lru_cache(maxsize=64)(_sizes)
+
+
+def estimate(task: dict, planner: dict, budget: int) -> dict:
+    """The sizes of one episode of a valid point, for the sweep's caps: ``bytes_per_episode``
+    (:data:`WORK_FACTOR` x its belief and environment state, plus a search tree of
+    ``budget`` simulations: ``max_depth`` state rows each and two nodes, each with a
+    packed valid-action mask), ``simulations_per_episode`` (``budget`` x the episode
+    limit; 0 for a policy) and ``field`` (the setting that drives the memory). A coarse
+    estimate of the dominant terms (within a small factor), not a measurement."""
+    entry, problem, config = _build(task, planner, budget)
+    try:
+        device, state = _cached_sizes(problem)
+    except TypeError:  # an unhashable problem
+        device, state = _sizes(problem)
+    searching = hasattr(config, "parts")
+    depth = int(getattr(config, "max_depth", 1))
+    tree = budget * (depth * (state + 16) + 2 * (problem.num_actions // 8 + _NODE_BYTES)) if searching else 0
+    sizes = [k for k in ("grid", "height", "width") if k in task]
+    field = "budget" if tree > WORK_FACTOR * device else "task" + ("." + "/".join(sizes) if sizes else "")
+    return {"bytes_per_episode": WORK_FACTOR * device + tree, "bytes_shared": 0, "field": field,
+            "simulations_per_episode": budget * int(entry.max_steps(problem)) if searching else 0}
 
 
 def make_record(episode) -> dict[str, Any]:
@@ -92,6 +142,9 @@ def run(task: dict, planner: dict, budget: int, seeds: list[int], progress=None)
     return [make_record(e) for e in episodes]
 
 
+run.aliases = ("experiments.sensor_runner:run",)
+
+
 def run_first_step(task: dict, planner: dict, budget: int, seeds: list[int], progress=None) -> list[dict]:
     """The first planning step only of each seed's episode; one record per seed.
 
@@ -100,6 +153,9 @@ def run_first_step(task: dict, planner: dict, budget: int, seeds: list[int], pro
     _, problem, config = _build(task, planner, budget)
     episodes = run_episodes(problem, config, list(seeds), max_steps=1, progress=progress)
     return [{"scope": "first_step", **make_record(e)} for e in episodes]
+
+
+run_first_step.aliases = ("experiments.sensor_runner:run_first_step",)
 
 
 def _searching(name: str, config) -> None:

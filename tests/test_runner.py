@@ -131,7 +131,7 @@ def _checked_spec(spec):
                                   "agreement_classes_recommended"])
 def test_new_specs_validate(spec):
     parsed, points = _checked_spec(spec)
-    assert parsed.seeds == tuple(range(100))
+    assert parsed.seeds == range(100)
     presets = {"agreement": None, "depth_authors": "authors_trees", "table1_recommended": "recommended",
                "agreement_recommended": "recommended", "agreement_classes_recommended": "recommended"}
     assert all(p.task.get("preset") == presets.get(spec, "authors") for p in points)
@@ -142,7 +142,7 @@ def test_issue13_evaluation_specs_validate(spec):
     """The evaluation specs resolve (a learned planner's params_from file included) on the
     report seeds 0-99, and every planner is PA-POMCPOW."""
     parsed, points = _checked_spec(spec)
-    assert parsed.seeds == tuple(range(100))
+    assert parsed.seeds == range(100)
     assert {p.planner["name"] for p in points} == {"pa_pomcpow"}
     assert len(points) == (9 if "wildfire" not in spec else 3 * len(parsed.planners))
 

@@ -96,6 +96,22 @@ def run_with_progress(task, planner, budget, seeds, progress=None):
         time.sleep(0.01)
         progress(done, steps)
     return run(task, planner, budget, seeds)
+
+def sized(task, planner, budget):
+    """The sizes of one episode, as the task dict says."""
+    return {"bytes_per_episode": task.get("bytes", 0), "simulations_per_episode": budget * task.get("steps", 0),
+            "field": "task.bytes"}
+
+def run_sized(task, planner, budget, seeds):
+    return run(task, planner, budget, seeds)
+
+run_sized.estimate = sized
+
+def run_renamed(task, planner, budget, seeds):
+    """``run`` under a new name: its records are this runner's."""
+    return run(task, planner, budget, seeds)
+
+run_renamed.aliases = ("sweep_toy:run",)
 '''
 SWEEP_FIELDS = (
     "sweep", "point", "runner", "task", "planner", "budget", "seed", "settings", "code",
@@ -494,12 +510,19 @@ MALFORMED = [  # a valid spec but for one change; the message names it (re.escap
     ({"seeds": {"start": 0}}, "seeds as a table needs exactly the keys 'start' and 'count', got ['start']"),
     ({"seeds": {"start": 0, "count": 0}}, "seeds.count must be an integer in [1, 4294967296], got 0"),
     ({"seeds": {"start": -2, "count": 3}}, "seeds.start must be an integer in [0, 4294967295], got -2"),
-    ({"budgets": [10, 0]}, "budgets[1] must be an integer >= 1, got 0"),
-    ({"budgets": [-5]}, "budgets[0] must be an integer >= 1, got -5"),
-    ({"budgets": [2.5]}, "budgets[0] must be an integer >= 1, got 2.5"),
+    ({"budgets": [10, 0]}, "budgets[1] must be an integer in [1, 1000000], got 0"),
+    ({"budgets": [-5]}, "budgets[0] must be an integer in [1, 1000000], got -5"),
+    ({"budgets": [2.5]}, "budgets[0] must be an integer in [1, 1000000], got 2.5"),
     ({"budgets": [10, 10]}, "budgets[1] duplicates budgets[0]"),
-    ({"batch_size": 0}, "batch_size must be an integer >= 1, got 0"),
-    ({"batch_size": "4"}, "batch_size must be an integer >= 1, got '4'"),
+    ({"batch_size": 0}, "batch_size must be an integer in [1, 4096], got 0"),
+    ({"batch_size": "4"}, "batch_size must be an integer in [1, 4096], got '4'"),
+    # Sizes: accepted, and run until killed (budget, B) or a MemoryError traceback (2**32 seeds).
+    ({"budgets": [10**9]}, "budgets[0] must be an integer in [1, 1000000], got 1000000000 (simulator calls per "
+                           "planning step; MAX_BUDGET)"),
+    ({"batch_size": 10**6}, "batch_size must be an integer in [1, 4096], got 1000000 (episodes of one runner call; "
+                            "MAX_BATCH_SIZE)"),
+    ({"seeds": {"start": 0, "count": 2**32}}, "seeds.count: 4,294,967,296 seeds x 8 point(s) = 34,359,738,368 "
+                                              "episodes, over the cap of 1,000,000 per sweep (MAX_EPISODES)"),
     ({"tasks": [{"size": 3}]}, "tasks[0].name must be a non-empty string, got None"),
     ({"tasks": [{"name": ""}]}, "tasks[0].name must be a non-empty string, got ''"),
     ({"tasks": ["grid"]}, "tasks[0] must be a table/object, got 'grid'"),
@@ -530,6 +553,24 @@ def test_malformed_spec_fails_before_the_runner_is_called(
     assert not os.path.exists(raw["output"])
 
 
+@pytest.mark.parametrize(("change", "message"), MALFORMED)
+def test_status_refuses_what_run_refuses(tmp_path, toy, calls_file, capsys, change, message):
+    """status exited 0 on a point the validator refuses, and 1 (a MemoryError) on 2**32 seeds."""
+    raw = make_raw(tmp_path, **change)
+    assert sweep.main(["status", str(write_spec(tmp_path, raw))]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and message in err and "Traceback" not in err
+    assert not calls_file.exists() and not os.path.exists(raw["output"])
+
+
+def test_a_seed_range_is_never_listed(tmp_path, toy, calls_file):
+    """A {start, count} table was materialised with tuple(range(...))."""
+    spec = sweep.parse_spec(make_raw(tmp_path, seeds={"start": 2**32 - 10**5, "count": 10**5},
+                                     tasks=[{"name": "grid"}], planners=[{"name": "pomcp"}], budgets=[10]))
+    assert spec.seeds == range(2**32 - 10**5, 2**32)
+    assert [s.done for s in sweep.sweep_status(spec)] == [0]
+
+
 @pytest.mark.parametrize(
     "change",
     [{"validate": f"{TOY_MODULE}:reject_budget_10"},
@@ -550,7 +591,7 @@ def test_validator_from_spec_or_runner_attribute_is_used(
 def test_unparseable_or_non_finite_json_spec_is_rejected(tmp_path, seeds, message):
     """A valid spec but for one thing: a non-finite seed, or a missing bracket."""
     valid = write_spec(tmp_path, make_raw(tmp_path), name="valid.json")
-    assert sweep.load_spec(valid).seeds == (3, 4, 5, 6, 7)
+    assert sweep.load_spec(valid).seeds == range(3, 8)
     text = valid.read_text()
     assert text.count('"seeds": {"start": 3, "count": 5}') == 1
     path = tmp_path / "spec.json"
@@ -656,6 +697,75 @@ def test_progress_bar_reports_done_and_total(tmp_path, toy, calls_file, capsys):
     sweep.run_sweep(spec, progress=True)
     err = capsys.readouterr().err
     assert "40/40" in err and "10/40" in err and "ep/s" in err
+
+
+def test_progress_without_a_terminal_is_one_plain_line_per_batch(tmp_path, toy, calls_file, capsys, monkeypatch):
+    """With stderr redirected (nohup ... > run.log) the bars wrote their redraws and cursor
+    escapes into the log."""
+    spec = sweep.parse_spec(make_raw(tmp_path, runner=f"{TOY_MODULE}:run_with_progress"))
+    sweep.run_sweep(spec, max_points=2, progress=True)  # capsys: stderr is no terminal
+    err = capsys.readouterr().err
+    assert "\r" not in err and "\x1b" not in err
+    lines = err.splitlines()
+    assert lines[0] == "toy_sweep: 0/10 episodes done, 10 to run in 6 batch(es)"  # 2 points x 5 seeds, B = 2
+    assert len(lines) == 7 and lines[-1].startswith("toy_sweep: 10/10 episodes, batch 6/6, ")
+    for line in lines[1:]:
+        assert re.fullmatch(r"toy_sweep: \d+/10 episodes, batch [1-6]/6, [0-9.e+]+ ep/s, elapsed \d+:\d\d:\d\d, "
+                            r"ETA (\d+:\d\d:\d\d|\?)", line), line
+    monkeypatch.setattr("pajax.sweep.run._is_terminal", lambda stream: True)  # a terminal: the bars
+    sweep.run_sweep(sweep.parse_spec(make_raw(tmp_path, runner=f"{TOY_MODULE}:run_with_progress")), progress=True)
+    assert "\r" in capsys.readouterr().err
+
+
+def test_records_of_another_runner_are_neither_done_nor_resumed(tmp_path, toy, calls_file, capsys):
+    """A spec of another runner (same name, same points) counted run's records as its own
+    episodes and added its records beside them."""
+    raw = make_raw(tmp_path)
+    sweep.run_sweep(sweep.parse_spec(raw), max_points=1, progress=False)  # 5 records of sweep_toy:run
+    other = {**raw, "runner": f"{TOY_MODULE}:run_with_progress"}
+    assert [s.done for s in sweep.sweep_status(sweep.parse_spec(other))] == [0] * 8
+    message = (r"5 record\(s\) of another runner \(sweep_toy:run; this spec's: sweep_toy:run_with_progress\)")
+    with pytest.raises(sweep.MixedRecordsError, match=message):
+        sweep.run_sweep(sweep.parse_spec(other), progress=False)
+    assert sweep.main(["run", str(write_spec(tmp_path, other)), "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and re.search(message, err)
+    assert len(read_calls(calls_file)) == 3  # the first run's 3 batches only
+    renamed = sweep.parse_spec({**raw, "runner": f"{TOY_MODULE}:run_renamed"})  # aliases: sweep_toy:run
+    assert sweep.sweep_status(renamed)[0].done == 5
+    summary = sweep.run_sweep(renamed, progress=False)
+    assert (summary.done_before, summary.ran) == (5, 35)
+
+
+@pytest.mark.parametrize("task, message", [
+    ({"bytes": 6 * 10**8}, r"batch_size: one batch of 2 episode\(s\) needs about 1\.2 GB \(600 MB per episode, "
+                            r"estimated from task\.bytes\), over the cap of 1 GB \(50% of \$PAJAX_SWEEP_MEMORY, "
+                            r"2 GB\); batch_size 1 would fit$"),
+    ({"bytes": 2 * 10**9}, r"\): task\.bytes: one batch of 2 episode\(s\) needs about 4 GB \(2 GB per episode"),
+    ({"steps": 10**7}, r"budget: one batch of 2 episode\(s\) makes about 2e\+09 simulator calls \(budget 100 x steps "
+                       r"x B\), over the cap of 1e\+09 per batch \(MAX_SIMULATIONS_PER_BATCH\)"),
+])
+def test_a_batch_beyond_the_memory_or_work_cap_is_refused_naming_the_field(
+        tmp_path, toy, calls_file, capsys, monkeypatch, task, message):
+    """A grid of 5000 ran to 3.8 GB with no message; the runner's estimate now sizes a batch first."""
+    monkeypatch.setenv("PAJAX_SWEEP_MEMORY", "2e9")
+    raw = make_raw(tmp_path, runner=f"{TOY_MODULE}:run_sized", tasks=[{"name": "grid", **task}], budgets=[100])
+    for command in ("run", "status"):
+        assert sweep.main([command, str(write_spec(tmp_path, raw))]) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and re.search(message, err.strip()), err
+    assert not calls_file.exists() and not os.path.exists(raw["output"])
+    fits = make_raw(tmp_path, runner=f"{TOY_MODULE}:run_sized", tasks=[{"name": "grid", "bytes": 4 * 10**8}])
+    assert sweep.run_sweep(sweep.parse_spec(fits), progress=False).ran == 20
+
+
+def test_the_memory_cap_reads_the_machine_or_the_environment(monkeypatch):
+    monkeypatch.delenv("PAJAX_SWEEP_MEMORY", raising=False)
+    cap, source = sweep.memory_cap()
+    assert cap > 0 and "of this machine's memory" in source
+    monkeypatch.setenv("PAJAX_SWEEP_MEMORY", "lots")
+    with pytest.raises(sweep.SpecError, match=r"^\$PAJAX_SWEEP_MEMORY must be a positive number of bytes, got 'lots'$"):
+        sweep.memory_cap()
 
 
 def test_missing_ray_gives_an_install_hint_before_anything_runs(
@@ -958,8 +1068,9 @@ def test_a_finished_sweep_of_other_code_runs_nothing_and_stays_quiet(tmp_path, t
     assert capsys.readouterr().err == ""
 
 
-def test_progress_within_a_batch_shows_steps_rate_and_eta(tmp_path, toy, calls_file, capsys):
-    """The sweep's bar moved once per batch only."""
+def test_progress_within_a_batch_shows_steps_rate_and_eta(tmp_path, toy, calls_file, capsys, monkeypatch):
+    """The sweep's bar moved once per batch only (on a terminal: elsewhere one line per batch)."""
+    monkeypatch.setattr("pajax.sweep.run._is_terminal", lambda stream: True)
     raw = make_raw(tmp_path, runner=f"{TOY_MODULE}:run_with_progress", batch_size=5)
     sweep.run_sweep(sweep.parse_spec(raw), max_points=2, progress=True)
     err = capsys.readouterr().err

@@ -820,7 +820,7 @@ def test_table2_specs_are_the_papers_grid():
     expert = sweep.load_spec(root / "table2_expert.json")
     for spec in (main, expert):
         assert spec.runner == "experiments.runner:run" and spec.tasks == ({"name": "wildfire"},)
-        assert spec.seeds == tuple(range(100))
+        assert spec.seeds == range(100)
         sweep.check_points(spec, sweep.grid_points(spec))
     assert [p["name"] for p in main.planners] == ["pa_pomcpow", "pomcpow", "pomcp"]
     results = root.parents[1] / "results" / "table2"  # relative outputs: the repository's results/

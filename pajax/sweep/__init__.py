@@ -29,12 +29,17 @@ from pajax.sweep.cli import main
 from pajax.sweep.provenance import code_state
 from pajax.sweep.run import MixedRecordsError, PointStatus, SweepSummary, plan_batches, run_sweep, sweep_status
 from pajax.sweep.spec import (
+    MAX_BATCH_SIZE,
+    MAX_BUDGET,
+    MAX_EPISODES,
     MAX_SEED,
+    MAX_SIMULATIONS_PER_BATCH,
     SpecError,
     SweepSpec,
     check_points,
     grid_points,
     load_spec,
+    memory_cap,
     parse_spec,
     point_id,
     select_points,
@@ -44,7 +49,11 @@ from pajax.sweep.store import OutputError, OutputLockedError, SweepOutput, open_
 
 __all__ = [
     "BACKENDS",
+    "MAX_BATCH_SIZE",
+    "MAX_BUDGET",
+    "MAX_EPISODES",
     "MAX_SEED",
+    "MAX_SIMULATIONS_PER_BATCH",
     "Batch",
     "LocalBackend",
     "MixedRecordsError",
@@ -66,6 +75,7 @@ __all__ = [
     "load_spec",
     "main",
     "make_backend",
+    "memory_cap",
     "open_output",
     "parse_spec",
     "plan_batches",

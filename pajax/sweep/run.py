@@ -9,8 +9,10 @@ repairs a partial last line, and runs only the missing episodes (see
 :mod:`pajax.sweep.store`). Batches are ordered seed-chunk first, so a stopped sweep has
 about as many seeds at every point.
 
+A record counts as done only for its own runner: the spec's ``runner``, or an import path
+the runner was known by before (its ``aliases`` attribute, a tuple of ``"module:function"``).
 Resuming adds records to a point only if the records already there were made by the
-same code (commit, uncommitted changes, versions) and settings; records without
+same runner, code (commit, uncommitted changes, versions) and settings; records without
 ``code`` or ``settings`` (written before records held them: *legacy* records) count as
 different. Otherwise the sweep stops before running anything (:class:`MixedRecordsError`),
 unless ``allow_mixed``, which each new record then carries (``"allow_mixed": true``).
@@ -18,8 +20,11 @@ unless ``allow_mixed``, which each new record then carries (``"allow_mixed": tru
 
 from __future__ import annotations
 
+import collections
 import inspect
+import math
 import sys
+import time
 from collections.abc import Mapping, Sequence
 from typing import Any, NamedTuple
 
@@ -31,6 +36,7 @@ from pajax.sweep.spec import (
     SpecError,
     SweepSpec,
     _describe,
+    _import,
     _is_int,
     check_points,
     grid_points,
@@ -69,8 +75,22 @@ class SweepSummary(NamedTuple):
     output: str
 
 
+def _runners(spec: SweepSpec) -> tuple[str, ...]:
+    """The import paths whose records are the spec's runner's: its own, then its ``aliases``."""
+    aliases = getattr(_import(spec.runner, "runner"), "aliases", ())
+    return (spec.runner, *aliases)
+
+
+def _own(record: Mapping[str, Any], runners: Sequence[str]) -> bool:
+    """Whether ``record`` is the runner's (a record without ``runner`` is counted as its own)."""
+    return "runner" not in record or record["runner"] in runners
+
+
 def _done_keys(records: Sequence[Mapping[str, Any]], spec: SweepSpec) -> set:
-    """(point id, seed) of the records already written; refuses another sweep's."""
+    """(point id, seed) of the records already written by the spec's runner
+    (:func:`_runners`: another runner's records are not its episodes); refuses another
+    sweep's."""
+    runners = _runners(spec)
     keys = set()
     for number, record in enumerate(records, start=1):
         if not isinstance(record.get("point"), str) or not _is_int(record.get("seed")):
@@ -83,7 +103,8 @@ def _done_keys(records: Sequence[Mapping[str, Any]], spec: SweepSpec) -> set:
                 f"output {spec.output!r} holds records of sweep "
                 f"{record.get('sweep')!r}, not {spec.name!r}; use another output"
             )
-        keys.add((record["point"], record["seed"]))
+        if _own(record, runners):
+            keys.add((record["point"], record["seed"]))
     return keys
 
 
@@ -126,15 +147,23 @@ def _differences(old: Any, new: Any, prefix: str = "") -> list[str]:
     return [] if old == new else [f"{prefix.rstrip('.')}: {old!r} -> {new!r}"]
 
 
-def _mixing(point: SweepPoint, records: Sequence[Mapping[str, Any]], code: Mapping[str, Any]) -> str | None:
-    """Why adding to ``point``'s ``records`` would mix code or settings (None: it would not)."""
+def _mixing(point: SweepPoint, records: Sequence[Mapping[str, Any]], code: Mapping[str, Any],
+            runners: Sequence[str]) -> str | None:
+    """Why adding to ``point``'s ``records`` would mix runners, code or settings (None: it
+    would not; ``runners``: the spec's runner and its aliases, :func:`_runners`)."""
+    other_runner = [r for r in records if not _own(r, runners)]
+    records = [r for r in records if _own(r, runners)]
     legacy = sum("code" not in r or "settings" not in r for r in records)
     other_code = [r for r in records if "code" in r and code_key(r["code"]) != code_key(code)]
     other_settings = [r for r in records if "settings" in r
                       and settings_conflict([r["settings"], point.settings]) is not None]
-    if not (legacy or other_code or other_settings):
+    if not (other_runner or legacy or other_code or other_settings):
         return None
     parts = []
+    if other_runner:
+        names = sorted({str(r["runner"]) for r in other_runner})
+        parts.append(f"{len(other_runner)} record(s) of another runner ({', '.join(names)}; this spec's: "
+                     f"{runners[0]})")
     if legacy:
         parts.append(f"{legacy} legacy record(s) without provenance (code, settings)")
     if other_code:
@@ -149,18 +178,19 @@ def _mixing(point: SweepPoint, records: Sequence[Mapping[str, Any]], code: Mappi
 
 def _check_mixing(spec: SweepSpec, batches: Sequence[Batch], records, code, allow_mixed: bool,
                   quiet: bool = False) -> None:
-    """Stops (or, ``allow_mixed``, warns unless ``quiet``) before adding to points of other
-    code or settings."""
+    """Stops (or, ``allow_mixed``, warns unless ``quiet``) before adding to points of another
+    runner, other code or settings."""
     by_point: dict[str, list] = {}
     for record in records:
         by_point.setdefault(record["point"], []).append(record)
     points = {b.point.point_id: b.point for b in batches}
-    reasons = [r for p in points.values() if (r := _mixing(p, by_point.get(p.point_id, []), code))]
+    runners = _runners(spec)
+    reasons = [r for p in points.values() if (r := _mixing(p, by_point.get(p.point_id, []), code, runners))]
     if not reasons:
         return
+    more = f" (and {len(reasons) - 1} more)" if len(reasons) > 1 else ""
     message = (f"output {spec.output!r}: resuming would add records to {len(reasons)} point(s) whose records "
-               f"other code or settings made; {reasons[0]}" + (f" (and {len(reasons) - 1} more)" if len(reasons) > 1
-                                                               else ""))
+               f"another runner, other code or settings made; {reasons[0]}{more}")
     if not allow_mixed:
         raise MixedRecordsError(message + "; run again with --allow-mixed (allow_mixed=True) to add to them anyway "
                                           "(each new record then says allow_mixed: true), or use another output")
@@ -189,10 +219,66 @@ def _start(backend) -> None:
         raise SpecError(f"backend: {err}") from err
 
 
+def _clock(seconds: float) -> str:
+    """``H:MM:SS`` (``?`` for an unknown time)."""
+    if not math.isfinite(seconds):
+        return "?"
+    minutes, secs = divmod(int(round(seconds)), 60)
+    return f"{minutes // 60}:{minutes % 60:02d}:{secs:02d}"
+
+
+class _Lines:
+    """The sweep's progress where stderr is no terminal (a log file, ``nohup``): a line
+    at the start and one plain line per finished batch (episodes done/total, rate, ETA),
+    instead of redrawn bars."""
+
+    def __init__(self, name: str, total: int, initial: int, batches: int):
+        self.name, self.total, self.done, self.batches = name, total, initial, batches
+        self.ran = self.finished = 0
+        self.start = time.monotonic()
+        self._print(f"{initial}/{total} episodes done, {total - initial} to run in {batches} batch(es)")
+
+    def _print(self, text: str) -> None:
+        print(f"{self.name}: {text}", file=sys.stderr, flush=True)
+
+    def update(self, count: int) -> None:
+        self.done += count
+        self.ran += count
+        self.finished += 1
+        elapsed = time.monotonic() - self.start
+        rate = self.ran / elapsed if elapsed > 0 else math.inf
+        eta = (self.total - self.done) / rate if 0 < rate < math.inf else math.nan
+        self._print(f"{self.done}/{self.total} episodes, batch {self.finished}/{self.batches}, "
+                    f"{rate:.3g} ep/s, elapsed {_clock(elapsed)}, ETA {_clock(eta)}")
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc_info) -> None:
+        pass
+
+
+def _sweep_bar(enabled: bool, name: str, total: int, initial: int, batches: int):
+    """tqdm's bar of the sweep's episodes on a terminal, else :class:`_Lines` (or nothing)."""
+    if enabled and not _is_terminal(sys.stderr):
+        return _Lines(name, total, initial, batches)
+    return tqdm(total=total, initial=initial, desc=name, unit="ep", disable=not enabled, file=sys.stderr,
+                dynamic_ncols=True)
+
+
+def _is_terminal(stream) -> bool:
+    try:
+        return bool(stream.isatty())
+    except (AttributeError, ValueError):
+        return False
+
+
 class _BatchBar:
-    """The progress bar within a batch: steps done across its episodes, rate and ETA."""
+    """The progress bar within a batch: steps done across its episodes, rate and ETA (on
+    a terminal only)."""
 
     def __init__(self, enabled: bool, count: int):
+        enabled = enabled and _is_terminal(sys.stderr)
         self.count = count
         self.bar = tqdm(total=0, position=1, leave=False, unit="step", disable=not enabled, file=sys.stderr,
                         dynamic_ncols=True)
@@ -246,8 +332,9 @@ def run_sweep(
         address: the Ray cluster's address (ray backend; None: a local instance).
         only: point filters, see :func:`select_points`.
         max_points: run at most this many points.
-        progress: show progress bars on stderr (episodes of the sweep; steps within the
-            running batch, local backend).
+        progress: show progress on stderr: on a terminal, bars (episodes of the sweep;
+            steps within the running batch, local backend); elsewhere (a log file) one
+            plain line per finished batch (episodes done/total, rate, ETA).
         allow_mixed: add records to points whose records other code or settings made
             (see the module docstring); the new records carry ``"allow_mixed": true``.
 
@@ -278,8 +365,7 @@ def run_sweep(
             batches = plan_batches(spec, points, done, code=code, allow_mixed=allow_mixed)
             _check_mixing(spec, batches, output.records, code, allow_mixed)
             done_before = total - sum(len(b.seeds) for b in batches)
-            with tqdm(total=total, initial=done_before, desc=spec.name, unit="ep", disable=not progress,
-                      file=sys.stderr, dynamic_ncols=True) as bar:
+            with _sweep_bar(progress, spec.name, total, done_before, len(batches)) as bar:
                 inner = _BatchBar(progress, len(batches))
                 try:
                     for _, records in _run_batches(backend, batches, inner):
@@ -297,12 +383,15 @@ def run_sweep(
 def sweep_status(
     spec: SweepSpec, only: Sequence[str] = (), max_points: int | None = None
 ) -> list[PointStatus]:
-    """Done/total episodes per selected point, read from the output (not locked)."""
-    points = select_points(grid_points(spec), only, max_points)
-    done = _done_keys(read_records(spec.output), spec)
-    return [
-        PointStatus(
-            p, sum((p.point_id, s) in done for s in spec.seeds), len(spec.seeds)
-        )
-        for p in points
-    ]
+    """Done/total episodes per selected point, read from the output (not locked).
+
+    The spec is checked as :func:`run_sweep` checks it (every point's validation and
+    sizes), so ``status`` refuses what ``run`` refuses. Counts by the records, never by
+    listing the seeds.
+    """
+    grid = grid_points(spec)
+    selected = select_points(grid, only, max_points)
+    check_points(spec, grid)
+    seeds = spec.seeds if isinstance(spec.seeds, range) else frozenset(spec.seeds)
+    done = collections.Counter(point for point, seed in _done_keys(read_records(spec.output), spec) if seed in seeds)
+    return [PointStatus(p, done[p.point_id], len(spec.seeds)) for p in selected]

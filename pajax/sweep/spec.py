@@ -12,6 +12,14 @@ A sweep spec (JSON or TOML) names a *runner* by import path and the grid to run:
     output = "results/sensor_small.jsonl"
     # validate = "module:function"      # optional, see below
 
+Sizes have documented caps, checked before anything runs: a budget at most
+:data:`MAX_BUDGET`, B at most :data:`MAX_BATCH_SIZE`, at most :data:`MAX_EPISODES`
+episodes in the grid (points x seeds; a ``{"start", "count"}`` seed range is kept as a
+``range``, never listed), and, where the runner gives an ``estimate(task, planner,
+budget)`` (its attribute, else its module's), one batch's memory at most
+:func:`memory_cap` (half the machine's memory) and its simulator calls at most
+:data:`MAX_SIMULATIONS_PER_BATCH` (:func:`check_points`).
+
 The runner is ``runner(task, planner, budget, seeds) -> list[dict]``, one record per
 seed, in order; a runner that takes a keyword ``progress`` is given
 ``progress(steps_done, steps_total)`` to report the steps done across the batch's
@@ -48,12 +56,18 @@ from pajax.checks import MAX_SEED
 from pajax.sweep.backends import SweepPoint, import_callable
 
 __all__ = [
+    "MAX_BATCH_SIZE",
+    "MAX_BUDGET",
+    "MAX_EPISODES",
     "MAX_SEED",
+    "MAX_SIMULATIONS_PER_BATCH",
+    "MEMORY_FRACTION",
     "SpecError",
     "SweepSpec",
     "check_points",
     "grid_points",
     "load_spec",
+    "memory_cap",
     "parse_spec",
     "point_id",
     "select_points",
@@ -64,6 +78,18 @@ _REQUIRED_KEYS = ("name", "runner", "tasks", "planners", "budgets", "seeds", "ou
 _OPTIONAL_KEYS = ("batch_size", "validate")
 _FILTER_FIELDS = ("task", "planner", "budget", "point")
 _MISSING = object()  # a config key a filter names but the point lacks
+
+# Caps on a spec's sizes (SpecError, exit 2, above them). The experiments use budgets up
+# to 1,000, B up to 100 and a few thousand episodes per sweep.
+MAX_BUDGET = 10**6  # simulator calls per planning step
+MAX_BATCH_SIZE = 4096  # B, episodes of one runner call
+MAX_EPISODES = 10**6  # points x seeds of one sweep: split larger sweeps over several specs
+# One batch is the unit of resuming: a kill loses the running batch. 10^9 simulator calls
+# are hours to days at 10 us - 1 ms each.
+MAX_SIMULATIONS_PER_BATCH = 10**9
+MEMORY_FRACTION = 0.5  # of the machine's memory, the most one batch's estimate may need
+MEMORY_ENV = "PAJAX_SWEEP_MEMORY"  # bytes: replaces the machine's memory in the cap
+_FALLBACK_MEMORY = 8 * 2**30  # when the machine's memory cannot be read
 
 
 class SpecError(ValueError):
@@ -80,8 +106,9 @@ class SweepSpec:
         runner: the runner's import path, ``"module:function"``.
         tasks: task configs, each with a ``name``.
         planners: planner configs, each with a ``name``.
-        budgets: simulator calls per planning step, positive.
-        seeds: distinct seeds in ``[0, MAX_SEED]``, in run order.
+        budgets: simulator calls per planning step, in ``[1, MAX_BUDGET]``.
+        seeds: distinct seeds in ``[0, MAX_SEED]``, in run order: a ``range`` for a
+            ``{"start", "count"}`` table (never listed), else a tuple.
         output: the JSONL file, an absolute path.
         batch_size: B, the most seeds one runner call receives.
         validate: the validator's import path, or None to look it up by the runner.
@@ -92,7 +119,7 @@ class SweepSpec:
     tasks: tuple[dict[str, Any], ...]
     planners: tuple[dict[str, Any], ...]
     budgets: tuple[int, ...]
-    seeds: tuple[int, ...]
+    seeds: range | tuple[int, ...]
     output: str
     batch_size: int = 1
     validate: str | None = None
@@ -115,14 +142,15 @@ def _is_int(value: Any) -> bool:
     return isinstance(value, int) and not isinstance(value, bool)
 
 
-def _check_int(value: Any, field: str, minimum: int, maximum: int | None = None) -> int:
+def _check_int(value: Any, field: str, minimum: int, maximum: int | None = None, why: str = "") -> int:
+    """``value``; SpecError unless an int in ``[minimum, maximum]`` (``why``: the cap's reason)."""
     if (
         not _is_int(value)
         or value < minimum
         or (maximum is not None and value > maximum)
     ):
         bound = f"in [{minimum}, {maximum}]" if maximum is not None else f">= {minimum}"
-        raise SpecError(f"{field} must be an integer {bound}, got {value!r}")
+        raise SpecError(f"{field} must be an integer {bound}, got {value!r}{why}")
     return value
 
 
@@ -186,13 +214,13 @@ def _check_configs(value: Any, field: str) -> tuple[dict[str, Any], ...]:
 def _check_budgets(value: Any) -> tuple[int, ...]:
     budgets = _check_list(value, "budgets")
     for index, budget in enumerate(budgets):
-        _check_int(budget, f"budgets[{index}]", 1)
+        _check_int(budget, f"budgets[{index}]", 1, MAX_BUDGET, " (simulator calls per planning step; MAX_BUDGET)")
     _check_distinct(budgets, "budgets")
     return tuple(budgets)
 
 
-def _check_seeds(value: Any) -> tuple[int, ...]:
-    """An explicit list of seeds, or ``{"start": S, "count": N}``."""
+def _check_seeds(value: Any) -> range | tuple[int, ...]:
+    """An explicit list of seeds, or ``{"start": S, "count": N}`` (a ``range``)."""
     if isinstance(value, dict):
         if set(value) != {"start", "count"}:
             raise SpecError(
@@ -201,7 +229,7 @@ def _check_seeds(value: Any) -> tuple[int, ...]:
             )
         start = _check_int(value["start"], "seeds.start", 0, MAX_SEED)
         count = _check_int(value["count"], "seeds.count", 1, MAX_SEED + 1 - start)
-        return tuple(range(start, start + count))
+        return range(start, start + count)
     seeds = _check_list(value, "seeds")
     for index, seed in enumerate(seeds):
         _check_int(seed, f"seeds[{index}]", 0, MAX_SEED)
@@ -235,7 +263,7 @@ def parse_spec(raw: Mapping[str, Any], root: str | os.PathLike[str] | None = Non
     if missing:
         raise SpecError(f"missing spec keys {missing}")
     validate = raw.get("validate")
-    return SweepSpec(
+    spec = SweepSpec(
         name=_check_str(raw["name"], "name"),
         runner=_check_import_path(raw["runner"], "runner"),
         tasks=_check_configs(raw["tasks"], "tasks"),
@@ -243,9 +271,17 @@ def parse_spec(raw: Mapping[str, Any], root: str | os.PathLike[str] | None = Non
         budgets=_check_budgets(raw["budgets"]),
         seeds=_check_seeds(raw["seeds"]),
         output=_resolve_output(raw["output"], root),
-        batch_size=_check_int(raw.get("batch_size", 1), "batch_size", 1),
+        batch_size=_check_int(raw.get("batch_size", 1), "batch_size", 1, MAX_BATCH_SIZE,
+                              " (episodes of one runner call; MAX_BATCH_SIZE)"),
         validate=None if validate is None else _check_import_path(validate, "validate"),
     )
+    points = len(spec.tasks) * len(spec.planners) * len(spec.budgets)
+    if points * len(spec.seeds) > MAX_EPISODES:
+        field = "seeds.count" if isinstance(spec.seeds, range) else "seeds"
+        raise SpecError(f"{field}: {len(spec.seeds):,} seeds x {points} point(s) = {points * len(spec.seeds):,} "
+                        f"episodes, over the cap of {MAX_EPISODES:,} per sweep (MAX_EPISODES); split the seeds "
+                        f"over several sweeps")
+    return spec
 
 
 def _resolve_output(value: Any, root: str | os.PathLike[str] | None) -> str:
@@ -432,27 +468,114 @@ def _settings_json(settings: Any, point: SweepPoint) -> Any:
         raise SpecError(f"{_describe(point)}: the validator's resolved settings are not strict JSON ({err})") from err
 
 
+def _machine_memory() -> tuple[int, str]:
+    """(bytes, where from): ``$PAJAX_SWEEP_MEMORY``, else the physical memory
+    (``os.sysconf``, else ``/proc/meminfo``), else 8 GiB."""
+    text = os.environ.get(MEMORY_ENV)
+    if text is not None:
+        try:
+            value = float(text)
+        except ValueError:
+            value = math.nan
+        if not (math.isfinite(value) and value > 0):
+            raise SpecError(f"${MEMORY_ENV} must be a positive number of bytes, got {text!r}")
+        return int(value), f"${MEMORY_ENV}"
+    try:
+        return os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE"), "this machine's memory"
+    except (ValueError, OSError, AttributeError):
+        pass
+    try:
+        with open("/proc/meminfo") as handle:
+            for line in handle:
+                if line.startswith("MemTotal:"):
+                    return int(line.split()[1]) * 1024, "this machine's memory"
+    except (OSError, ValueError, IndexError):
+        pass
+    return _FALLBACK_MEMORY, "an assumed memory (unreadable here)"
+
+
+def memory_cap() -> tuple[int, str]:
+    """(bytes, description): the most one batch's estimated memory may need,
+    :data:`MEMORY_FRACTION` of the machine's memory (``$PAJAX_SWEEP_MEMORY`` bytes
+    replace the machine's, e.g. for a Ray cluster's workers)."""
+    total, source = _machine_memory()
+    return int(MEMORY_FRACTION * total), f"{MEMORY_FRACTION:.0%} of {source}, {_gb(total)}"
+
+
+def _gb(size: float) -> str:
+    return f"{size / 1e9:.3g} GB" if size >= 1e9 else f"{size / 1e6:.3g} MB"
+
+
+def _find_estimate(spec: SweepSpec, runner: Any):
+    """The runner's ``estimate`` attribute, else its module's ``estimate`` (None: neither)."""
+    attribute = getattr(runner, "estimate", None)
+    if callable(attribute):
+        return attribute
+    try:
+        return import_callable(f"{spec.runner.partition(':')[0]}:estimate")
+    except ValueError:
+        return None
+
+
+def _check_size(spec: SweepSpec, point: SweepPoint, estimate: Mapping[str, Any], cap: tuple[int, str]) -> None:
+    """SpecError naming the field and the estimate when one batch of ``point`` needs more
+    memory than ``cap`` or more simulator calls than :data:`MAX_SIMULATIONS_PER_BATCH`."""
+    if not isinstance(estimate, Mapping):
+        raise SpecError(f"{_describe(point)}: the runner's estimate returned a {type(estimate).__name__}, not a dict")
+    batch = min(spec.batch_size, len(spec.seeds))
+    field = str(estimate.get("field", "task"))
+    per_episode = int(estimate.get("bytes_per_episode", 0))
+    need = int(estimate.get("bytes_shared", 0)) + batch * per_episode
+    limit, source = cap
+    if need > limit:
+        one = need - (batch - 1) * per_episode
+        culprit = "batch_size" if batch > 1 and one <= limit else field
+        fits = f"; batch_size {max(1, (limit - one) // per_episode + 1)} would fit" if culprit == "batch_size" else ""
+        raise SpecError(f"{_describe(point)}: {culprit}: one batch of {batch} episode(s) needs about {_gb(need)} "
+                        f"({_gb(per_episode)} per episode, estimated from {field}), over the cap of {_gb(limit)} "
+                        f"({source}){fits}")
+    simulations = batch * int(estimate.get("simulations_per_episode", 0))
+    if simulations > MAX_SIMULATIONS_PER_BATCH:
+        raise SpecError(f"{_describe(point)}: budget: one batch of {batch} episode(s) makes about {simulations:.3g} "
+                        f"simulator calls (budget {point.budget} x steps x B), over the cap of "
+                        f"{MAX_SIMULATIONS_PER_BATCH:.0e} per batch (MAX_SIMULATIONS_PER_BATCH); lower the budget "
+                        f"or batch_size")
+
+
+def _call_point(function, point: SweepPoint, what: str) -> Any:
+    """``function(task, planner, budget)`` on copies; its ValueError, TypeError or KeyError
+    as a SpecError naming the point."""
+    try:
+        return function(copy.deepcopy(point.task), copy.deepcopy(point.planner), point.budget)
+    except (ValueError, TypeError, KeyError) as err:
+        raise SpecError(f"{_describe(point)}: {what}{err}") from err
+
+
 def check_points(spec: SweepSpec, points: Sequence[SweepPoint]) -> list[SweepPoint]:
-    """Imports the runner and calls the validator on every point; runs nothing.
+    """Imports the runner and calls the validator on every point, then the runner's
+    ``estimate`` if it has one (the sizes of one batch, :func:`memory_cap`); runs nothing.
+
+    ``estimate(task, planner, budget)`` (the runner's attribute, else its module's) returns
+    ``{"bytes_per_episode", "bytes_shared", "simulations_per_episode", "field"}``: the
+    memory one episode and one batch's shared data need, the simulator calls of one
+    episode, and the setting that drives them (named in the error).
 
     Returns:
         The points with their resolved ``settings`` (what the validator returned; None
         without a validator or when it returns None).
 
     Raises:
-        SpecError: the runner is not importable, or the validator rejects a point.
+        SpecError: the runner is not importable, the validator rejects a point, or one
+            batch of a point would need more memory or simulator calls than the caps.
     """
     runner = _import(spec.runner, "runner")
     validator = _find_validator(spec, runner)
-    if validator is None:
-        return list(points)
+    estimate = _find_estimate(spec, runner)
+    cap = memory_cap() if estimate is not None else None
     checked = []
     for point in points:
-        try:
-            settings = validator(
-                copy.deepcopy(point.task), copy.deepcopy(point.planner), point.budget
-            )
-        except (ValueError, TypeError, KeyError) as err:
-            raise SpecError(f"{_describe(point)}: {err}") from err
+        settings = None if validator is None else _call_point(validator, point, "")
+        if estimate is not None:
+            _check_size(spec, point, _call_point(estimate, point, "estimate: "), cap)
         checked.append(point._replace(settings=_settings_json(settings, point)))
     return checked
