@@ -209,7 +209,12 @@ def make_problem(grid: int = 25, length_scale_fraction: float | None = None, pre
     (:data:`PRESETS`, task settings :data:`PRESET_TASKS`); ``overrides`` are fields of
     :class:`SensorPlacement`
     (``length_scale`` replaces the preset's rule: ``length_scale_fraction`` x grid for
-    "paper" and "recommended", :func:`authors_length_scale` for the authors' presets)."""
+    "paper" and "recommended", :func:`authors_length_scale` for the authors' presets).
+    A ``delta`` with which one placement blocks every cell while the episode goes on (no
+    legal action after it, whatever is placed) is a ValueError naming ``task.delta``; the
+    subtler case, a few placements that can block the grid, is refused by the runner's
+    ``validate`` (:meth:`SensorPlacement.check_feasible`), since short runs (a first step on
+    a small grid) use such settings."""
     if not is_int(grid):  # not a bool, a float such as 25.0 (another point id), NaN or None
         raise ValueError(f"task.grid: expected an integer, got {grid!r}")
     if preset not in PRESETS:
@@ -229,7 +234,13 @@ def make_problem(grid: int = 25, length_scale_fraction: float | None = None, pre
                          " (the grid side is 'grid')")
     if "length_scale" not in overrides:
         overrides["length_scale"] = length_scale_for(grid, length_scale_fraction)
-    return SensorPlacement(height=int(grid), width=int(grid), **overrides)
+    problem = SensorPlacement(height=int(grid), width=int(grid), **overrides)
+    if 2 * problem.delta + 1 >= int(grid):  # one placement can block every cell
+        try:
+            problem.check_feasible()
+        except ValueError as err:
+            raise ValueError(f"task.{err}") from None
+    return problem
 
 
 def make_planner(name: str, budget: int, preset: str | None = None, **overrides: Any):

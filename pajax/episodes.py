@@ -46,6 +46,14 @@ def _update_belief(problem, belief, action, obs):
     return problem.update_belief(belief, action, obs)
 
 
+def _env_step_flagged(problem, key, env_state, action):
+    """``env_step`` and its observation's flags ``[finite, problem.obs_valid]`` ([2] bool),
+    in one jitted call (each flag one reduction)."""
+    out = problem.env_step(key, env_state, action)
+    flags = jnp.stack([finite_flag(out.obs), jnp.all(problem.obs_valid(out.obs))])
+    return out, flags
+
+
 def env_calls(problem):
     """Batched ``reset``, ``env_step``, ``update_belief`` for running B episodes."""
     return (
@@ -130,6 +138,19 @@ class _Checks:
             bad = np.flatnonzero(alive & ~flags[:, i])
             check(bad.size == 0, name, f"contains NaN or inf in {self._episodes(bad)} {when}")
 
+    def observations(self, alive, t: int, flags, obs) -> None:
+        """The ``[B, 2]`` flags of :func:`_env_step_flagged` hold in every ``alive`` episode."""
+        flags = np.asarray(flags)
+        bad = np.flatnonzero(alive & ~flags[:, 0])
+        check(bad.size == 0, "obs", f"contains NaN or inf in {self._episodes(bad)} at step {t}")
+        bad = np.flatnonzero(alive & ~flags[:, 1])
+        if bad.size:
+            name = type(self.problem).__name__
+            first = jax.tree_util.tree_map(lambda x: np.asarray(x)[bad[0]], obs)
+            raise ValueError(f"obs is not an observation {name} can give ({name}.obs_valid; the first: "
+                             f"{np.asarray(first).tolist() if np.size(first) <= 4 else '...'}) in "
+                             f"{self._episodes(bad)} at step {t}")
+
     def rewards(self, alive, t: int, rewards) -> None:
         bad = np.flatnonzero(alive & ~np.isfinite(rewards))
         check(bad.size == 0, "reward", f"is NaN or inf in {self._episodes(bad)} at step {t}")
@@ -175,8 +196,10 @@ def run_episodes(problem, config, keys_or_seeds, max_steps: int, *, keep_tree: b
 
     Raises:
         ValueError: bad arguments (naming the argument); and, during the run, a NaN or
-            inf belief, observation or reward, a policy's invalid action, or a root
-            without a valid action, naming the episode (its seed) and the step.
+            inf belief, observation or reward, an observation the problem cannot give
+            (``problem.obs_valid``, flagged inside the jitted step and raised before the
+            belief is conditioned on it), a policy's invalid action, or a root without a
+            valid action, naming the episode (its seed) and the step.
     """
     check_int(max_steps, "max_steps", 1)
     keys = episode_keys(keys_or_seeds)
@@ -192,7 +215,8 @@ def run_episodes(problem, config, keys_or_seeds, max_steps: int, *, keep_tree: b
     check_bool(keep_tree, "keep_tree")
     check_problem(problem, ("reset", "env_step", "update_belief"))
     checks = _Checks(problem, keys_or_seeds)
-    reset, env_step, update_belief = env_calls(problem)
+    reset, _, update_belief = env_calls(problem)
+    env_step = device.vmapped(problem, _env_step_flagged, (0, 0, 0))
     env_state, belief = reset(fold_keys(keys, 0))
     checks.finite(np.ones(batch, bool), "after reset", ("belief",), belief)
     done = np.zeros(batch, bool)
@@ -214,10 +238,11 @@ def run_episodes(problem, config, keys_or_seeds, max_steps: int, *, keep_tree: b
         share = (time.perf_counter() - start) / max(int((~done).sum()), 1)
         if is_policy:
             checks.policy_actions(~done, t, belief, actions)
-        step = env_step(fold_keys(fold_keys(keys, 2), t), env_state, jnp.asarray(actions))
+        step, flags = env_step(fold_keys(fold_keys(keys, 2), t), env_state, jnp.asarray(actions))
+        checks.observations(~done, t, flags, step.obs)  # before the belief is conditioned on them
         new_belief = update_belief(belief, jnp.asarray(actions), step.obs)
         rewards, finished = np.asarray(step.reward, np.float64), np.asarray(step.done, bool)
-        checks.finite(~done, f"at step {t}", ("obs", "belief"), step.obs, new_belief)
+        checks.finite(~done, f"at step {t}", ("belief",), new_belief)
         checks.rewards(~done, t, rewards)
         alive = jnp.asarray(~done)
         env_state = _where_rows(alive, step.env_state, env_state)

@@ -165,9 +165,10 @@ def test_run_episodes_names_the_episode_and_step_of_a_nan_observation(config):
 
 
 def test_greedy_on_a_fully_blocked_grid_raises_at_that_step():
-    """The old code placed on a blocked cell (action 0) and counted its reward."""
+    """The old code placed on a blocked cell (action 0) and counted its reward; Greedy now
+    returns -1 (no action) there, which run_episodes refuses."""
     problem = SensorPlacement(height=5, width=5, length_scale=1.0, delta=4)
-    with pytest.raises(ValueError, match=r"^config \(a policy\) chose action\(s\) \[0\], not valid at the root, in "
+    with pytest.raises(ValueError, match=r"^config \(a policy\) chose action\(s\) \[-1\] outside \[0, 50\) in "
                                          r"episode\(s\) \[0\] \(seed\(s\) \[0\]\) at step 1$"):
         run_episodes(problem, FunctionPolicy(greedy_action), [0], 4)
 
@@ -396,3 +397,163 @@ def test_problem_keep_tree_and_a_policy_action_are_checked():
         run_episodes(Tiger(), PLANNERS[0], [0], 1, keep_tree=1)
     with pytest.raises(ValueError, match=r"^fn must return an integer action, got float32"):
         run_episodes(Tiger(), FunctionPolicy(lambda problem, belief: jnp.float32(1.7)), [0], 1)
+
+
+# ------------------------------------------------- at the edges: sizes, jit, observations
+def test_a_grid_beyond_the_cell_cap_is_refused_before_anything_is_allocated():
+    """Grid 5000 ran to 3.8 GB in a minute with no message."""
+    with pytest.raises(ValueError, match=r"^height x width must be at most 1,000,000 cells \(MAX_CELLS\), got 5000 x "
+                                         r"5000 = 25,000,000 \(one episode's GP belief alone would hold about "
+                                         r"5\.2 GB\)$"):
+        SensorPlacement(height=5000, width=5000)
+    with pytest.raises(ValueError, match=r"height x width must be at most 1,000,000 cells"):
+        runner.validate({"name": "sensor_placement", "grid": 5000}, {"name": "pomcpow"}, 10)
+
+
+def test_the_runner_estimate_grows_with_the_grid_and_the_budget():
+    small = runner.estimate({"name": "sensor_placement", "grid": 10}, {"name": "pomcpow"}, 10)
+    grid = runner.estimate({"name": "sensor_placement", "grid": 40}, {"name": "pomcpow"}, 10)
+    budget = runner.estimate({"name": "sensor_placement", "grid": 10}, {"name": "pomcpow"}, 10**5)
+    greedy = runner.estimate({"name": "sensor_placement", "grid": 10}, {"name": "greedy"}, 10)
+    assert small["bytes_per_episode"] < grid["bytes_per_episode"] and grid["field"] == "task.grid"
+    assert small["bytes_per_episode"] < budget["bytes_per_episode"] and budget["field"] == "budget"
+    assert budget["simulations_per_episode"] == 10**5 * 48 and greedy["simulations_per_episode"] == 0
+
+
+def test_a_sweep_batch_beyond_the_memory_cap_is_refused_naming_batch_size(tmp_path, monkeypatch):
+    from pajax import sweep
+
+    monkeypatch.setenv("PAJAX_SWEEP_MEMORY", "2e8")  # a 100 MB cap
+    raw = {"name": "big", "runner": "experiments.runner:run", "tasks": [{"name": "sensor_placement", "grid": 200}],
+           "planners": [{"name": "pomcpow"}], "budgets": [10], "seeds": {"start": 0, "count": 8}, "batch_size": 8,
+           "output": str(tmp_path / "big.jsonl")}
+    spec = sweep.parse_spec(raw)
+    with pytest.raises(sweep.SpecError, match=r"\): batch_size: one batch of 8 episode\(s\) needs about [0-9.]+ MB "
+                                              r"\([0-9.]+ MB per episode, estimated from task\.grid\), over the cap of "
+                                              r"100 MB \(50% of \$PAJAX_SWEEP_MEMORY, 200 MB\); batch_size 2 would "
+                                              r"fit$"):
+        sweep.check_points(spec, sweep.grid_points(spec))
+    sweep.check_points(sweep.parse_spec({**raw, "batch_size": 2}), sweep.grid_points(spec))
+
+
+def test_make_problem_refuses_a_delta_that_one_placement_uses_to_block_the_grid():
+    """make_problem(25, delta=1000) was accepted: no legal action after the first step."""
+    from experiments.sensor_config import make_problem
+
+    with pytest.raises(ValueError, match=r"^task\.delta 1000 lets 1 placement\(s\) block every cell of the 25x25 grid"):
+        make_problem(25, delta=1000)
+    assert make_problem(25, delta=1000, horizon=1).delta == 1000  # the placement ends the episode
+    assert make_problem(10, delta=3).delta == 3  # a few placements can block it: the runner's validate refuses
+
+
+@pytest.fixture(scope="module")
+def sensor_env():
+    problem = SensorPlacement(height=5, width=5, length_scale=1.5, delta=1)
+    env, belief = problem.reset(jax.random.key(0))
+    return problem, problem.env_step(None, env, jnp.int32(12)).env_state, belief  # a sensor at the centre
+
+
+def test_sensor_env_step_under_jit_marks_a_bad_action_or_a_non_finite_value(sensor_env):
+    """Under jit action 2N + 5 returned reward 0 and cell 5's observation, action -1 placed a
+    sensor at the last cell, and a NaN value became the valid code 0."""
+    from pajax.tasks.sensor_placement import INVALID_CODE
+
+    problem, env, _ = sensor_env
+    step = jax.jit(problem.env_step)
+    n = problem.num_cells
+    for action in (2 * n + 5, -1, 6, n + 18):  # outside [0, 2N) or at a cell next to the sensor at 12
+        out = step(None, env, jnp.int32(action))
+        assert np.isnan(float(out.reward)) and int(out.obs) == INVALID_CODE, action
+        assert not bool(problem.obs_valid(out.obs))
+    out = step(None, env.replace(field=env.field.at[3].set(jnp.nan)), jnp.int32(n + 3))
+    assert int(out.obs) == INVALID_CODE
+    good = step(None, env, jnp.int32(0))
+    eager = problem.env_step(None, env, 0)
+    assert (int(good.obs), float(good.reward)) == (int(eager.obs), float(eager.reward))
+    assert bool(problem.obs_valid(good.obs))
+
+
+def test_sensor_update_belief_under_jit_marks_the_int32_minimum_and_a_bad_action(sensor_env):
+    """-2**31 passed the old abs(obs) <= limit check (abs(INT_MIN) == INT_MIN) and pushed a
+    posterior mean to 2e8, unmarked."""
+    problem, _, belief = sensor_env
+    update = jax.jit(problem.update_belief)
+    assert _all_finite(update(belief, jnp.int32(3), jnp.int32(30)))
+    for action, obs in ((3, -(2**31)), (3, 31), (-1, 0), (2 * problem.num_cells + 5, 0)):
+        assert not _all_finite(update(belief, jnp.int32(action), jnp.int32(obs))), (action, obs)
+    with pytest.raises(ValueError, match=r"^obs must be a code in \[-30, 30\], got -2147483648$"):
+        problem.update_belief(belief, 3, jnp.int32(-(2**31)))
+
+
+@pytest.mark.parametrize("obs", [float("nan"), float("inf"), 0.0])
+def test_tiger_update_belief_names_a_non_integer_observation(obs):
+    """Were "cannot convert float NaN to integer" and an OverflowError (and JAX's "Indexer
+    must have integer or boolean type" under jit)."""
+    with pytest.raises(ValueError, match=rf"^obs must be an integer observation, 0 \(hear left\) or 1 \(hear right\), "
+                                         rf"got {obs!r}$"):
+        Tiger().update_belief(jnp.full((2,), 0.5), 0, obs)
+    with pytest.raises(ValueError, match=r"^obs must be an integer observation, .* got float32\n"):
+        jax.jit(Tiger().update_belief)(jnp.full((2,), 0.5), 0, jnp.float32(obs))
+
+
+def test_tiger_env_step_under_jit_marks_an_action_outside_the_action_space():
+    """Action 7 read the reward table clamped (+10, a made-up observation)."""
+    step = jax.jit(Tiger().env_step)
+    for action in (7, -1):
+        out = step(jax.random.key(0), jnp.int32(0), jnp.int32(action))
+        assert np.isnan(float(out.reward)) and int(out.obs) == -1 and not bool(Tiger().obs_valid(out.obs))
+    good = step(jax.random.key(0), jnp.int32(0), jnp.int32(2))
+    assert float(good.reward) == 10.0 and bool(Tiger().obs_valid(good.obs))
+    with pytest.raises(ValueError, match=r"^config \(a policy\) chose action\(s\) \[7\] outside \[0, 3\)"):
+        run_episodes(Tiger(), FunctionPolicy(lambda problem, belief: jnp.int32(7)), [0], 1)  # the public path
+
+
+def test_greedy_under_jit_returns_no_action_for_a_nan_belief_or_a_blocked_grid(sensor):
+    """Returned cell 0 (a blocked cell) for both; the public path refuses both."""
+    problem, beliefs = sensor
+    greedy = jax.jit(jax.vmap(greedy_action, in_axes=(None, 0)), static_argnums=0)
+    nan = beliefs.replace(gp=beliefs.gp.replace(mean=beliefs.gp.mean.at[:, 0].set(jnp.nan)))
+    blocked = beliefs.replace(blocked=jnp.ones_like(beliefs.blocked))
+    assert np.asarray(greedy(problem, nan)).tolist() == [-1, -1]
+    assert np.asarray(greedy(problem, blocked)).tolist() == [-1, -1]
+    assert np.all(np.asarray(greedy(problem, beliefs)) >= 0)
+    with pytest.raises(ValueError, match=r"^beliefs contain NaN or inf in episode\(s\) \[0, 1\]$"):
+        FunctionPolicy(greedy_action).act(problem, _keys(2), nan)
+
+
+@dataclasses.dataclass(frozen=True)
+class NanTiger(Tiger):
+    """Tiger whose environment hears NaN."""
+
+    def env_step(self, key, env_state, action):
+        return super().env_step(key, env_state, action)._replace(obs=jnp.float32(jnp.nan))
+
+
+@dataclasses.dataclass(frozen=True)
+class MinCodeSensor(SensorPlacement):
+    """The sensor task whose environment returns the code -2**31."""
+
+    def env_step(self, key, env_state, action):
+        return super().env_step(key, env_state, action)._replace(obs=jnp.int32(-(2**31)))
+
+
+@dataclasses.dataclass(frozen=True)
+class NanFieldSensor(SensorPlacement):
+    """The sensor task whose true field is NaN."""
+
+    def reset(self, key):
+        env, belief = super().reset(key)
+        return env.replace(field=jnp.full_like(env.field, jnp.nan)), belief
+
+
+@pytest.mark.parametrize("problem, message", [
+    (NanTiger(), r"obs contains NaN or inf"),  # was JAX's "Indexer must have integer or boolean type"
+    (MinCodeSensor(height=5, width=5, length_scale=1.5, delta=1),  # ran on with a mean of 2e8
+     r"obs is not an observation MinCodeSensor can give \(MinCodeSensor\.obs_valid; the first: -2147483648\)"),
+    (NanFieldSensor(height=5, width=5, length_scale=1.5, delta=1),  # NaN became the valid code 0
+     r"obs is not an observation NanFieldSensor can give \(NanFieldSensor\.obs_valid; the first: -2147483648\)"),
+], ids=["tiger_nan", "sensor_int32_min", "sensor_nan_field"])
+def test_run_episodes_names_an_invalid_observation_and_its_episode(problem, message):
+    policy = FunctionPolicy(greedy_action if isinstance(problem, SensorPlacement) else _first_action)
+    with pytest.raises(ValueError, match=rf"^{message} in episode\(s\) \[0, 1\] \(seed\(s\) \[3, 4\]\) at step 0$"):
+        run_episodes(problem, policy, [3, 4], 2)

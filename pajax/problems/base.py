@@ -125,6 +125,15 @@ class Problem:
         """The agent's belief after a real ``(action, obs)``."""
         raise NotImplementedError
 
+    def obs_valid(self, obs: Array) -> Array:
+        """[] bool: ``obs`` (one episode's real observation, traced under jit) is one that
+        ``env_step`` can give. :func:`pajax.episodes.run_episodes` computes it inside the
+        jitted environment step (one reduction) and raises a ValueError naming ``obs`` and
+        the episode where it is False, before ``update_belief`` conditions on it. Default:
+        every observation is (NaN and inf are caught for every problem)."""
+        del obs
+        return jnp.ones((), bool)
+
     # ------------------------------------------------------------------ planning model
     def context(self, belief: PyTree) -> PyTree:
         """What every simulation of one search shares (default: the belief itself)."""

@@ -95,17 +95,29 @@ class Tiger(Problem):
         return tiger, jnp.full((2,), 0.5, jnp.float32)
 
     def env_step(self, key: PRNGKey, env_state: Array, action: Array) -> EnvStep:
+        """One real step. A concrete action outside ``[0, num_actions)`` is a ValueError; a
+        traced one (under jit, unchecked: internal) gives reward NaN and observation -1,
+        which :func:`pajax.episodes.run_episodes` rejects, instead of a clamped action's."""
         self.check_action(action)
         out = self.step(key, None, env_state, action)
-        return EnvStep(out.state, out.obs, out.reward, jnp.zeros((), bool))
+        ok = (action >= 0) & (action < self.num_actions)
+        return EnvStep(out.state, jnp.where(ok, out.obs, -1), jnp.where(ok, out.reward, jnp.nan),
+                       jnp.zeros((), bool))
+
+    def obs_valid(self, obs: Array) -> Array:
+        """0 (hear left) or 1 (hear right)."""
+        return (obs == 0) | (obs == 1)
 
     def update_belief(self, belief: Array, action: Array, obs: Array) -> Array:
         """Bayes rule for listen/no-op; uniform after opening a door. [2] -> [2]."""
         self.check_action(action)
         check(np.shape(obs) == (), "obs", f"must be one observation (0 or 1), got shape {np.shape(obs)}")
+        dtype = jnp.result_type(obs)
+        got = repr(obs) if is_concrete(obs) else str(dtype)
+        check(jnp.issubdtype(dtype, jnp.integer), "obs",
+              f"must be an integer observation, 0 (hear left) or 1 (hear right), got {got}")
         if is_concrete(obs):
-            check(int(obs) in (0, 1) and int(obs) == obs, "obs",
-                  f"must be 0 (hear left) or 1 (hear right), got {obs!r}")
+            check(int(obs) in (0, 1), "obs", f"must be 0 (hear left) or 1 (hear right), got {obs!r}")
         likelihood = jnp.asarray(self.obs_table())[action, :, obs]
         posterior = belief * likelihood
         posterior = posterior / jnp.sum(posterior)

@@ -43,6 +43,8 @@ from pajax.scoring import ScoreFeatures, ScoreTerms, info_gain_gp
 from pajax.types import Array, PRNGKey
 
 __all__ = [
+    "INVALID_CODE",
+    "MAX_CELLS",
     "SensorBelief",
     "SensorEnvState",
     "SensorPath",
@@ -55,6 +57,13 @@ ROLLOUT_ACTIONS = ("valid", "all")
 LEAVES = ("random", "greedy", "value")
 SENSOR_FEATURES = ("reward", "info", "mean", "std", "place", "sensor_distance")
 _MAX_TRIES = 64  # rejection tries of the rollout policy before the exact fallback
+# The most cells a grid may have: 100 x the experiments' largest (100 x 100). One episode's
+# GP belief holds max_observations + 2 floats per cell (208 MB at the cap with the default 50).
+MAX_CELLS = 10**6
+# The observation code of no observation: env_step's code of a non-finite value or of an
+# action outside the action space or at a blocked cell under jit (outside every code's range,
+# so update_belief marks the belief and run_episodes names the observation).
+INVALID_CODE = -(2**31)
 
 
 @chex.dataclass(frozen=True)
@@ -189,6 +198,10 @@ class SensorPlacement(Problem):
             check_int(getattr(self, name), name, 1)
         for name in ("num_initial", "delta"):
             check_int(getattr(self, name), name, 0)
+        cells = self.height * self.width
+        check(cells <= MAX_CELLS, "height x width",
+              f"must be at most {MAX_CELLS:,} cells (MAX_CELLS), got {self.height} x {self.width} = {cells:,} (one "
+              f"episode's GP belief alone would hold about {4 * cells * (self.max_observations + 2) / 1e9:.3g} GB)")
         check(self.num_initial < self.max_observations, "num_initial",
               f"must be below max_observations={self.max_observations}, got {self.num_initial}")
         check(0.0 < check_number(self.gamma, "gamma") <= 1.0, "gamma", f"must be a value in (0, 1], got {self.gamma!r}")
@@ -256,7 +269,7 @@ class SensorPlacement(Problem):
 
     def _code(self, value: Array) -> Array:
         """Observation code of a value: clipped, rounded to the resolution, int32."""
-        limit = round(self.obs_clip / self.obs_resolution)
+        limit = self._code_limit()
         return jnp.clip(jnp.round(value / self.obs_resolution), -limit, limit).astype(jnp.int32)
 
     def _value(self, code: Array) -> Array:
@@ -343,29 +356,53 @@ class SensorPlacement(Problem):
             check(not bool(np.asarray(blocked)[cell]), field,
                   f"{int(action)} targets cell {cell}, which is within delta={self.delta} of a placed sensor")
 
+    def _action_ok(self, blocked: Array, action: Array) -> Array:
+        """[] bool: ``action`` lies in ``[0, 2N)`` and its cell is not ``blocked``."""
+        action = jnp.asarray(action, jnp.int32)
+        return (action >= 0) & (action < self.num_actions) & ~blocked[action % self.num_cells]
+
     def env_step(self, key: PRNGKey, env_state: SensorEnvState, action: Array) -> EnvStep:
+        """One real step. A concrete action outside ``[0, 2N)`` or at a blocked cell is a
+        ValueError. Under jit (internal, unchecked) such an action, or a non-finite field
+        value, gives reward NaN and the observation :data:`INVALID_CODE`, which
+        ``update_belief`` marks and :func:`pajax.episodes.run_episodes` rejects."""
         del key  # the field is static and placement deterministic
         self.check_action_at(env_state.blocked, action)
+        ok = self._action_ok(env_state.blocked, action)
         cell, place = self.split_action(action)
         value = env_state.field[cell]
-        reward = jnp.where(place, value - self.place_cost, 0.0)
+        reward = jnp.where(ok, jnp.where(place, value - self.place_cost, 0.0), jnp.nan)
         blocked = env_state.blocked | (place & self._near(cell))
         num_placed = env_state.num_placed + place.astype(jnp.int32)
         num_obs = env_state.num_obs + 1
         new = env_state.replace(blocked=blocked, num_placed=num_placed, num_obs=num_obs)
-        return EnvStep(new, self._code(value), reward, self._done(num_placed, num_obs))
+        code = jnp.where(ok & jnp.isfinite(value), self._code(value), INVALID_CODE)
+        return EnvStep(new, code, reward, self._done(num_placed, num_obs))
+
+    def _code_limit(self) -> int:
+        """The largest observation code, ``obs_clip / obs_resolution`` rounded."""
+        return round(self.obs_clip / self.obs_resolution)
+
+    def obs_valid(self, obs: Array) -> Array:
+        """A code in ``[-limit, limit]`` (two comparisons: ``abs`` of int32's minimum is itself)."""
+        limit = self._code_limit()
+        return (obs >= -limit) & (obs <= limit)
 
     def update_belief(self, belief: SensorBelief, action: Array, obs: Array) -> SensorBelief:
+        """The belief conditioned on the value ``obs * obs_resolution`` at the action's cell.
+        Concrete: a ValueError for a code outside ``[-limit, limit]`` or an invalid action;
+        under jit such a code or action marks the belief (:func:`pajax.beliefs.gp.mark_invalid`)
+        instead of conditioning on it silently."""
         self.check_action_at(belief.blocked, action)
-        limit = round(self.obs_clip / self.obs_resolution)
+        limit = self._code_limit()
         check(np.shape(obs) == () and jnp.issubdtype(jnp.result_type(obs), jnp.integer), "obs",
               f"must be one integer observation code, got {obs!r}")
         if is_concrete(obs):
             check(-limit <= int(obs) <= limit, "obs", f"must be a code in [{-limit}, {limit}], got {int(obs)}")
         cell, place = self.split_action(action)
         gp = gpb.condition(belief.gp, cell, self._value(obs))
-        if not is_concrete(obs):  # inside jit: a code no observation can have marks the belief
-            gp = gpb.mark_invalid(gp, jnp.abs(obs) <= limit)
+        if not is_concrete(obs, action, belief.blocked):  # inside jit: no observation has this code, or a bad action
+            gp = gpb.mark_invalid(gp, self.obs_valid(obs) & self._action_ok(belief.blocked, action))
         return belief.replace(
             gp=gp,
             blocked=belief.blocked | (place & self._near(cell)),
@@ -621,6 +658,12 @@ class SensorPlacement(Problem):
 
 
 def greedy_action(problem: SensorPlacement, belief: SensorBelief) -> Array:
-    """The Greedy baseline: place a sensor at the valid cell of highest posterior mean."""
+    """The Greedy baseline: place a sensor at the valid cell of highest posterior mean.
+
+    Returns -1 (no action) where no cell is valid or the best mean is not finite (a NaN
+    belief), never a blocked cell; the public path (:class:`pajax.policies.FunctionPolicy`
+    in :func:`pajax.episodes.run_episodes`) refuses the NaN belief, or the -1, naming the
+    episode."""
     mean = jnp.where(belief.blocked, -jnp.inf, belief.gp.mean)
-    return jnp.argmax(mean).astype(jnp.int32)
+    best = jnp.argmax(mean).astype(jnp.int32)
+    return jnp.where(jnp.isfinite(mean[best]), best, -1)
