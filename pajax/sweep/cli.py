@@ -39,13 +39,21 @@ spec (JSON or TOML):
               its module's `validate`): validate(task, planner, budget) raises ValueError
               for a point that cannot run and may return its resolved settings (JSON)
   tasks, planners   lists of objects with a "name" and overrides
-  budgets     positive integers (simulator calls per planning step)
-  seeds       a list, or {"start": S, "count": N}; integers in [0, 2**32 - 1]
-  batch_size  B, episodes per runner call (run in lockstep); default 1
+  budgets     integers in [1, 10**6] (simulator calls per planning step)
+  seeds       a list, or {"start": S, "count": N}; integers in [0, 2**32 - 1]; at most
+              10**6 episodes (points x seeds) per sweep
+  batch_size  B, episodes per runner call (run in lockstep), in [1, 4096]; default 1
   output      the JSONL file; relative: to the spec's root, the nearest folder at or
               above the spec file holding pyproject.toml or .git (else the spec's
               folder); ~ is the home folder; --output PATH is relative to the
               current directory
+
+sizes: a runner with an `estimate(task, planner, budget)` (attribute or module function,
+  returning bytes_per_episode, bytes_shared, simulations_per_episode, field) has one batch
+  of every point sized first: over half the machine's memory ($PAJAX_SWEEP_MEMORY bytes
+  replace the machine's) or 10**9 simulator calls is refused (exit 2, naming the field).
+  A runner's `aliases` (import paths it had before) count those records as its own;
+  another runner's records are not done and are not resumed onto.
 
 records: one JSON object per line: the runner's figures plus sweep, point, runner, task,
   planner, budget, seed, settings (the validator's resolved settings), code (git commit,
