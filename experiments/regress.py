@@ -16,8 +16,8 @@ Points (:data:`POINTS`; each with its committed reference file):
   simulator calls;
 * Table 2 (``results/table2/table2.jsonl``: loss = -total reward, undiscounted):
   PA-POMCPOW at 100 calls;
-* Tiger (``results/tiger/tiger.jsonl``, :mod:`experiments.tiger_config`): each planner at
-  100 calls, 20 steps, total reward.
+* Tiger (``results/tiger/tiger.jsonl``, :mod:`experiments.tiger_config`, rollouts that
+  listen): each planner at 100 calls, 20 steps, total reward.
 
 Figures compared per point: the protocol's score of an episode (``total_reward``; Table 2's
 loss is its negative, which does not change a paired test) and the episode's mean tree size
@@ -102,8 +102,8 @@ POINTS: tuple[PanelPoint, ...] = (
     *(_table1(g, p, b) for g in (25, 100) for b in (100, 1000) for p in PLANNER_NAMES),
     PanelPoint("t2-pa_pomcpow-100", "results/table2/table2.jsonl", {"name": "wildfire"}, {"name": "pa_pomcpow"},
                100, score_sign=-1),
-    *(PanelPoint(f"tiger-{p}-100", "results/tiger/tiger.jsonl", {"name": "tiger"}, {"name": p}, 100)
-      for p in PLANNER_NAMES),
+    *(PanelPoint(f"tiger-{p}-100", "results/tiger/tiger.jsonl", {"name": "tiger", "rollout_listen": True},
+                 {"name": p}, 100) for p in PLANNER_NAMES),
 )
 
 # tier -> (point filter, seeds per reference kind). Seeds are the lowest of the committed

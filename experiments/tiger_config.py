@@ -5,7 +5,10 @@ the paper; it is here so that sweeps, and the regression panel (:mod:`experiment
 can run the three planners on a problem whose optimal behaviour is known (listen until the
 belief is confident, then open the other door). The problem's settings are the dataclass
 defaults (the classic values: listening accuracy 0.85, rewards -1 / -100 / +10,
-gamma = 0.95).
+gamma = 0.95). The committed sweep (``experiments/specs/tiger.json``) sets
+``rollout_listen``: rollouts that always listen (a domain heuristic), with which 100
+simulator calls plan well (mean total reward about 0 over 20 steps on development seeds
+10,000-10,031, against -210 to -270 with uniformly random rollouts even at 500 calls).
 """
 
 from __future__ import annotations
