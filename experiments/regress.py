@@ -17,12 +17,15 @@ Points (:data:`POINTS`; each with its committed reference file):
 * Table 2 (``results/table2/table2.jsonl``: loss = -total reward, undiscounted):
   PA-POMCPOW at 100 calls;
 * Tiger (``results/tiger/tiger.jsonl``, :mod:`experiments.tiger_config`, rollouts that
-  listen): each planner at 100 calls, 20 steps, total reward.
+  listen): each planner at 100 and 1,000 calls, 20 steps, total reward.
 
 Figures compared per point: the protocol's score of an episode (``total_reward``; Table 2's
-loss is its negative, which does not change a paired test) and the episode's mean tree size
-(``nodes`` per planning step), a statistic of the search itself that moves with widening,
-selection and backup bugs even where the score moves little.
+loss is its negative, which does not change a paired test), and two statistics of the
+search itself, averaged over the episode's planning steps: the tree size (``nodes``) and the
+mean depth a simulation descended (``mean_depth``), and the first step's root focus (the
+most visited root action's share of the root's visits). They move with widening,
+selection and backup bugs even where the score moves little (a planner without exploration
+can score as well as one with it at a small budget, but its root visits concentrate).
 
 Tolerance (derived in ``docs/regression_panel.md``): for each point and figure the paired
 differences d_i = new_i - committed_i of n seeds give t = mean(d) / (sd(d) / sqrt(n)); a test
@@ -31,15 +34,16 @@ is the number of tests run and alpha = 0.01 (Bonferroni): if the code's distribu
 unchanged, the whole panel fails by chance with probability at most 1 %. A figure with no
 spread (every d_i equal) fails when that common difference is not 0.
 
-Tiers: ``quick`` (the 100-call points, seeds 0-15 at Table 1 and 2, 0-31 at Tiger: ~6
-minutes on 2 cores) and ``full`` (every point, seeds 0-31: see the README for its cost).
+Tiers: ``quick`` (the 100-call points and Tiger at 1,000 calls; seeds 0-15 at Table 1 and
+2, 0-31 at Tiger) and ``full`` (every point, seeds 0-31: see the README for its cost).
 
 Usage::
 
-    python -m experiments.regress [--tier quick|full] [--only NAME ...] [--out DIR]
+    python -m experiments.regress [--tier quick|full] [--only NAME ...] [--out DIR] [--records FOLDER]
 
 Reruns go to ``DIR/<code state>/`` (default ``.regress/``) as resumable sweep outputs, so
-an interrupted panel resumes; the same code state never reruns a finished point. The last
+an interrupted panel resumes; the same code state never reruns a finished point.
+``--records FOLDER`` compares the reruns in such a folder without running anything. The last
 line of the output is one JSON object with every figure; the exit code is 0 when every
 test passes, 1 when one fails.
 """
@@ -102,18 +106,22 @@ POINTS: tuple[PanelPoint, ...] = (
     *(_table1(g, p, b) for g in (25, 100) for b in (100, 1000) for p in PLANNER_NAMES),
     PanelPoint("t2-pa_pomcpow-100", "results/table2/table2.jsonl", {"name": "wildfire"}, {"name": "pa_pomcpow"},
                100, score_sign=-1),
-    *(PanelPoint(f"tiger-{p}-100", "results/tiger/tiger.jsonl", {"name": "tiger", "rollout_listen": True},
-                 {"name": p}, 100) for p in PLANNER_NAMES),
+    *(PanelPoint(f"tiger-{p}-{b}", "results/tiger/tiger.jsonl", {"name": "tiger", "rollout_listen": True},
+                 {"name": p}, b) for b in (100, 1000) for p in PLANNER_NAMES),
 )
 
 # tier -> (point filter, seeds per reference kind). Seeds are the lowest of the committed
 # range, fixed in advance (no choice on outcomes).
+# The quick tier holds Tiger at 1,000 calls too: at 100 calls the sensor searches are about
+# one level deep (k_a N^alpha_a = 10 sqrt(N) >= N lets every visit widen), so exploration,
+# widening and backup bugs barely show there; Tiger's 1,000-call searches are deep and cheap.
 TIERS: dict[str, dict[str, Any]] = {
-    "quick": {"budgets": (100,), "seeds": {"sensor_placement": 16, "wildfire": 16, "tiger": 32}},
-    "full": {"budgets": (100, 1000), "seeds": {"sensor_placement": 32, "wildfire": 32, "tiger": 64}},
+    "quick": {"points": lambda p: p.budget == 100 or p.task["name"] == "tiger",
+              "seeds": {"sensor_placement": 16, "wildfire": 16, "tiger": 32}},
+    "full": {"points": lambda p: True, "seeds": {"sensor_placement": 32, "wildfire": 32, "tiger": 64}},
 }
 
-FIGURES = ("score", "nodes")
+FIGURES = ("score", "nodes", "depth", "focus")
 
 
 def t_critical(level: float, dof: int) -> float:
@@ -121,7 +129,8 @@ def t_critical(level: float, dof: int) -> float:
 
     The normal quantile (``statistics.NormalDist``) with the Cornish-Fisher expansion of
     Hill (1970, Algorithm 396's series) to the fourth order in 1/dof: within 2e-3 of the
-    exact value for dof >= 7 at the levels used here (checked against SciPy in the tests).
+    exact value for dof >= 15 at levels down to 1e-4 (checked against SciPy in the tests; every
+    tier has at least 16 seeds a point).
     """
     if not 0.0 < level < 1.0:
         raise ValueError(f"level: expected a probability in (0, 1), got {level!r}")
@@ -151,9 +160,14 @@ def paired_test(differences: Sequence[float], critical: float) -> dict[str, Any]
     return {"n": n, "mean": mean, "se": se, "t": t, "critical": critical, "passes": abs(t) <= critical}
 
 
+def _mean(values: Sequence[float]) -> float:
+    return math.fsum(values) / len(values) if values else 0.0
+
+
 def _figures(record: Mapping[str, Any]) -> dict[str, float]:
-    nodes = record["nodes"]
-    return {"score": float(record["total_reward"]), "nodes": math.fsum(nodes) / len(nodes) if nodes else 0.0}
+    root_n = record["first_step"]["root_n"]
+    return {"score": float(record["total_reward"]), "nodes": _mean(record["nodes"]),
+            "depth": _mean(record["mean_depth"]), "focus": max(root_n) / sum(root_n)}
 
 
 _EXACT = ("total_reward", "steps", "actions", "nodes", "max_depth", "scored_nodes")
@@ -229,20 +243,32 @@ def select(tier: str, only: Sequence[str] = ()) -> list[tuple[PanelPoint, tuple[
     if unknown:
         raise ValueError(f"only: unknown point(s) {unknown}; expected names among {sorted(names)}")
     spec = TIERS[tier]
-    chosen = [p for p in POINTS if (p.name in only if only else p.budget in spec["budgets"])]
+    chosen = [p for p in POINTS if (p.name in only if only else spec["points"](p))]
     return [(p, tuple(range(spec["seeds"][p.task["name"]]))) for p in chosen]
 
 
+def _finished(point: PanelPoint, seeds: Sequence[int], folder: pathlib.Path) -> list[dict]:
+    """The rerun records of ``point`` already in ``folder`` (ValueError if some are missing)."""
+    path = folder / f"{point.name}.jsonl"
+    records = [r for r in read_records(path) if r["seed"] in set(seeds)] if path.exists() else []
+    if len(records) != len(seeds):
+        raise ValueError(f"records: {path} holds {len(records)} of the {len(seeds)} rerun episodes of {point.name}")
+    return records
+
+
 def run_panel(tier: str = "quick", only: Sequence[str] = (), out: str | pathlib.Path = ".regress",
-              progress: bool = True, alpha: float = ALPHA) -> dict[str, Any]:
-    """Reruns the selected points and compares them (see the module docstring)."""
+              progress: bool = True, alpha: float = ALPHA, records: str | pathlib.Path | None = None
+              ) -> dict[str, Any]:
+    """Reruns the selected points and compares them (see the module docstring); with
+    ``records`` (a folder of an earlier panel run), compares that run's records instead of
+    running anything."""
     chosen = select(tier, only)
-    folder = _state_dir(pathlib.Path(out))
+    folder = pathlib.Path(records) if records is not None else _state_dir(pathlib.Path(out))
     tests = len(chosen) * len(FIGURES)
     results = []
     for point, seeds in chosen:
         committed = _reference(point, seeds)
-        fresh = _rerun(point, seeds, folder, progress)
+        fresh = _finished(point, seeds, folder) if records is not None else _rerun(point, seeds, folder, progress)
         result = compare(point, fresh, committed, t_critical(alpha / tests, len(seeds) - 1))
         conflict = _settings_check(point, fresh, committed)
         if conflict is not None:
@@ -261,7 +287,8 @@ def _row(r: Mapping[str, Any]) -> str:
 
     verdict = "pass" if r["passes"] else "FAIL" + (f" (settings: {r['settings']})" if "settings" in r else "")
     return (f"{r['point']:<24} n {r['n']:>3}  identical {r['identical']:>3}  score {r['score_mean']:8.2f} "
-            f"(committed {r['score_mean_committed']:8.2f})  Δscore {fig('score')}  Δnodes {fig('nodes')}  {verdict}")
+            f"(committed {r['score_mean_committed']:8.2f})  Δscore {fig('score')}  Δnodes {fig('nodes')}  "
+            f"Δdepth {fig('depth')}  Δfocus {fig('focus')}  {verdict}")
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -269,10 +296,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--tier", default="quick", choices=sorted(TIERS))
     parser.add_argument("--only", nargs="+", default=(), metavar="NAME", help="run only these points")
     parser.add_argument("--out", default=".regress", help="folder of the reruns (default .regress/)")
+    parser.add_argument("--records", metavar="FOLDER",
+                        help="compare the reruns of an earlier panel run (its code-state folder); run nothing")
     parser.add_argument("--no-progress", action="store_true")
     args = parser.parse_args(argv)
     try:
-        summary = run_panel(args.tier, args.only, args.out, progress=not args.no_progress)
+        summary = run_panel(args.tier, args.only, args.out, progress=not args.no_progress, records=args.records)
     except ValueError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2

@@ -13,13 +13,17 @@ from experiments import regress
 from pajax.sweep import read_records
 
 
-@pytest.mark.parametrize("dof", [7, 15, 31, 63, 99])
+@pytest.mark.parametrize("dof", [15, 31, 63, 99])
 @pytest.mark.parametrize("level", [0.05, 0.01, 0.01 / 16, 0.01 / 56])
 def test_t_critical_matches_scipy(level, dof):
     from scipy import stats
 
     exact = stats.t.ppf(1.0 - level / 2.0, dof)
     assert abs(regress.t_critical(level, dof) - exact) < 2e-3 * exact
+
+
+def test_every_tier_has_enough_seeds_for_the_critical_values_accuracy():
+    assert min(n for tier in regress.TIERS.values() for n in tier["seeds"].values()) >= 16
 
 
 @pytest.mark.parametrize("level, dof, field", [(0.0, 5, "level"), (1.0, 5, "level"), (0.01, 0, "dof")])
@@ -60,7 +64,8 @@ def test_paired_test_false_alarm_rate_under_the_null():
 
 def _record(seed, reward, nodes, actions=(1, 2)):
     return {"seed": seed, "total_reward": reward, "steps": len(actions), "actions": list(actions),
-            "nodes": list(nodes), "max_depth": [1] * len(nodes), "scored_nodes": [0] * len(nodes)}
+            "nodes": list(nodes), "max_depth": [1] * len(nodes), "mean_depth": [1.0 + seed / 10] * len(nodes),
+            "scored_nodes": [0] * len(nodes), "first_step": {"root_n": [seed + 1, 3]}}
 
 
 def test_compare_pairs_by_seed_and_tests_both_figures():
@@ -72,6 +77,7 @@ def test_compare_pairs_by_seed_and_tests_both_figures():
     bigger = [_record(s, float(s), [20, 24]) for s in range(8)]  # the trees grew, the scores did not
     result = regress.compare(point, bigger, committed, 3.0)
     assert not result["passes"] and result["score"]["passes"] and not result["nodes"]["passes"]
+    assert result["depth"]["passes"] and result["depth"]["mean"] == 0.0
     assert result["nodes"]["mean"] == pytest.approx(11.0)
     with pytest.raises(ValueError, match="lacks seed"):
         regress.compare(point, [_record(99, 0.0, [1])], committed, 3.0)
@@ -83,9 +89,11 @@ def test_the_panel_covers_what_it_says():
         for planner in regress.PLANNER_NAMES:
             for budget in (100, 1000):
                 assert f"t1-g{grid}-{planner}-{budget}" in names
-    assert "t2-pa_pomcpow-100" in names and {f"tiger-{p}-100" for p in regress.PLANNER_NAMES} <= names
+    assert "t2-pa_pomcpow-100" in names
+    assert {f"tiger-{p}-{b}" for p in regress.PLANNER_NAMES for b in (100, 1000)} <= names
     quick = regress.select("quick")
-    assert {p.budget for p, _ in quick} == {100} and len(quick) == 10
+    assert {(p.task["name"], p.budget) for p, _ in quick} == {
+        ("sensor_placement", 100), ("wildfire", 100), ("tiger", 100), ("tiger", 1000)} and len(quick) == 13
     assert len(regress.select("full")) == len(regress.POINTS)
     assert regress.select("full", ["tiger-pomcp-100"])[0][1] == tuple(range(64))
 
@@ -121,12 +129,18 @@ def test_small_panel_passes_on_this_code(tmp_path):
 
 
 @pytest.mark.slow
-def test_small_panel_fails_on_a_planted_widening_bug(tmp_path, monkeypatch):
-    """POMCPOW's progressive-widening test always true (a one-line bug): the trees grow
-    and the scores move; the panel must say so."""
+def test_small_panel_fails_on_a_planted_exploration_bug(tmp_path, monkeypatch):
+    """POMCPOW's UCB bonus subtracted instead of added (a one-line bug: ``v - c sqrt(log N
+    / n)``; sqrt serves only the bonus in pajax.search.pomcpow): the panel must fail at
+    both POMCPOW points."""
+    import math
+    import types
+
     from pajax.search import pomcpow
 
-    monkeypatch.setattr(pomcpow, "widening_allowed", lambda n_children, visits, k, alpha: True)
+    flipped = types.SimpleNamespace(**{k: getattr(math, k) for k in dir(math) if not k.startswith("_")})
+    flipped.sqrt = lambda x: -math.sqrt(x)
+    monkeypatch.setattr(pomcpow, "math", flipped)
     summary = regress.run_panel("quick", ("t1-g25-pomcpow-100", "tiger-pomcpow-100"), tmp_path, progress=False)
     assert not summary["passes"]
     assert set(summary["failed"]) == {"t1-g25-pomcpow-100", "tiger-pomcpow-100"}

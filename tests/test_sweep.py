@@ -1109,3 +1109,14 @@ def test_sigkill_and_sigterm_at_random_moments_leave_exactly_the_finished_episod
     assert done.returncode == 0, done.stderr.decode()
     check_exactly_once(read_records(raw["output"]), raw, toy)
     assert codes.count(-signal.SIGKILL) >= 2 and codes.count(143) >= 2, codes
+
+
+def test_machine_fingerprint_follows_cpu_model_and_isa():
+    from pajax.sweep.provenance import machine
+
+    base = "model name\t: Some CPU\nflags\t\t: sse4_2 avx avx2 fma\n"
+    assert machine(base)["isa"] == ["sse4_2", "avx", "avx2", "fma"]
+    assert machine(base) == machine(base)
+    assert machine(base)["fingerprint"] != machine(base.replace("fma", "fma avx512f"))["fingerprint"]
+    assert machine(base)["fingerprint"] != machine(base.replace("Some", "Other"))["fingerprint"]
+    assert machine(base.replace("fma", "fma pni ssse3"))["fingerprint"] == machine(base)["fingerprint"]
