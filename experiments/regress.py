@@ -35,7 +35,8 @@ unchanged, the whole panel fails by chance with probability at most 1 %. A figur
 spread (every d_i equal) fails when that common difference is not 0.
 
 Tiers: ``quick`` (the 100-call points and Tiger at 1,000 calls; seeds 0-15 at Table 1 and
-2, 0-31 at Tiger) and ``full`` (every point, seeds 0-31: see the README for its cost).
+2 and at Tiger's 1,000 calls, 0-31 at Tiger's 100) and ``full`` (every point, seeds 0-31;
+0-63 at Tiger's 100 calls).
 
 Usage::
 
@@ -106,8 +107,8 @@ POINTS: tuple[PanelPoint, ...] = (
     *(_table1(g, p, b) for g in (25, 100) for b in (100, 1000) for p in PLANNER_NAMES),
     PanelPoint("t2-pa_pomcpow-100", "results/table2/table2.jsonl", {"name": "wildfire"}, {"name": "pa_pomcpow"},
                100, score_sign=-1),
-    *(PanelPoint(f"tiger-{p}-{b}", "results/tiger/tiger.jsonl", {"name": "tiger", "rollout_listen": True},
-                 {"name": p}, b) for b in (100, 1000) for p in PLANNER_NAMES),
+    *(PanelPoint(f"tiger-{p}-{b}", f"results/tiger/{file}.jsonl", {"name": "tiger", "rollout_listen": True},
+                 {"name": p}, b) for b, file in ((100, "tiger"), (1000, "tiger_1000")) for p in PLANNER_NAMES),
 )
 
 # tier -> (point filter, seeds per reference kind). Seeds are the lowest of the committed
@@ -117,9 +118,17 @@ POINTS: tuple[PanelPoint, ...] = (
 # widening and backup bugs barely show there; Tiger's 1,000-call searches are deep and cheap.
 TIERS: dict[str, dict[str, Any]] = {
     "quick": {"points": lambda p: p.budget == 100 or p.task["name"] == "tiger",
-              "seeds": {"sensor_placement": 16, "wildfire": 16, "tiger": 32}},
-    "full": {"points": lambda p: True, "seeds": {"sensor_placement": 32, "wildfire": 32, "tiger": 64}},
+              "seeds": {"sensor_placement": 16, "wildfire": 16, "tiger": 32, "tiger-1000": 16}},
+    "full": {"points": lambda p: True, "seeds": {"sensor_placement": 32, "wildfire": 32, "tiger": 64,
+                                                 "tiger-1000": 32}},
 }
+
+
+def _seed_kind(point: PanelPoint) -> str:
+    """Which of a tier's seed counts a point takes (Tiger at 1,000 calls has its own: its
+    committed records hold seeds 0-31)."""
+    name = point.task["name"]
+    return f"{name}-{point.budget}" if name == "tiger" and point.budget == 1000 else name
 
 FIGURES = ("score", "nodes", "depth", "focus")
 
@@ -244,7 +253,7 @@ def select(tier: str, only: Sequence[str] = ()) -> list[tuple[PanelPoint, tuple[
         raise ValueError(f"only: unknown point(s) {unknown}; expected names among {sorted(names)}")
     spec = TIERS[tier]
     chosen = [p for p in POINTS if (p.name in only if only else spec["points"](p))]
-    return [(p, tuple(range(spec["seeds"][p.task["name"]]))) for p in chosen]
+    return [(p, tuple(range(spec["seeds"][_seed_kind(p)]))) for p in chosen]
 
 
 def _finished(point: PanelPoint, seeds: Sequence[int], folder: pathlib.Path) -> list[dict]:

@@ -96,6 +96,7 @@ def test_the_panel_covers_what_it_says():
         ("sensor_placement", 100), ("wildfire", 100), ("tiger", 100), ("tiger", 1000)} and len(quick) == 13
     assert len(regress.select("full")) == len(regress.POINTS)
     assert regress.select("full", ["tiger-pomcp-100"])[0][1] == tuple(range(64))
+    assert regress.select("quick", ["tiger-pomcp-1000"])[0][1] == tuple(range(16))
 
 
 def test_every_point_has_its_committed_records_at_the_full_tiers_seeds():
