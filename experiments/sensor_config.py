@@ -234,7 +234,12 @@ def make_problem(grid: int = 25, length_scale_fraction: float | None = None, pre
                          " (the grid side is 'grid')")
     if "length_scale" not in overrides:
         overrides["length_scale"] = length_scale_for(grid, length_scale_fraction)
-    problem = SensorPlacement(height=int(grid), width=int(grid), **overrides)
+    try:
+        problem = SensorPlacement(height=int(grid), width=int(grid), **overrides)
+    except ValueError as err:
+        if str(err).startswith("height x width"):  # the spec's field is the grid side
+            raise ValueError(f"task.grid: {err}") from None
+        raise
     if 2 * problem.delta + 1 >= int(grid):  # one placement can block every cell
         try:
             problem.check_feasible()

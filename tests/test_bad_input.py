@@ -406,7 +406,7 @@ def test_a_grid_beyond_the_cell_cap_is_refused_before_anything_is_allocated():
                                          r"5000 = 25,000,000 \(one episode's GP belief alone would hold about "
                                          r"5\.2 GB\)$"):
         SensorPlacement(height=5000, width=5000)
-    with pytest.raises(ValueError, match=r"height x width must be at most 1,000,000 cells"):
+    with pytest.raises(ValueError, match=r"^task\.grid: height x width must be at most 1,000,000 cells"):
         runner.validate({"name": "sensor_placement", "grid": 5000}, {"name": "pomcpow"}, 10)
 
 

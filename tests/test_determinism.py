@@ -25,14 +25,14 @@ from experiments.runner import make_record
 from pajax.episodes import run_episodes
 
 TASKS = {
-    "sensor": {"name": "sensor_placement", "grid": 10},
+    "sensor": {"name": "sensor_placement", "grid": 8},
     "wildfire": {"name": "wildfire", "height": 12, "width": 12, "zone_size": 3, "fire_size": 2,
                  "counter_init": 5},
 }
 PLANNERS = ("pa_pomcpow", "pomcpow", "pomcp")
 CASES = [(t, p) for t in TASKS for p in PLANNERS]
 SEEDS = [3, 4]
-BUDGET, STEPS = 30, 3
+BUDGET, STEPS = 20, 3
 _TIMING = ("planning_time_s",)
 
 
