@@ -130,18 +130,18 @@ def test_small_panel_passes_on_this_code(tmp_path):
 
 
 @pytest.mark.slow
-def test_small_panel_fails_on_a_planted_exploration_bug(tmp_path, monkeypatch):
-    """POMCPOW's UCB bonus subtracted instead of added (a one-line bug: ``v - c sqrt(log N
-    / n)``; sqrt serves only the bonus in pajax.search.pomcpow): the panel must fail at
-    both POMCPOW points."""
-    import math
-    import types
+def test_small_panel_fails_on_a_planted_backup_bug(tmp_path, monkeypatch):
+    """The backup without its discount (``R = r + R`` for ``R = r + gamma R``, a one-line
+    bug, planted by calling the real backup with gamma = 1): the panel must fail at both
+    Tiger points, where 20-step rollouts make the discount matter."""
+    from pajax.search.tree import Tree
 
-    from pajax.search import pomcpow
+    backup = Tree.backup
 
-    flipped = types.SimpleNamespace(**{k: getattr(math, k) for k in dir(math) if not k.startswith("_")})
-    flipped.sqrt = lambda x: -math.sqrt(x)
-    monkeypatch.setattr(pomcpow, "math", flipped)
-    summary = regress.run_panel("quick", ("t1-g25-pomcpow-100", "tiger-pomcpow-100"), tmp_path, progress=False)
-    assert not summary["passes"]
-    assert set(summary["failed"]) == {"t1-g25-pomcpow-100", "tiger-pomcpow-100"}
+    def undiscounted(self, path, value, discount, *args, **kwargs):
+        return backup(self, path, value, 1.0, *args, **kwargs)
+
+    monkeypatch.setattr(Tree, "backup", undiscounted)
+    points = ("tiger-pomcp-100", "tiger-pomcpow-100")
+    summary = regress.run_panel("quick", points, tmp_path, progress=False)
+    assert not summary["passes"] and set(summary["failed"]) == set(points)
