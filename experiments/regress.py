@@ -53,6 +53,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import functools
 import hashlib
 import json
 import math
@@ -63,7 +64,7 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 from pajax.sweep import parse_spec, read_records, run_sweep
-from pajax.sweep.provenance import code_state, machine, settings_conflict
+from pajax.sweep.provenance import code_key, code_state, machine, settings_conflict
 from pajax.sweep.spec import point_id
 
 __all__ = ["ALPHA", "POINTS", "TIERS", "PanelPoint", "compare", "main", "paired_test", "run_panel", "t_critical"]
@@ -192,20 +193,24 @@ def compare(point: PanelPoint, fresh: Sequence[Mapping], committed: Sequence[Map
         raise ValueError(f"{point.name}: the reference {point.reference} lacks seed(s) {missing}")
     out: dict[str, Any] = {"point": point.name, "n": len(pairs),
                            "identical": sum(all(a[f] == b[f] for f in _EXACT) for a, b in pairs)}
+    figures = [(_figures(a), _figures(b)) for a, b in pairs]
     for figure in FIGURES:
-        diffs = [_figures(a)[figure] - _figures(b)[figure] for a, b in pairs]
-        out[figure] = paired_test(diffs, critical)
-        if figure == "score":
-            out["score_mean"] = point.score_sign * math.fsum(_figures(a)["score"] for a, _ in pairs) / len(pairs)
-            out["score_mean_committed"] = point.score_sign * math.fsum(
-                _figures(b)["score"] for _, b in pairs) / len(pairs)
+        out[figure] = paired_test([a[figure] - b[figure] for a, b in figures], critical)
+    out["score_mean"] = point.score_sign * _mean([a["score"] for a, _ in figures])
+    out["score_mean_committed"] = point.score_sign * _mean([b["score"] for _, b in figures])
     out["passes"] = all(out[f]["passes"] for f in FIGURES)
     return out
 
 
+@functools.lru_cache(maxsize=None)
+def _committed(reference: str) -> tuple[dict, ...]:
+    """Every record of a committed reference file, read once per process."""
+    return tuple(read_records(ROOT / reference))
+
+
 def _reference(point: PanelPoint, seeds: Sequence[int]) -> list[dict]:
     """The committed records of ``point`` at ``seeds`` (ValueError if one is missing)."""
-    records = [r for r in read_records(ROOT / point.reference)
+    records = [r for r in _committed(point.reference)
                if r.get("task") == dict(point.task) and r.get("planner") == dict(point.planner)
                and r.get("budget") == point.budget and r.get("seed") in set(seeds)]
     found = {r["seed"] for r in records}
@@ -215,12 +220,10 @@ def _reference(point: PanelPoint, seeds: Sequence[int]) -> list[dict]:
     return records
 
 
-def _state_dir(out: pathlib.Path) -> pathlib.Path:
-    """``out/<code state>``: one folder per commit and uncommitted diff, so reruns of one code
-    state resume and reruns of two never mix."""
-    code = code_state()
-    digest = hashlib.sha256(json.dumps([code.get("commit"), code.get("diff"), code.get("versions")],
-                                       sort_keys=True).encode()).hexdigest()[:12]
+def _state_dir(out: pathlib.Path, code: Mapping[str, Any]) -> pathlib.Path:
+    """``out/<code state>``: one folder per :func:`pajax.sweep.provenance.code_key` (commit,
+    uncommitted diff, versions), so reruns of one code state resume and reruns of two never mix."""
+    digest = hashlib.sha256(json.dumps(code_key(code)).encode()).hexdigest()[:12]
     return out / f"{str(code.get('commit'))[:12]}-{digest}"
 
 
@@ -272,7 +275,8 @@ def run_panel(tier: str = "quick", only: Sequence[str] = (), out: str | pathlib.
     ``records`` (a folder of an earlier panel run), compares that run's records instead of
     running anything."""
     chosen = select(tier, only)
-    folder = pathlib.Path(records) if records is not None else _state_dir(pathlib.Path(out))
+    code = code_state()
+    folder = pathlib.Path(records) if records is not None else _state_dir(pathlib.Path(out), code)
     tests = len(chosen) * len(FIGURES)
     results = []
     for point, seeds in chosen:
@@ -285,7 +289,7 @@ def run_panel(tier: str = "quick", only: Sequence[str] = (), out: str | pathlib.
         results.append(result)
         print(_row(result), flush=True)
     return {"tier": tier, "alpha": alpha, "tests": tests, "passes": all(r["passes"] for r in results),
-            "failed": [r["point"] for r in results if not r["passes"]], "code": code_state().get("commit"),
+            "failed": [r["point"] for r in results if not r["passes"]], "code": code.get("commit"),
             "machine": machine()["fingerprint"], "folder": str(folder), "points": results}
 
 
