@@ -21,7 +21,8 @@ from experiments.registry import TaskEntry, describe_task
 from experiments.registry import make_planner as _registry_planner
 from pajax.tasks.wildfire import Wildfire, expert_action
 
-__all__ = ["BUDGETS", "MAX_STEPS", "PLANNER_OVERRIDES", "TASK", "TASK_OVERRIDES", "make_planner", "make_problem"]
+__all__ = ["AUTHORS_PLANNERS", "AUTHORS_TASK", "BUDGETS", "MAX_STEPS", "PLANNER_OVERRIDES", "PRESETS", "PRESET_TASKS",
+           "TASK", "TASK_OVERRIDES", "make_planner", "make_problem"]
 
 # Settings of the experiments that differ from the Wildfire dataclass defaults. None do:
 # the defaults are the paper's 40 x 40 task with the authors' constants, the full
@@ -67,13 +68,44 @@ PLANNER_OVERRIDES: dict[str, dict[str, Any]] = {
 # Leaf estimate: a random rollout (uniformly random valid action) to the depth limit, the
 # default of both reference solvers and of the authors' scripts.
 
+# ---------------------------------------------------------------------- the authors' preset
+# PA-POMCPOW's action choice as the authors' code ran Table 2 (sisl/PA-POMCPOW.jl at
+# 67c56f1): their action_values (Wildfire.score_form="authors": mu = -(distance to the mid
+# cell of the nearest live zone), sig = -(distance to the fire), both - grid_dim at cells
+# without fuel; src/pomdps/wildfirepomdp.jl l.264-273), ranked by mu + c sig for each c of
+# C = 0.5:0.1:1.5 (scripts/run_wildfire_experiment.jl l.61), unnormalised, each pick removed
+# before the next (src/action_select.jl l.49-54, embed_actions). The task's dynamics and
+# noise stay the defaults (the paper's text); their score has no information term, so the
+# noise direction enters only through the belief.
+AUTHORS_TASK: dict[str, Any] = {"score_form": "authors"}
+AUTHORS_PLANNERS: dict[str, dict[str, Any]] = {
+    "pa_pomcpow": {
+        **PLANNER_OVERRIDES["pa_pomcpow"],
+        "normalize": False,  # action_select.jl l.50: val = mu + c*sig, unscaled
+        "next": "uniform",  # action_select.jl l.83: act = rand(acts)
+        # Their argmax breaks exact ties by the first action of POMDPs.actions(p, b)
+        # (wildfirepomdp.jl l.206-215: column-major, the lowest column first); "index" breaks
+        # them by the lowest row-major id, the transposed order (the task's law is symmetric
+        # under the transpose with the full stencil).
+        "tie_break": "index",
+    },
+    "pomcpow": dict(PLANNER_OVERRIDES["pomcpow"]),  # run_wildfire_experiment.jl l.66-67
+    "pomcp": dict(PLANNER_OVERRIDES["pomcp"]),  # run_wildfire_experiment.jl l.70
+}
 
-def make_problem(**overrides: Any) -> Wildfire:
-    """The wildfire task: the dataclass defaults, :data:`TASK_OVERRIDES`, then ``overrides``."""
+PRESETS: dict[str, dict[str, dict[str, Any]]] = {"paper": PLANNER_OVERRIDES, "authors": AUTHORS_PLANNERS}
+PRESET_TASKS: dict[str, dict[str, Any]] = {"paper": {}, "authors": AUTHORS_TASK}
+
+
+def make_problem(preset: str = "paper", **overrides: Any) -> Wildfire:
+    """The wildfire task under the protocol ``preset`` (:data:`PRESETS`): the dataclass
+    defaults, :data:`TASK_OVERRIDES`, the preset's task settings, then ``overrides``."""
+    if preset not in PRESETS:
+        raise ValueError(f"task.preset: expected one of {sorted(PRESETS)}, got {preset!r}")
     unknown = set(overrides) - set(Wildfire.__dataclass_fields__)
     if unknown:
         raise ValueError(f"task: unknown setting(s) {sorted(unknown)}")
-    return Wildfire(**{**TASK_OVERRIDES, **overrides})
+    return Wildfire(**{**TASK_OVERRIDES, **PRESET_TASKS[preset], **overrides})
 
 
 def make_planner(name: str, budget: int, **overrides: Any):
@@ -91,4 +123,5 @@ TASK = TaskEntry(
     max_steps=lambda problem: MAX_STEPS,
     label=lambda task: describe_task(task, ("height", "width"),
                                      f"{task.get('height', 40)}×{task.get('width', 40)} wildfire"),
+    presets=PRESETS,
 )

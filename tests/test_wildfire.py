@@ -292,28 +292,52 @@ def test_one_step_of_spread_has_the_law_of_fresh_uniforms_per_sub_step(stencil):
     np.testing.assert_array_equal(got[~mid & (pooled <= 0.02)] < 0.02, True)
 
 
-def test_clearing_skips_keepout_and_burning_cells(small):
+@pytest.mark.parametrize("clear_burning", [True, False])
+def test_clearing_skips_keepout_cells_and_burning_ones_only_if_asked(clear_burning):
+    problem = Wildfire(**SMALL, clear_burning=clear_burning)
     fuel = np.full((16, 16), 9, np.uint8)
     burning = np.zeros((16, 16), bool)
     burning[3, 4] = True  # inside the window of (3, 3), outside the zone
     keepout = _np_corner_zones(16, 16, 3).any(0)
     for action in (3 * 16 + 3, 0 * 16 + 15, 15 * 16 + 8, 7 * 16 + 7):
-        got = np.asarray(small.clear(jnp.asarray(fuel), jnp.asarray(burning), jnp.int32(action)))
+        got = np.asarray(problem.clear(jnp.asarray(fuel), jnp.asarray(burning), jnp.int32(action)))
         r, c = divmod(action, 16)
         expected = fuel.copy()
         for i in range(max(r - 1, 0), min(r + 2, 16)):
             for j in range(max(c - 1, 0), min(c + 2, 16)):
-                if not keepout[i, j] and not burning[i, j]:
+                if not keepout[i, j] and (clear_burning or not burning[i, j]):
                     expected[i, j] = 0
         np.testing.assert_array_equal(got, expected)
-    assert np.asarray(small.clear(jnp.asarray(fuel), jnp.asarray(burning), jnp.int32(3 * 16 + 3)))[2, 2] == 9
+    cleared = np.asarray(problem.clear(jnp.asarray(fuel), jnp.asarray(burning), jnp.int32(3 * 16 + 3)))
+    assert cleared[2, 2] == 9 and cleared[3, 4] == (0 if clear_burning else 9)
+
+
+def test_a_cleared_burning_cell_goes_out_at_the_next_substep():
+    """The paper's clearing (the default): a burning cell in the window loses its fuel and
+    stops burning one sub-step later; with clear_burning=False it keeps burning."""
+    out = {}
+    for clear_burning in (True, False):
+        problem = Wildfire(**SMALL, burn_threshold=1e9, clear_burning=clear_burning)
+        fuel = np.full((16, 16), 12, np.uint8)
+        burning = np.zeros((16, 16), bool)
+        burning[8, 8] = True
+        state = _state(fuel, burning, [0.0, 0.0], [100] * 4)
+        step = _jit(problem, "env_step")
+        first = step(jax.random.key(0), state, jnp.int32(8 * 16 + 9))  # window holds (8, 8)
+        fuel1, burning1 = map(np.asarray, decode_cells(first.env_state.cells))
+        assert burning1[8, 8]  # still flagged right after the clearing (flags change in sub-steps)
+        assert fuel1[8, 8] == (0 if clear_burning else 12 - 5)
+        second = step(jax.random.key(1), first.env_state, jnp.int32(2 * 16 + 8))  # far away
+        out[clear_burning] = np.asarray(decode_cells(second.env_state.cells)[1])[8, 8]
+    assert out == {True: False, False: True}
 
 
 @pytest.mark.parametrize("timing", ["after", "before"])
 def test_step_clears_and_burns_without_spread(timing):
     """No spread (huge threshold): burning cells lose substeps * rate fuel; the action's
-    window is cleared except keep-out and burning cells; the fire never moves."""
-    problem = Wildfire(**SMALL, burn_threshold=1e9, clear_timing=timing)
+    window is cleared except keep-out and burning cells (clear_burning=False); the fire
+    never moves."""
+    problem = Wildfire(**SMALL, burn_threshold=1e9, clear_timing=timing, clear_burning=False)
     fuel = np.full((16, 16), 12, np.uint8)
     burning = np.zeros((16, 16), bool)
     burning[8, 8] = burning[8, 9] = True
@@ -459,9 +483,13 @@ def test_kalman_wind_belief_is_calibrated_over_long_runs(direction):
         out = step(jax.random.split(jax.random.key(t), n), env, actions)
         before = np.asarray(decode_cells(env.cells)[0])
         belief, env = update(belief, actions, out.obs), out.env_state
-        # Fuel only falls (uint8: an underflow would wrap up), burning cells hold fuel.
+        # Fuel only falls (uint8: an underflow would wrap up), burning cells hold fuel but
+        # for those the clearing just emptied (they go out at the next sub-step).
         fuel, burning = map(np.asarray, decode_cells(env.cells))
-        assert np.all(fuel <= before) and np.all(fuel[burning] > 0)
+        rows, cols = np.divmod(np.asarray(actions), 16)
+        grid_r, grid_c = np.meshgrid(np.arange(16), np.arange(16), indexing="ij")
+        window = (np.abs(grid_r[None] - rows[:, None, None]) <= 1) & (np.abs(grid_c[None] - cols[:, None, None]) <= 1)
+        assert np.all(fuel <= before) and np.all(fuel[burning & ~window] > 0)
         err = np.asarray(env.wind, np.float64) - np.asarray(belief.wind.mean, np.float64)
         cov = np.asarray(belief.wind.cov, np.float64)
         nees.append(np.einsum("bi,bij,bj->b", err, np.linalg.inv(cov), err))
@@ -528,8 +556,9 @@ def _np_rollout(problem, state, noise, steps, policy=None):
         cell = valid[int(bits[t]) % len(valid)] if policy is None else policy(fuel, burning, counters)
         r, c = divmod(int(cell), w)
         window = (np.abs(rows - r) <= problem.clear_radius) & (np.abs(cols - c) <= problem.clear_radius)
+        window &= ~keepout
         if problem.clear_timing == "before":
-            fuel[window & ~keepout & ~burning] = 0
+            fuel[window & (problem.clear_burning | ~burning)] = 0
         for sub in range(problem.substeps):
             weight = _np_weights_batch(burning[None], wind, problem.stencil)[0]
             survival = survival * np.maximum(1.0 - weight / problem.burn_threshold, 0.0)
@@ -539,7 +568,7 @@ def _np_rollout(problem, state, noise, steps, policy=None):
             burning = (burning | (uniforms >= survival)) & (fuel > 0)
             wind = wind + wind_steps[t, sub]
         if problem.clear_timing == "after":
-            fuel[window & ~keepout & ~burning] = 0
+            fuel[window & (problem.clear_burning | ~burning)] = 0
         counters = np.maximum(counters - problem.substeps, 0)
         hit = (zones & burning[None]).any(axis=(1, 2)) & (counters > 0)
         ret += disc * -problem.breach_cost * counters[hit].sum()
@@ -548,9 +577,10 @@ def _np_rollout(problem, state, noise, steps, policy=None):
     return ret, ambiguous
 
 
-@pytest.mark.parametrize("timing", ["after", pytest.param("before", marks=pytest.mark.slow)])
-def test_rollout_given_its_draws_matches_a_numpy_rollout(timing):
-    problem = Wildfire(**SMALL, clear_timing=timing)
+@pytest.mark.parametrize("timing,clear_burning", [("after", True), pytest.param("after", False, marks=pytest.mark.slow),
+                                                  pytest.param("before", True, marks=pytest.mark.slow)])
+def test_rollout_given_its_draws_matches_a_numpy_rollout(timing, clear_burning):
+    problem = Wildfire(**SMALL, clear_timing=timing, clear_burning=clear_burning)
     env, belief = _jit(problem, "reset")(jax.random.key(9))
     state = _jit(problem, "step")(jax.random.key(1), belief, env, jnp.int32(40)).state
     late = state.replace(counters=jnp.asarray([100, 0, 35, 5], jnp.int32))
@@ -692,7 +722,7 @@ def test_score_terms_against_numpy(direction):
             info[r, c] = np.linalg.slogdet(prior)[1] - np.linalg.slogdet(post)[1]
     np.testing.assert_allclose(np.asarray(terms.info), info.ravel(), rtol=1e-4, atol=1e-5)
     keepout = zones.any(0)
-    clearable = (fuel > 0) & ~burning & ~keepout
+    clearable = (fuel > 0) & ~keepout  # a burning cell's fuel is cleared too (the default)
     useful = np.zeros((16, 16), bool)
     for r in range(16):
         for c in range(16):
@@ -700,6 +730,50 @@ def test_score_terms_against_numpy(direction):
     np.testing.assert_array_equal(np.asarray(terms.valid), (~burning & ~keepout & useful).ravel())
     # Nearer the fire and nearer a live zone score higher.
     assert problem.theta < 0 and Wildfire().theta < 0 and Wildfire().beta < 0
+
+
+def _julia_round(x: float) -> int:
+    """Julia's ``round``: to the nearest integer, half to even (independent of Python's)."""
+    lo = math.floor(x)
+    if x - lo != 0.5:
+        return int(math.floor(x + 0.5))
+    return lo if lo % 2 == 0 else lo + 1
+
+
+@pytest.mark.parametrize("grid,zone", [(40, 5), (16, 3), (20, 4)])
+def test_authors_score_terms_against_a_loop_over_their_action_values(grid, zone):
+    """score_form="authors" against a float64 loop written from the authors' code
+    (wildfirepomdp.jl: KeepOutAreas' mids in their quadrant order, dist_to_keepouts,
+    dist_to_fire, the grid_dim penalty of fuel-less cells, actions(p, b)), 1-based as
+    there and mapped to this task's zones (I bottom-left, II top-left, III top-right,
+    IV bottom-right)."""
+    problem = Wildfire(height=grid, width=grid, zone_size=zone, fire_size=2, score_form="authors")
+    rng = np.random.default_rng(grid)
+    fuel, burning = _random_maps(rng, grid, grid, p_burn=0.03, p_empty=0.2)
+    counters = np.array([100, 0, 35, 5])  # this task's order: top-left, top-right, bottom-left, bottom-right
+    node = WildfireBelief(cells=encode_cells(jnp.asarray(fuel), jnp.asarray(burning)),
+                          counters=jnp.asarray(counters, jnp.int32),
+                          wind=GaussianBelief(jnp.zeros(2, jnp.float32), 0.1 * jnp.eye(2, dtype=jnp.float32)))
+    terms = jax.jit(problem.score_terms)(node, node)
+    m = _julia_round(zone / 2)
+    mids = [(grid - m, m), (m, m), (m, grid - m), (grid - m, grid - m)]  # quadrants I..IV, 1-based
+    quadrant_counter = [counters[2], counters[0], counters[1], counters[3]]
+    zones = _np_corner_zones(grid, grid, zone).any(0)
+    fires = [(r + 1, c + 1) for r, c in zip(*np.nonzero(burning))]
+    mu, sig = np.zeros((grid, grid)), np.zeros((grid, grid))
+    for r in range(1, grid + 1):
+        for c in range(1, grid + 1):
+            d_k = min((math.hypot(r - a, c - b) for (a, b), n in zip(mids, quadrant_counter) if n != 0),
+                      default=math.inf)
+            d_f = min(math.hypot(r - a, c - b) for a, b in fires)
+            empty = fuel[r - 1, c - 1] <= 0
+            mu[r - 1, c - 1] = -d_k - grid * empty
+            sig[r - 1, c - 1] = -d_f - grid * empty
+    valid = ~burning & ~zones
+    np.testing.assert_array_equal(np.asarray(terms.valid), valid.ravel())
+    np.testing.assert_allclose(np.asarray(terms.reward)[valid.ravel()], mu[valid], rtol=1e-6, atol=1e-5)
+    np.testing.assert_allclose(np.asarray(terms.info)[valid.ravel()], sig[valid], rtol=1e-6, atol=1e-5)
+    assert (fuel[valid] == 0).any()  # the penalty is exercised
 
 
 def test_fire_distances_match_brute_force(default):
@@ -858,3 +932,18 @@ def test_figure2_writes_a_png(tmp_path):
     figure2.main(figure2.Config(out=str(out), grid=16, steps=2))
     image = mpimg.imread(out)
     assert image.ndim == 3 and image.shape[1] > image.shape[0] > 100
+
+
+def test_the_authors_preset_builds_their_score_and_selection():
+    from experiments.registry import build
+    from pajax.search.selection import SubsetSelection, TieBreak, next_uniform
+
+    _, problem, planner = build({"name": "wildfire", "preset": "authors"}, {"name": "pa_pomcpow"}, 100)
+    assert problem.score_form == "authors" and problem.clear_burning
+    assert planner.normalize is False and planner.next is next_uniform
+    assert planner.selection == SubsetSelection(tie_break=TieBreak.INDEX)
+    assert planner.lambdas == tuple(round(0.5 + 0.1 * i, 1) for i in range(11)) and planner.max_depth == 20
+    _, paper, pa = build({"name": "wildfire"}, {"name": "pa_pomcpow"}, 100)
+    assert paper.score_form == "paper" and pa.normalize is True and pa.next is not next_uniform
+    with pytest.raises(ValueError, match="task.preset"):
+        build({"name": "wildfire", "preset": "nope"}, {"name": "pa_pomcpow"}, 100)

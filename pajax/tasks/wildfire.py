@@ -23,7 +23,8 @@ integer amount of fuel and a burning flag. One **sub-step** of the fire (:meth:`
 One **step** (one action, :meth:`Wildfire.step` / :meth:`Wildfire.env_step`) runs
 ``substeps`` sub-steps, then clears the action's cell and its eight neighbours of fuel
 (``clear_timing="after"``, the authors' order; ``"before"`` clears first), skipping
-keep-out cells and cells burning at that moment. Four ``zone_size`` x ``zone_size``
+keep-out cells; a cleared burning cell goes out at the next sub-step (``clear_burning=False``
+also skips the cells burning at that moment). Four ``zone_size`` x ``zone_size``
 keep-out zones sit in the corners (0 top-left, 1 top-right, 2 bottom-left, 3 bottom-right),
 each with a counter that starts at ``counter_init`` and drops by one per sub-step (clamped
 at 0). After the sub-steps, every zone with a non-zero counter that holds a burning cell
@@ -80,7 +81,9 @@ nearest burning cell and ``d_k`` the distance to the nearest cell of a keep-out 
 counter is not 0 (both from the node belief's maps), and the information gain
 ``log|P| - log|E[Sigma']| = log|P + R_a| - log|R_a|`` of the wind measurement (``P`` the
 predicted wind covariance, ``R_a = v(sigma(d_f(a))) I``). Actions that would clear no fuel
-are masked (the authors gave cells without fuel the lowest score).
+are masked. ``score_form="authors"`` gives the authors' terms instead: ``-d_mid`` (to the
+mid cell of the nearest live zone) and ``-d_f``, both lowered by the grid's side at cells
+without fuel, ranked by ``mu + c sig`` (:meth:`Wildfire._authors_score_parts`).
 """
 
 from __future__ import annotations
@@ -106,6 +109,7 @@ __all__ = [
     "CLEAR_TIMINGS",
     "NOISE_DIRECTIONS",
     "RolloutNoise",
+    "SCORE_FORMS",
     "STENCILS",
     "Wildfire",
     "WildfireBelief",
@@ -122,6 +126,7 @@ STENCILS = ("full", "authors")
 NOISE_DIRECTIONS = ("paper", "authors")
 CLEAR_TIMINGS = ("after", "before")
 ROLLOUT_POLICIES = ("random", "expert")
+SCORE_FORMS = ("paper", "authors")
 WILDFIRE_FEATURES = ("reward", "info", "fire_distance", "zone_distance", "noise_std")
 NUM_ZONES = 4
 HEADER_BYTES = 28  # seven int32: wind codes [2], sigma bits, counters [4]
@@ -270,6 +275,12 @@ class Wildfire(Problem):
     breach_cost: float = 10.0  # paper: "a cost equal to ten times the counter value"
     clear_radius: int = 1  # paper: the selected cell and its eight neighbours (3 x 3)
     clear_timing: str = "after"  # authors: clear_fuel after the dynamics; paper silent
+    # Paper: "The fuel level in the selected cell and eight surrounding cells are then set
+    # to zero"; the authors' clear_fuel (src/pomdps/wildfirepomdp.jl l.146-165) zeroes every
+    # cell of the square outside the keep-out zones, burning or not. A cleared burning cell
+    # goes out at the next sub-step (a cell burns only while it has fuel). False: burning
+    # cells keep their fuel (an earlier choice of this project that no source supports).
+    clear_burning: bool = True
     wind_init: float = 1.0  # paper and authors: U(-1, 1)^2
     wind_step: float = 0.025  # authors: w += U(-0.025, 0.025) per component per sub-step
     # Chosen because the paper states it ("noise ... proportional to the distance between
@@ -288,6 +299,14 @@ class Wildfire(Problem):
     # state): an analysis option (README, "Wildfire").
     rollout_policy: str = "random"
     gamma: float = 0.99  # authors: POMDPs.discount(::WildfirePOMDP) = 0.99
+    # The PA-POMCPOW score terms. "paper" (the default: the paper's text): the shaped
+    # reward theta d_f + beta d_k (d_k to the nearest cell of a live zone) and the wind
+    # information gain, over the actions that would clear some fuel. "authors": their
+    # action_values (src/pomdps/wildfirepomdp.jl l.264-273): reward = mu = -(distance to
+    # the mid cell of the nearest live zone, KeepOutAreas.mids l.10-14), info = sig =
+    # -(distance to the nearest burning cell), both lowered by grid_dim at cells without
+    # fuel, over every valid action; no information term (see zone_mids).
+    score_form: str = "paper"
     # Chosen because nearer the fire and nearer a live zone must score higher (so both are
     # negative), and equal weights per cell match the authors' score mu + c sig with
     # mu = -d_k, sig = -d_f and c in [0.5, 1.5] (mean 1). With the planners' min-max
@@ -302,6 +321,8 @@ class Wildfire(Problem):
             value = getattr(self, name)
             if not is_int(value) or value < 1:
                 raise ValueError(f"{name}: expected a positive integer, got {value!r}")
+        if not isinstance(self.clear_burning, (bool, np.bool_)):
+            raise ValueError(f"clear_burning: expected true or false, got {self.clear_burning!r}")
         if not is_int(self.clear_radius) or self.clear_radius < 0:
             raise ValueError(f"clear_radius: expected a non-negative integer, got {self.clear_radius!r}")
         floats = ("fuel_std", "breach_cost", "wind_init", "wind_step", "noise_gain", "burn_threshold",
@@ -343,7 +364,8 @@ class Wildfire(Problem):
             raise ValueError(f"obs_key_resolution: expected None or a finite value >= obs_resolution "
                              f"({self.obs_resolution}), got {key_res!r}")
         for name, allowed in (("stencil", STENCILS), ("noise_direction", NOISE_DIRECTIONS),
-                              ("clear_timing", CLEAR_TIMINGS), ("rollout_policy", ROLLOUT_POLICIES)):
+                              ("clear_timing", CLEAR_TIMINGS), ("rollout_policy", ROLLOUT_POLICIES),
+                              ("score_form", SCORE_FORMS)):
             if getattr(self, name) not in allowed:
                 raise ValueError(f"{name}: expected one of {allowed}, got {getattr(self, name)!r}")
 
@@ -511,8 +533,11 @@ class Wildfire(Problem):
         return rows[:, None] & cols[None, :]
 
     def clear(self, fuel: Array, burning: Array, action: Array) -> Array:
-        """Fuel after clearing around ``action``: keep-out and burning cells are untouched."""
-        cleared = self.clear_window(action) & ~jnp.asarray(self.keepout) & ~burning
+        """Fuel after clearing around ``action``: keep-out cells are untouched, and so are
+        burning cells unless ``clear_burning``."""
+        cleared = self.clear_window(action) & ~jnp.asarray(self.keepout)
+        if not self.clear_burning:
+            cleared = cleared & ~burning
         return jnp.where(cleared, jnp.uint8(0), fuel)
 
     def _breach(self, burning: Array, counters: Array) -> tuple[Array, Array]:
@@ -798,10 +823,38 @@ class Wildfire(Problem):
         live = counters > 0
         return jnp.min(jnp.where(live[:, None, None], dist, jnp.inf), axis=0), jnp.any(live)
 
+    @functools.cached_property
+    def zone_mids(self) -> np.ndarray:
+        """[4, 2] float32 ``(row, col)`` of each zone's "mid" cell in the authors' score.
+
+        Their ``KeepOutAreas`` (src/pomdps/wildfirepomdp.jl l.10-14) puts it at
+        ``round(k / 2)`` (Julia rounds half to even, as Python does) from the grid's near
+        edges and ``grid - round(k / 2)`` (1-based) from the far ones; for k = 5 on 40 x 40
+        that is (1, 1), (1, 37), (37, 1), (37, 37) (0-based, zones in this task's order),
+        off the zones' centres (2, 2), ... on their near sides.
+        """
+        m = round(self.zone_size / 2)
+        near, far_r, far_c = m - 1, self.height - m - 1, self.width - m - 1
+        return np.array([[near, near], [near, far_c], [far_r, near], [far_r, far_c]], np.float32)
+
+    def zone_mid_distances(self, counters: Array) -> tuple[Array, Array]:
+        """``(d [H, W], any_live [])``: distance of every cell to the mid cell
+        (:attr:`zone_mids`) of the nearest zone whose counter is not 0 (the authors'
+        ``dist_to_keepouts``, l.220-235)."""
+        rows = jnp.arange(self.height, dtype=jnp.float32)[None, :, None]
+        cols = jnp.arange(self.width, dtype=jnp.float32)[None, None, :]
+        mids = jnp.asarray(self.zone_mids)
+        dist = jnp.sqrt(jnp.square(rows - mids[:, 0, None, None]) + jnp.square(cols - mids[:, 1, None, None]))
+        live = counters > 0
+        return jnp.min(jnp.where(live[:, None, None], dist, jnp.inf), axis=0), jnp.any(live)
+
     def useful_actions(self, cells: Array) -> Array:
         """[H W] bool: actions whose clearing would remove some fuel."""
         fuel, burning = decode_cells(cells)
-        clearable = ((fuel > 0) & ~burning & ~jnp.asarray(self.keepout)).astype(jnp.int32)
+        clearable = (fuel > 0) & ~jnp.asarray(self.keepout)
+        if not self.clear_burning:
+            clearable = clearable & ~burning
+        clearable = clearable.astype(jnp.int32)
         r, h, w = self.clear_radius, self.height, self.width
         padded = jnp.pad(clearable, r)
         total = jnp.zeros((h, w), jnp.int32)
@@ -827,6 +880,8 @@ class Wildfire(Problem):
         d_k, any_live = self.zone_distances(node_belief.counters)
         fire = jnp.where(any_fire, d_f, 0.0)
         zone = jnp.where(any_live, d_k, 0.0)
+        if self.score_form == "authors":
+            return self._authors_score_parts(node_belief, fire, zone, any_fire)
         reward = jnp.float32(self.theta) * fire + jnp.float32(self.beta) * zone
         noise_std = self.noise_std(jnp.where(any_fire, d_f, jnp.inf))
         noise_var = self.measurement_var(noise_std)
@@ -841,6 +896,24 @@ class Wildfire(Problem):
         valid = jnp.where(jnp.any(useful), useful, valid)
         terms = ScoreTerms(reward=reward.reshape(self.num_cells).astype(jnp.float32),
                            info=info.reshape(self.num_cells).astype(jnp.float32), valid=valid)
+        parts = {"fire_distance": fire, "zone_distance": zone, "noise_std": noise_std}
+        return terms, {name: x.reshape(self.num_cells).astype(jnp.float32) for name, x in parts.items()}
+
+    def _authors_score_parts(self, node_belief, fire, zone, any_fire) -> tuple[ScoreTerms, dict]:
+        """The authors' ``action_values`` (l.264-273) as score terms: ``reward = mu =
+        -d_mid``, ``info = sig = -d_f``, each minus ``grid_dim`` where the cell has no fuel
+        (``grid_dim``: the side of their square grid; here the longer side), valid = every
+        valid action. Without fire or live zones their distances are ``Inf`` (every score
+        ``-Inf``); here they are 0, as in the paper form."""
+        fuel, _ = decode_cells(node_belief.cells)
+        d_mid, any_live = self.zone_mid_distances(node_belief.counters)
+        penalty = jnp.where(fuel <= 0, jnp.float32(max(self.height, self.width)), 0.0)
+        mu = -jnp.where(any_live, d_mid, 0.0) - penalty
+        sig = -fire - penalty
+        noise_std = self.noise_std(jnp.where(any_fire, fire, jnp.inf))
+        terms = ScoreTerms(reward=mu.reshape(self.num_cells).astype(jnp.float32),
+                           info=sig.reshape(self.num_cells).astype(jnp.float32),
+                           valid=self._valid_cells(node_belief.cells))
         parts = {"fire_distance": fire, "zone_distance": zone, "noise_std": noise_std}
         return terms, {name: x.reshape(self.num_cells).astype(jnp.float32) for name, x in parts.items()}
 
