@@ -1,4 +1,4 @@
-"""The training configs of ``python -m experiments.train_score`` (issue 13, item 3).
+"""The training configs of ``python -m experiments.train_score`` (docs/learned_scores.md, section 4).
 
 A config is ``{"task": task dict, "planner": planner dict, "budget": tree queries,
 "train": TrainConfig fields}`` (the task and planner dicts as in a sweep spec:
@@ -74,7 +74,7 @@ _TRAIN_25: dict[str, Any] = {
 }
 
 CONFIGS: dict[str, dict[str, Any]] = {
-    # 25x25 under the recommended configuration (issue 12, item 5: the configuration where
+    # 25x25 under the recommended configuration (the configuration where
     # search carries signal), at 100 calls per step (Table 1's smallest budget: the cheapest
     # to train on).
     "grid25": {
@@ -149,7 +149,7 @@ CONFIGS: dict[str, dict[str, Any]] = {
     # are the ones that learned on 25x25; from E[r] + I the Gumbel draws fill E(h) with
     # observations, every episode returns 0 and the ES differences vanish). 8 directions x
     # 4 episodes a side (32 seeds an iteration, 30 iterations: 30,000-30,959), sigma 0.2 and
-    # Adam 0.1: chosen on these training seeds (session 12) so the curve moves within the
+    # Adam 0.1: chosen on these training seeds so the curve moves within the
     # notebook's minutes; a 10-iteration run went from 0.26 to 0.80 mean return.
     "grid25_quick": {
         "task": {"name": "sensor_placement", "grid": 25, "preset": "recommended", "horizon": 4,

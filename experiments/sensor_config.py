@@ -5,7 +5,7 @@ The defaults themselves live in the dataclasses, each with its source: the task'
 :mod:`pajax.search` (POMCPOW.jl's and BasicPOMCP's code defaults, the paper for
 PA-POMCPOW). What the sensor experiments set differently is here, each with its source:
 the paper (section), the authors' code (sisl/PA-POMCPOW.jl at commit 67c56f1), or
-"chosen because ...". The README lists the same table. Experiments build problems and
+"chosen because ...". docs/protocols.md lists the same table. Experiments build problems and
 planners only through :func:`make_problem` and :func:`make_planner` (or the registry,
 :mod:`experiments.registry`), so a sweep's JSONL records hold the exact overrides.
 
@@ -16,7 +16,7 @@ authors' ``scripts/run_gp_experiment.jl`` ran it: :data:`AUTHORS_TASK`,
 ``scripts/analyze_trees.jl`` ran it: :data:`AUTHORS_TASK`, :data:`AUTHORS_TREE_PLANNERS`)
 and ``"recommended"`` (the paper's protocol with a leaf estimate, c and observation
 widening chosen on seeds 10,000 and up so that the search carries signal:
-:data:`RECOMMENDED_TASK`, :data:`RECOMMENDED_PLANNERS`; issue 12, item 5).
+:data:`RECOMMENDED_TASK`, :data:`RECOMMENDED_PLANNERS`; results/recommended/exploration.md).
 """
 
 from __future__ import annotations
@@ -151,7 +151,7 @@ AUTHORS_TREE_PLANNERS: dict[str, dict[str, Any]] = {
 
 # ---------------------------------------------------------------------- the recommended configuration
 # The paper's protocol (reward = value - 1, undiscounted totals, the settings above) with a
-# leaf estimate that carries signal (issue 12, item 5). Each setting was chosen on seeds
+# leaf estimate that carries signal. Each setting was chosen on seeds
 # 10,000 and up (never the reported 0-99), 25x25; the runs E1-E8 and their figures are in
 # results/recommended/exploration.md. Every planner gets the same leaf estimate (the task's).
 RECOMMENDED_TASK: dict[str, Any] = {

@@ -1,4 +1,4 @@
-"""Train PA-POMCPOW's score from episode returns (issue 13, item 3).
+"""Train PA-POMCPOW's score from episode returns (docs/learned_scores.md, section 4).
 
     python -m experiments.train_score --config grid25 --out results/learned/grid25/
 

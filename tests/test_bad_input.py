@@ -2,7 +2,7 @@
 field, and what cannot be checked inside jit (non-finite beliefs and observations) is
 caught by the host, naming the episode and the step.
 
-Each case is input that the code before issue 9 accepted (or crashed on with another
+Each case is input that an earlier version of the code accepted (or crashed on with another
 error): a planner, a belief or an action that is wrong in one way only.
 """
 
@@ -44,7 +44,7 @@ def sensor():
 # ------------------------------------------------------------------------------ plan
 @pytest.mark.parametrize("config", PLANNERS, ids=lambda c: type(c).__name__)
 def test_plan_rejects_a_sensor_belief_with_a_nan_mean(sensor, config):
-    """The issue's probe: every planner returned actions (the integer observation code
+    """The reported probe: every planner returned actions (the integer observation code
     turned NaN into an ordinary number)."""
     problem, beliefs = sensor
     bad = beliefs.replace(gp=beliefs.gp.replace(mean=beliefs.gp.mean.at[1, 3].set(jnp.nan)))
@@ -323,7 +323,7 @@ def test_check_feasible_accepts_exactly_the_horizons_no_placement_run_can_exhaus
 
 
 def test_validate_rejects_a_delta_that_leaves_no_legal_action():
-    """The issue's probe: δ = 24 on 25×25 passed validate, then the planners crashed at step 2."""
+    """The reported probe: δ = 24 on 25×25 passed validate, then the planners crashed at step 2."""
     with pytest.raises(ValueError, match=r"^task\.delta 24 lets 1 placement\(s\) block every cell of the 25x25 grid"):
         runner.validate({"name": "sensor_placement", "grid": 25, "delta": 24}, {"name": "pomcpow"}, 10)
     runner.validate({"name": "sensor_placement", "grid": 25}, {"name": "pomcpow"}, 10)
@@ -342,7 +342,7 @@ def test_validate_rejects_a_delta_that_leaves_no_legal_action():
     ({"grid": 25}, True, r"^budget: expected a positive integer, got True"),
 ])
 def test_validate_rejects_a_grid_or_budget_that_is_not_an_integer(task, budget, message):
-    """The issue's grid 25.5, "25", true (25, 25, 1) and tree_queries 2.7 (2 simulations)
+    """The reported grid 25.5, "25", true (25, 25, 1) and tree_queries 2.7 (2 simulations)
     were fixed with the new runner (4dce764); NumPy's bool, 25.0, NaN, inf, None since."""
     with pytest.raises(ValueError, match=message):
         runner.validate({"name": "sensor_placement", **task}, {"name": "pomcpow"}, budget)
@@ -353,7 +353,7 @@ def test_validate_takes_a_numpy_integer_grid():
         "height"] == 25
 
 
-# ------------------------------------------------------------ probes beyond the issue's
+# ------------------------------------------------------------ probes beyond the reported defects
 @pytest.mark.parametrize("task, planner, message", [
     ("sensor_placement", {"name": "pomcp"}, r"^task must be a table/object \(dict\), got 'sensor_placement'"),
     ({"name": "sensor_placement"}, "pomcp", r"^planner must be a table/object \(dict\), got 'pomcp'"),

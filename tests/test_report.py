@@ -237,7 +237,7 @@ def test_report_command_line_score_option(tmp_path, capsys):
     assert "loss = −total reward" in printed and (tmp_path / "t.md").read_text().strip() == printed.strip()
 
 
-# ---------------------------------------------------------------------- issue 9: what adds up
+# ---------------------------------------------------------------------- what adds up
 def _write_jsonl(path, records, tail=b""):
     with open(path, "wb") as f:
         f.write(b"".join(json.dumps(r).encode() + b"\n" for r in records) + tail)
@@ -326,7 +326,7 @@ def test_a_closed_output_pipe_ends_the_report_quietly(tmp_path):
 
 
 def test_different_task_settings_are_different_rows():
-    """The full point identity: task settings, planner settings, budget (held before issue 9)."""
+    """The full point identity: task settings, planner settings, budget."""
     records = _point_records(3) + [{**r, "task": {**r["task"], "place_cost": 0.0}, "total_reward": 10.0 + r["seed"]}
                                    for r in _point_records(4)]
     table = parse_table(report.score_table(records))
@@ -345,7 +345,7 @@ def test_the_report_names_the_files_and_counts_of_every_cell(tmp_path):
                            f"| episodes | 25×25 | Greedy | – | 4 | {two} (4) |"]
 
 
-# ------------------------------------------------------------ probes beyond the issue's
+# ------------------------------------------------------------ probes beyond the reported defects
 @pytest.mark.parametrize("change, score, message", [
     ({"total_reward": float("nan")}, "total_reward", "total_reward must be a finite number, got nan"),  # was "–"
     ({"total_reward": True}, "loss", "total_reward must be a finite number, got True"),  # was counted as 1

@@ -166,7 +166,7 @@ def test_depth_and_agreement_records_match_the_first_step(planner):
         sensor_runner.run_depth(task, {"name": "greedy"}, 1, [0])
 
 
-# ---------------------------------------------------------------------- issue 9: provenance, progress
+# ---------------------------------------------------------------------- provenance, progress
 def test_validate_returns_every_resolved_setting():
     """What a record's ``settings`` holds: every field of the problem and the config,
     defaults included (the values: sensor_config's overrides and the dataclass defaults)."""

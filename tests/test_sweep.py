@@ -788,7 +788,7 @@ def test_import_pajax_sweep_imports_no_jax():
 
 
 # ---------------------------------------------------------------------------------
-# Issue 9: the lock, paths, exit codes, provenance, progress.
+# The lock, paths, exit codes, provenance, progress.
 
 
 def test_lock_is_on_the_file_through_any_path(tmp_path, toy, calls_file):

@@ -1,4 +1,4 @@
-"""pajax.learn: learning the score of PA-POMCPOW from episode returns (issue 13, item 3).
+"""pajax.learn: learning the score of PA-POMCPOW from episode returns (docs/learned_scores.md, section 4).
 
 * :mod:`~pajax.learn.space`: theta (a LinearScore's reward head) and its run-time params;
 * :mod:`~pajax.learn.estimators`: REINFORCE with a leave-one-out baseline over the recorded

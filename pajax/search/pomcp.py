@@ -4,7 +4,7 @@
   ``insert_obs_node!``), represented implicitly: an untried child has n = 0 and v = 0 and
   is materialised only when first chosen, so creating a node costs O(1), not O(A).
 * UCB: ``v + c sqrt(log N(h) / n)``; an untried child scores ``v = 0`` while
-  ``N(h) <= 1`` (BasicPOMCP's quirk, issue #21: on the second visit an untried action can
+  ``N(h) <= 1`` (BasicPOMCP's quirk, its GitHub issues/21: on the second visit an untried action can
   lose to a tried one with v > 0 or tie with it), ``+inf`` otherwise.
   ``POMCPConfig(untried_first=True)`` scores untried children ``+inf`` always (POMCPOW's
   fix). Exact ties are broken uniformly (each untried action counts once) with the tree's
@@ -47,7 +47,7 @@ class POMCPConfig:
         c: UCB exploration constant (>= 0).
         untried_first: ``False`` (default) keeps BasicPOMCP's rule that an untried action
             scores its initial value 0 while ``N(h) <= 1`` (so a tried action can be chosen
-            again on the second visit, BasicPOMCP issue #21); ``True`` scores untried
+            again on the second visit, BasicPOMCP's GitHub issues/21); ``True`` scores untried
             actions ``+inf`` always (the POMCPOW PR #31 fix).
         below_root_actions: the action set of the nodes below the root
             (:class:`~pajax.search.config.ActionSet` or its string value): ``VALID``

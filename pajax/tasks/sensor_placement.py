@@ -188,7 +188,7 @@ class SensorPlacement(Problem):
     # and draws from actions(m)) drew from all 2N actions: rollout_actions="all".
     rollout_actions: str = "valid"
     # The reference solvers' default leaf estimate: a uniform random rollout. "greedy" and
-    # "value" are ours (issue 12: random rollouts cannot value information and each random
+    # "value" are ours (random rollouts cannot value information and each random
     # placement costs about 1, so the root Q of the searches is noise).
     leaf: str = "random"
 

@@ -281,11 +281,11 @@ class Wildfire(Problem):
     obs_resolution: float = 0.01  # authors: round(ow, digits=2)
     # The tree's observation key: the measurement rounded to this (None: obs_resolution,
     # the authors' key, under which two simulations almost never share a wind code).
-    # An analysis option (README, "Wildfire"); the measurement itself keeps obs_resolution.
+    # An analysis option (results/table2/README.md); the measurement itself keeps obs_resolution.
     obs_key_resolution: float | None = None
     # The leaf estimate's policy: "random" (uniformly random valid cells, the reference
     # solvers' and the authors' rollouts) or "expert" (expert_action on the rollout's own
-    # state): an analysis option (README, "Wildfire").
+    # state): an analysis option (results/table2/README.md).
     rollout_policy: str = "random"
     gamma: float = 0.99  # authors: POMDPs.discount(::WildfirePOMDP) = 0.99
     # Chosen because nearer the fire and nearer a live zone must score higher (so both are

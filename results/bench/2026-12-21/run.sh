@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Issue 10 (session 7, 2026-12-21): the three benchmarks on the code the issue measured (3234df2,
+# 2026-12-21: the three benchmarks on the code on which the speed targets were set (3234df2,
 # "old") and on main ("new"), back to back, ABBA for bench_sensor, the background sweep paused
 # (SIGSTOP) and nothing else running. Usage, from the repository root:
 #   git worktree add ../pajax-old 3234df2

@@ -1,4 +1,4 @@
-"""Figures of the exploration runs that the report does not print (issue 12, item 5).
+"""Figures of the exploration runs that the report does not print (the recommended configuration).
 
     python results/recommended/exploration/analyze.py summary FILE.jsonl ...
         per point: mean total reward +- SE, steps, placements, planning time, seed range
