@@ -947,3 +947,33 @@ def test_the_authors_preset_builds_their_score_and_selection():
     assert paper.score_form == "paper" and pa.normalize is True and pa.next is not next_uniform
     with pytest.raises(ValueError, match="task.preset"):
         build({"name": "wildfire", "preset": "nope"}, {"name": "pa_pomcpow"}, 100)
+
+
+@pytest.mark.parametrize("form", ["paper", "authors"])
+def test_expert_candidate_is_the_first_pick_and_leaves_the_rest_of_the_subset(form):
+    """expert_candidate=True: the subset method's first pick is expert_action; with the
+    unnormalised authors' terms the other picks are the subset of the remaining actions."""
+    from pajax import scoring
+
+    base = Wildfire(**SMALL, score_form=form)
+    lifted = Wildfire(**SMALL, score_form=form, expert_candidate=True)
+    lambdas = jnp.asarray([0.5, 0.75, 1.0, 1.25, 1.5], jnp.float32)
+    select = jax.jit(scoring.select_subset)
+    moved = 0
+    for seed in range(6):
+        rng = np.random.default_rng(seed)
+        fuel, burning = _random_maps(rng, 16, 16, p_burn=0.04, p_empty=0.2)
+        node = WildfireBelief(cells=encode_cells(jnp.asarray(fuel), jnp.asarray(burning)),
+                              counters=jnp.asarray(rng.choice([0, 60, 100], 4), jnp.int32).at[seed % 4].set(100),
+                              wind=GaussianBelief(jnp.zeros(2, jnp.float32), 0.1 * jnp.eye(2, dtype=jnp.float32)))
+        expert = int(expert_action(base, node))
+        plain = base.score_terms(node, node)
+        picks = np.asarray(select(lifted.score_terms(node, node), lambdas))
+        assert picks[0] == expert and len(set(picks.tolist())) == len(picks)
+        if form == "authors":
+            rest = plain._replace(valid=plain.valid.at[expert].set(False))
+            np.testing.assert_array_equal(picks[1:], np.asarray(select(rest, lambdas[1:])))
+        moved += int(np.asarray(select(plain, lambdas))[0] != expert)
+    assert moved >= 2  # the test has power: without the option the Expert's action is often not first
+    with pytest.raises(ValueError, match="expert_candidate"):
+        lifted.score_features(node, node)

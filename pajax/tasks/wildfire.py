@@ -298,6 +298,12 @@ class Wildfire(Problem):
     # solvers' and the authors' rollouts) or "expert" (expert_action on the rollout's own
     # state): an analysis option (results/table2/README.md).
     rollout_policy: str = "random"
+    # Whether the Expert's action (expert_action on the node belief) joins E(h): its two
+    # score terms are set just above every other valid action's, so the subset method picks
+    # it first (for lambda >= 0) and ranks the rest as before (exactly so for unnormalised
+    # terms; min-max normalisation then sees a maximum 1 higher). An analysis option
+    # (results/table2/README.md, "Making search worth its cost").
+    expert_candidate: bool = False
     gamma: float = 0.99  # authors: POMDPs.discount(::WildfirePOMDP) = 0.99
     # The PA-POMCPOW score terms. "paper" (the default: the paper's text): the shaped
     # reward theta d_f + beta d_k (d_k to the nearest cell of a live zone) and the wind
@@ -321,8 +327,9 @@ class Wildfire(Problem):
             value = getattr(self, name)
             if not is_int(value) or value < 1:
                 raise ValueError(f"{name}: expected a positive integer, got {value!r}")
-        if not isinstance(self.clear_burning, (bool, np.bool_)):
-            raise ValueError(f"clear_burning: expected true or false, got {self.clear_burning!r}")
+        for name in ("clear_burning", "expert_candidate"):
+            if not isinstance(getattr(self, name), (bool, np.bool_)):
+                raise ValueError(f"{name}: expected true or false, got {getattr(self, name)!r}")
         if not is_int(self.clear_radius) or self.clear_radius < 0:
             raise ValueError(f"clear_radius: expected a non-negative integer, got {self.clear_radius!r}")
         floats = ("fuel_std", "breach_cost", "wind_init", "wind_step", "noise_gain", "burn_threshold",
@@ -863,6 +870,18 @@ class Wildfire(Problem):
                 total = total + padded[dr : dr + h, dc : dc + w]
         return (total > 0).reshape(self.num_cells)
 
+    def _with_expert(self, node_belief: WildfireBelief, terms: ScoreTerms) -> ScoreTerms:
+        """``terms`` with the Expert's action just above every other valid one in both
+        terms (and valid): the first pick of the subset method at any lambda >= 0."""
+        pick = expert_action(self, node_belief)
+        valid = terms.valid.at[pick].set(True)
+
+        def lift(x):
+            top = jnp.max(jnp.where(terms.valid, x, -jnp.inf))
+            return x.at[pick].set(jnp.where(jnp.isfinite(top), top, 0.0) + 1.0)
+
+        return ScoreTerms(reward=lift(terms.reward), info=lift(terms.info), valid=valid)
+
     def score_terms(self, ctx, node_belief: WildfireBelief) -> ScoreTerms:
         """Shaped reward ``theta d_f + beta d_k`` and wind information gain, [H W] each.
 
@@ -872,7 +891,8 @@ class Wildfire(Problem):
         :meth:`valid_actions` of the node's maps, restricted to :meth:`useful_actions`
         when any is useful.
         """
-        return self._score_parts(node_belief)[0]
+        terms = self._score_parts(node_belief)[0]
+        return self._with_expert(node_belief, terms) if self.expert_candidate else terms
 
     def _score_parts(self, node_belief: WildfireBelief) -> tuple[ScoreTerms, dict]:
         """:meth:`score_terms` and the distances and noise it is built from ([H W] each)."""
@@ -929,6 +949,9 @@ class Wildfire(Problem):
         measurement's ``sigma(d_f)``, which drives ``info``). Not included: a downwind
         feature (it needs the location of the nearest fire, which the distance transform
         does not give)."""
+        if self.expert_candidate:
+            raise ValueError("expert_candidate: lifts the Expert's action in score_terms (the paper score "
+                             "family); a learned score's features have no such entry")
         terms, parts = self._score_parts(node_belief)
         return ScoreFeatures({"reward": terms.reward, "info": terms.info, **parts}, terms.valid)
 
