@@ -1,14 +1,15 @@
 """Turns sweep JSONL records into the paper's tables (markdown).
 
     python -m experiments.report results/table1/table1.jsonl [--out results/table1/table1.md]
-        [--score total_reward | discounted_return | loss]
+        [--score total_reward | discounted_return | loss | discounted_loss]
     python -m experiments.report results/table2/*.jsonl --score loss   # Table 2
     python -m experiments.report A.jsonl B.jsonl --paired 'pa_pomcpow (tree_parallel=8)' pa_pomcpow
 
 Tables: scores (Table 1: mean +- standard error of the episode score per task point x
 budget x planner; ``--score`` picks it (:data:`SCORES`): ``total_reward``, the default,
-``discounted_return``, what the authors' ``RolloutSimulator`` summed, or ``loss``, minus
-the undiscounted total reward, as the paper's Table 2 reports the wildfire task; the table
+``discounted_return``, what the authors' ``RolloutSimulator`` summed, ``loss``, minus
+the undiscounted total reward, as the paper's Table 2 reports the wildfire task, or
+``discounted_loss``, minus the discounted return (Table 2 as the authors' runner summed it); the table
 title names it), the tree depth of the first planning step (paper: "initial tree from 500
 simulations over 100 realizations"), the depth measures of :mod:`experiments.depth` where
 the records carry them (``run_depth``), the agreement of repeated searches
@@ -61,6 +62,8 @@ SCORES = {
     "discounted_return": ("discounted return, `discounted_return`", "discounted_return",
                           False),  # the authors' RolloutSimulator
     "loss": ("loss = −total reward", "total_reward", True),  # Table 2 (wildfire)
+    # Table 2 under the authors' protocol: their RolloutSimulator summed discounted rewards
+    "discounted_loss": ("discounted loss = −discounted return (γ = 0.99 on wildfire)", "discounted_return", True),
 }
 
 PLANNER_ORDER = ("pa_pomcpow", "pomcpow", "pomcp", "greedy", "expert")
@@ -401,26 +404,35 @@ def paired_table(records: list[dict], pairs: Sequence[tuple[str, str]], score: s
     """Paired differences ``variant - base`` of ``score`` over the seeds both hold, per task
     point and budget: mean ± SE (n) of the per-seed differences. ``pairs``: (variant, base)
     planner columns as the score table names them (e.g. ``"pa_pomcpow (tree_parallel=8)"``,
-    ``"pa_pomcpow"``). A column of no record is a ValueError naming it."""
+    ``"pa_pomcpow"``, or a policy such as ``"expert"``, whose episodes pair with every
+    budget's). A column of no record is a ValueError naming it."""
     value = _score_of(score)
     searching = [r for r in records if not _is_policy(r)]
+    policies = [r for r in records if _is_policy(r)]
     present = set(_planners_present(searching))
+    policy_names = set(_planners_present(policies))
     for variant, base in pairs:
         for name in (variant, base):
-            if name not in present:
-                raise ValueError(f"--paired {variant!r} {base!r}: no searching planner {name!r} in the records "
-                                 f"(present: {sorted(present)})")
+            if name not in present | policy_names:
+                raise ValueError(f"--paired {variant!r} {base!r}: no planner {name!r} in the records "
+                                 f"(present: {sorted(present | policy_names)})")
     by_cell = _group(searching, lambda r: (_task_key(r), _planner(r), int(r["budget"])))
+    # A policy (Greedy, Expert) does not search: its episodes pair with every budget's.
+    by_policy = _group(policies, lambda r: (_task_key(r), _planner(r)))
     tasks = _task_order(_task_key(r) for r in searching)
     budgets = sorted({int(r["budget"]) for r in searching})
+
+    def column(task, name, budget):
+        rows = by_policy.get((task, name), []) if name in policy_names else by_cell.get((task, name, budget), [])
+        return {r["seed"]: value(r) for r in rows}
+
     lines = ["| Task | Calls | " + " | ".join(f"{v} − {b}" for v, b in pairs) + " |",
              "|" + "---|" * (len(pairs) + 2)]
     for task in tasks:
         for budget in budgets:
             cells = []
             for variant, base in pairs:
-                a = {r["seed"]: value(r) for r in by_cell.get((task, variant, budget), [])}
-                b = {r["seed"]: value(r) for r in by_cell.get((task, base, budget), [])}
+                a, b = column(task, variant, budget), column(task, base, budget)
                 mean, se, n = mean_se([a[k] - b[k] for k in sorted(a.keys() & b.keys())])
                 cells.append(f"{_fmt(mean, se)} (n={n})" if n else "–")
             if any(c != "–" for c in cells):
@@ -495,7 +507,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--out", help="also write the markdown here")
     parser.add_argument("--score", choices=sorted(SCORES), default="total_reward",
                         help="the score table's figure: total_reward (Table 1), discounted_return (the "
-                             "authors' protocol) or loss = -total reward (Table 2)")
+                             "authors' protocol), loss = -total reward (Table 2) or discounted_loss = "
+                             "-discounted return (Table 2, the authors' protocol)")
     parser.add_argument("--paired", nargs=2, action="append", default=[], metavar=("VARIANT", "BASE"),
                         help="also a table of per-seed differences VARIANT - BASE (planner columns as the "
                              "score table names them, e.g. 'pa_pomcpow (tree_parallel=8)' pa_pomcpow); "

@@ -415,8 +415,21 @@ def test_paired_differences_over_common_seeds_against_numpy(tmp_path, capsys):
             assert len(d) == (6 if a == variant else 9)  # only the common seeds
             expected = f"{d.mean():.2f} ± {d.std(ddof=1) / np.sqrt(len(d)):.2f} (n={len(d)})"
             assert rows[("25×25", str(budget))][column] == expected
-    with pytest.raises(ValueError, match=r"no searching planner 'pomcpow'"):
+    with pytest.raises(ValueError, match=r"no planner 'pomcpow'"):
         report.paired_table(records, [("pomcpow", "pa_pomcpow")])
+    # A policy pairs with every budget's episodes of the same seeds (its budget is 1).
+    expert = [{"task": {"name": "sensor_placement", "grid": 25}, "planner": {"name": "greedy"}, "budget": 1,
+               "seed": seed, "total_reward": float(2 * seed), "planning_time_s": [0.0], "simulations": [0]}
+              for seed in range(4, 20)]
+    with_policy = report.paired_table(records + expert, [("pa_pomcpow", "greedy")])
+    cells = {tuple(c.strip() for c in line.strip("|").split("|")[:2]): line.strip("|").split("|")[2].strip()
+             for line in with_policy.splitlines()[2:]}
+    for budget in (100, 1000):
+        pa = {r["seed"]: r["total_reward"] for r in records if report._planner(r) == "pa_pomcpow"
+              and r["budget"] == budget}
+        d = np.array([pa[k] - 2.0 * k for k in sorted(set(pa) & set(range(4, 20)))])
+        assert len(d) == 5 and cells[("25×25", str(budget))] == \
+            f"{d.mean():.2f} ± {d.std(ddof=1) / np.sqrt(len(d)):.2f} (n={len(d)})"
     path = tmp_path / "r.jsonl"
     _write_jsonl(path, records)
     assert report.main([str(path), "--paired", variant, "pa_pomcpow"]) == 0
