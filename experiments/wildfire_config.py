@@ -22,7 +22,7 @@ from experiments.registry import make_planner as _registry_planner
 from pajax.tasks.wildfire import Wildfire, expert_action
 
 __all__ = ["AUTHORS_PLANNERS", "AUTHORS_TASK", "BUDGETS", "MAX_STEPS", "PLANNER_OVERRIDES", "PRESETS", "PRESET_TASKS",
-           "TASK", "TASK_OVERRIDES", "make_planner", "make_problem"]
+           "RECOMMENDED_PLANNERS", "RECOMMENDED_TASK", "TASK", "TASK_OVERRIDES", "make_planner", "make_problem"]
 
 # Settings of the experiments that differ from the Wildfire dataclass defaults. None do:
 # the defaults are the paper's 40 x 40 task with the authors' constants, the full
@@ -93,8 +93,29 @@ AUTHORS_PLANNERS: dict[str, dict[str, Any]] = {
     "pomcp": dict(PLANNER_OVERRIDES["pomcp"]),  # run_wildfire_experiment.jl l.70
 }
 
-PRESETS: dict[str, dict[str, dict[str, Any]]] = {"paper": PLANNER_OVERRIDES, "authors": AUTHORS_PLANNERS}
-PRESET_TASKS: dict[str, dict[str, Any]] = {"paper": {}, "authors": AUTHORS_TASK}
+# ---------------------------------------------------------------------- the recommended configuration
+# The authors' preset with a search worth its cost. Each setting was chosen on seeds
+# 10,000-10,031 (never the reported 0-99), 100 calls, the paper's clearing; records and
+# figures in results/wildfire_search/ (loss, n = 32, paired with the Expert's -> PA-POMCPOW
+# minus Expert):
+# * the authors' preset alone: +373 +- 67 (its candidates do not hold the Expert's ring cells
+#   often enough, and random rollouts give a started ring no value);
+# * + the Expert as the leaf estimate's policy (rollout_policy="expert"): +150 +- 85;
+# * + the Expert's action in E(h) as its first candidate (expert_candidate): -83 +- 84;
+# * + UCB's c on the losses' scale (c = 300; breaches cost 10 x counter, up to 1,000 a zone):
+#   -106 +- 69. Next = best remaining instead of uniform did not help (-58 +- 80 at c = 1,
+#   -75 +- 76 at c = 300).
+# Every planner gets the same leaf estimate (the task's) and c; POMCPOW with both: +594 +- 72
+# (its candidates are random cells).
+RECOMMENDED_TASK: dict[str, Any] = {**AUTHORS_TASK, "rollout_policy": "expert", "expert_candidate": True}
+_RECOMMENDED_C = 300.0
+RECOMMENDED_PLANNERS: dict[str, dict[str, Any]] = {
+    name: {**settings, "c": _RECOMMENDED_C} for name, settings in AUTHORS_PLANNERS.items()
+}
+
+PRESETS: dict[str, dict[str, dict[str, Any]]] = {"paper": PLANNER_OVERRIDES, "authors": AUTHORS_PLANNERS,
+                                                 "recommended": RECOMMENDED_PLANNERS}
+PRESET_TASKS: dict[str, dict[str, Any]] = {"paper": {}, "authors": AUTHORS_TASK, "recommended": RECOMMENDED_TASK}
 
 
 def make_problem(preset: str = "paper", **overrides: Any) -> Wildfire:

@@ -8,6 +8,7 @@ the float64 information form, and observations are decoded from their bytes with
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 
@@ -977,3 +978,13 @@ def test_expert_candidate_is_the_first_pick_and_leaves_the_rest_of_the_subset(fo
     assert moved >= 2  # the test has power: without the option the Expert's action is often not first
     with pytest.raises(ValueError, match="expert_candidate"):
         lifted.score_features(node, node)
+
+
+def test_the_recommended_preset_is_the_authors_with_expert_leaves_and_candidate():
+    from experiments.registry import build
+
+    for name in ("pa_pomcpow", "pomcpow", "pomcp"):
+        _, problem, planner = build({"name": "wildfire", "preset": "recommended"}, {"name": name}, 100)
+        _, _, authors = build({"name": "wildfire", "preset": "authors"}, {"name": name}, 100)
+        assert problem.score_form == "authors" and problem.rollout_policy == "expert" and problem.expert_candidate
+        assert planner.c == 300.0 and dataclasses.replace(planner, c=authors.c) == authors
