@@ -314,9 +314,9 @@ class Wildfire(Problem):
     # fuel, over every valid action; no information term (see zone_mids).
     score_form: str = "paper"
     # Chosen because nearer the fire and nearer a live zone must score higher (so both are
-    # negative), and equal weights per cell match the authors' score mu + c sig with
-    # mu = -d_k, sig = -d_f and c in [0.5, 1.5] (mean 1). With the planners' min-max
-    # normalisation only the ratio theta / beta matters.
+    # negative), with equal weights (the paper gives none). This is not the authors' score
+    # (score_form="authors"), which ranks -d_mid + c (-d_f) over c in [0.5, 1.5]. With the
+    # planners' min-max normalisation only the ratio theta / beta matters.
     theta: float = -1.0
     beta: float = -1.0
 
