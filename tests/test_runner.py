@@ -8,13 +8,16 @@ TASK = {"name": "sensor_placement", "grid": 20}
 
 
 def test_first_step_records_equal_the_episodes_first_step():
-    planner = "pa_pomcpow"
-    whole = sensor_runner.run(TASK, {"name": planner}, 20, [0, 1])
-    first = sensor_runner.run_first_step(TASK, {"name": planner}, 20, [1])
-    assert whole[1]["steps"] > 1 and "scope" not in whole[1]
-    assert first[0]["scope"] == "first_step" and first[0]["steps"] == 1
-    assert first[0]["first_step"] == whole[1]["first_step"]  # other batch, same seed
-    assert first[0]["actions"] == whole[1]["actions"][:1]
+    # the 12 x 12 grid and budget of tests/test_figure3.py; the first steps in another batch of
+    # the same size (one compiled search): the same seeds in the other order
+    planner, task = "pa_pomcpow", {**TASK, "grid": 12}
+    whole = sensor_runner.run(task, {"name": planner}, 24, [0, 1])
+    first = sensor_runner.run_first_step(task, {"name": planner}, 24, [1, 0])
+    for f, w in ((first[0], whole[1]), (first[1], whole[0])):
+        assert w["steps"] > 1 and "scope" not in w
+        assert f["scope"] == "first_step" and f["steps"] == 1
+        assert f["first_step"] == w["first_step"]  # other batch, same seed
+        assert f["actions"] == w["actions"][:1]
 
 
 @pytest.mark.parametrize("task, planner, budget, field", [

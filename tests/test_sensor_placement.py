@@ -440,13 +440,23 @@ def test_greedy_rollout_matches_a_brute_force_loop(problem):
     state = _path(problem, cells, values, placed)
     keys = jax.random.split(jax.random.key(8), 12)
     total_ambiguous, total_steps, kinds = 0, 0, set()
+    from pajax.search.device import with_fields
+
+    # the cost and the count placed are traced arguments: one compiled rollout (and one
+    # trace) for the three settings
+    def run(method, cost, num_placed):
+        greedy = with_fields(dataclasses.replace(problem, leaf="greedy"), {"place_cost": cost})
+        ctx = belief.replace(num_placed=num_placed)
+        return jax.vmap(lambda k: getattr(greedy, method)(k, ctx, state, jnp.int32(6), 7))(keys)
+
+    trace = jax.jit(functools.partial(run, "rollout_trace"))
+    rollout = jax.jit(functools.partial(run, "rollout"))
     for cost, num_placed in ((1.0, 0), (0.0, 0), (0.0, 1)):
         greedy = dataclasses.replace(problem, leaf="greedy", place_cost=cost)
         ctx = belief.replace(num_placed=jnp.int32(num_placed))
-        trace = jax.jit(jax.vmap(lambda k: greedy.rollout_trace(k, ctx, state, jnp.int32(6), 7)))
-        rets, actions, codes = (np.asarray(x) for x in trace(keys))
-        np.testing.assert_array_equal(rets, np.asarray(jax.jit(jax.vmap(
-            lambda k: greedy.rollout(k, ctx, state, jnp.int32(6), 7)))(keys)))
+        args = (jnp.float32(cost), jnp.int32(num_placed))
+        rets, actions, codes = (np.asarray(x) for x in trace(*args))
+        np.testing.assert_array_equal(rets, np.asarray(rollout(*args)))
         for b, key in enumerate(keys):
             want, want_actions, want_codes, ambiguous = _np_greedy_rollout(
                 greedy, ctx, cells, values, placed, key, 6, 7, (actions[b], codes[b]))
@@ -494,7 +504,7 @@ def test_pa_tie_break_index_matches_select_subset_and_random_spreads():
     problem = SensorPlacement(height=5, width=7, length_scale=2.0, delta=1, horizon=3,
                               max_observations=12, path_capacity=8, num_initial=2)
     keys = jax.random.split(jax.random.key(21), 3)
-    _, beliefs = jax.vmap(problem.reset)(keys)
+    _, beliefs = jax.jit(jax.vmap(problem.reset))(keys)  # jitted: one compile, not one per operation
     beliefs = jax.tree_util.tree_map(lambda x: jnp.stack([x[0]] * 3), beliefs)
     lambdas = (0.0, 0.5, 1.0, 1.5)
 
@@ -507,7 +517,7 @@ def test_pa_tie_break_index_matches_select_subset_and_random_spreads():
     by_index, by_random = root_actions("index"), root_actions("random")
     assert by_random == root_actions("random")  # same keys, same relabelling
     belief = jax.tree_util.tree_map(lambda x: x[0], beliefs)
-    terms = scoring.normalize_terms(problem.score_terms(belief, problem.root_node_belief(belief)))
+    terms = jax.jit(lambda b: scoring.normalize_terms(problem.score_terms(b, problem.root_node_belief(b))))(belief)
     reward, info, valid = (np.asarray(x) for x in terms)
     expected = _np_subset(reward, info, valid, lambdas, np.arange(problem.num_actions))
     orders = {salt: np.asarray(_relabel(problem.num_actions, salt)) for salt in range(problem.num_actions)}
