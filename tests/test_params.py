@@ -132,10 +132,13 @@ def test_compiled_calls_cache_is_bounded(monkeypatch):
     """Many distinct static configs never hold more than CACHE_SIZE compiled entries."""
     monkeypatch.setattr(device, "CACHE_SIZE", 6)
     problem = Tiger()
-    for i in range(8):
+    seen = set()
+    for i in range(3):
         config = PAPOMCPOWConfig(tree_queries=2, lambdas=(0.0, 1.0 + i), max_depth=2)
         plan(problem, config, _keys(), _belief())
         assert len(device._CACHE) <= 6
+        seen |= set(device._CACHE)
+    assert len(seen) > 6  # entries were evicted
 
 
 def test_split_problem_keeps_arrays_as_data():

@@ -156,15 +156,16 @@ def test_depth_and_agreement_records_match_the_first_step(planner):
     task = {"name": "sensor_placement", "grid": 10, "preset": "authors_trees"}
     first = sensor_runner.run_first_step(task, {"name": planner}, 30, [2, 3])
     measured = sensor_runner.run_depth(task, {"name": planner}, 30, [2, 3])
-    agreement = sensor_runner.run_agreement(task, {"name": planner}, 30, [3])
+    agreement = sensor_runner.run_agreement(task, {"name": planner}, 30, [2, 3])  # the batch size above
     for f, m in zip(first, measured):
         assert {k: v for k, v in m.items() if k not in ("depth", "planning_time_s")} == {
             k: v for k, v in f.items() if k != "planning_time_s"}
         assert m["depth"]["true_depth"] == f["first_step"]["max_depth"]
         assert m["depth"]["layout"] == ("basicpomcp" if planner == "pomcp" else "pomcpow")
-    assert agreement[0]["scope"] == "agreement" and agreement[0]["chosen"][0] == first[1]["actions"][0]
-    assert agreement[0]["class_resolution"] == 1e-3  # the sensor task has classes
-    assert all(1 <= c <= n for c, n in zip(agreement[0]["root_classes"], agreement[0]["root_actions"]))
+    for a, f in zip(agreement, first):
+        assert a["scope"] == "agreement" and a["chosen"][0] == f["actions"][0]
+        assert a["class_resolution"] == 1e-3  # the sensor task has classes
+        assert all(1 <= c <= n for c, n in zip(a["root_classes"], a["root_actions"]))
     with pytest.raises(ValueError, match="planner"):
         sensor_runner.run_depth(task, {"name": "greedy"}, 1, [0])
 
