@@ -21,10 +21,15 @@ def _parallel(name, workers, **changes):
     return dataclasses.replace(PLANNERS[name], tree_parallel=workers, **changes)
 
 
+# The three tests below search the same Tiger with 12 slots (3 trees x 4 workers, 6 x 2), so
+# they share one set of compiled calls.
+WIDE_TIGER = Tiger(num_extra_actions=20)
+
+
 @pytest.mark.parametrize("name", list(PLANNERS))
 def test_every_tree_gets_tree_queries_simulations_and_no_virtual_visit_is_left(name):
     config = _parallel(name, 4, tree_queries=50)  # 13 rounds, the last one of 2 workers
-    _, stats = plan(Tiger(num_extra_actions=5), config, _keys(3), _belief_after_listens(1, 3), keep_tree=True)
+    _, stats = plan(WIDE_TIGER, config, _keys(3), _belief_after_listens(1, 3), keep_tree=True)
     for s in stats:
         assert s.simulations == 50
         assert s.tree.total_n[0] == 50
@@ -35,7 +40,7 @@ def test_every_tree_gets_tree_queries_simulations_and_no_virtual_visit_is_left(n
 @pytest.mark.parametrize("name", ["pomcp", "pomcpow", "pa_subset"])
 def test_same_keys_same_actions_and_trees(name):
     config = _parallel(name, 4, tree_queries=60)
-    problem = Tiger(num_extra_actions=20)
+    problem = WIDE_TIGER
     runs = [plan(problem, config, _keys(3, 9), _belief_after_listens(1, 3), keep_tree=True) for _ in range(2)]
     np.testing.assert_array_equal(runs[0][0], runs[1][0])
     assert [s.deterministic() for s in runs[0][1]] == [s.deterministic() for s in runs[1][1]]
@@ -46,8 +51,8 @@ def test_same_keys_same_actions_and_trees(name):
 
 @pytest.mark.parametrize("name", ["pomcp", "pomcpow", "pa_priority"])
 def test_episode_same_alone_and_in_a_batch(name):
-    config = _parallel(name, 3, tree_queries=40)
-    problem = Tiger(num_extra_actions=5)
+    config = _parallel(name, 2, tree_queries=41)  # 21 rounds, the last one of 1 worker
+    problem = WIDE_TIGER
     seeds = [11, 12, 13, 14, 15, 16]
     batch = run_episodes(problem, config, seeds, max_steps=3)
     alone = run_episodes(problem, config, [seeds[3]], max_steps=3)[0]
