@@ -8,9 +8,17 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from pajax.search.device import with_fields
 from pajax.tasks.sensor_placement import SensorEnvState, SensorPath, SensorPlacement, greedy_action
 
 H = W = 6
+
+
+@functools.cache
+def _jit(problem, method):
+    """``problem.method`` jitted, once per problem and method in this module: one compile of
+    the whole function instead of one per operation (op by op it takes several times longer)."""
+    return jax.jit(getattr(problem, method))
 
 
 @pytest.fixture(scope="module")
@@ -48,7 +56,7 @@ def _chebyshev_blocked(problem, sensors):
 
 
 def test_reset_conditions_belief_on_known_cells(problem):
-    env, belief = problem.reset(jax.random.key(3))
+    env, belief = _jit(problem, "reset")(jax.random.key(3))
     cells = np.asarray(belief.gp.cells[: problem.num_initial])
     field = np.asarray(env.field)
     np.testing.assert_allclose(np.asarray(belief.gp.values[: problem.num_initial]), field[cells])
@@ -62,24 +70,24 @@ def test_reset_conditions_belief_on_known_cells(problem):
 
 
 def test_env_step_rewards_blocking_and_termination(problem):
-    env, belief = problem.reset(jax.random.key(0))
+    env, belief = _jit(problem, "reset")(jax.random.key(0))
     field = np.asarray(env.field)
     sensors, total = [], 0.0
     actions = [7, problem.num_cells + 20, 29]  # place, observe, place
     for t, a in enumerate(actions):
-        out = problem.env_step(jax.random.key(t), env, jnp.int32(a))
+        out = _jit(problem, "env_step")(jax.random.key(t), env, jnp.int32(a))
         cell, place = a % problem.num_cells, a < problem.num_cells
         expected = field[cell] - problem.place_cost if place else 0.0
         assert float(out.reward) == pytest.approx(expected, abs=1e-6)
         assert int(out.obs) == round(field[cell] / problem.obs_resolution)
         total += float(out.reward)
         sensors += [cell] if place else []
-        env, belief = out.env_state, problem.update_belief(belief, jnp.int32(a), out.obs)
+        env, belief = out.env_state, _jit(problem, "update_belief")(belief, jnp.int32(a), out.obs)
         np.testing.assert_array_equal(np.asarray(env.blocked), _chebyshev_blocked(problem, sensors))
         np.testing.assert_array_equal(np.asarray(belief.blocked), np.asarray(env.blocked))
         assert not bool(out.done)
     free = int(np.flatnonzero(~np.asarray(env.blocked))[0])
-    out = problem.env_step(jax.random.key(9), env, jnp.int32(free))
+    out = _jit(problem, "env_step")(jax.random.key(9), env, jnp.int32(free))
     assert bool(out.done)  # third placement reaches the horizon of 3
 
 
@@ -89,18 +97,18 @@ def test_env_step_counts_observations_and_ends_at_the_cap(problem):
                          num_placed=jnp.int32(0), num_obs=jnp.int32(problem.num_initial))
     observe = jnp.int32(n + 5)  # observing never blocks, so every step is valid
     for t in range(problem.max_observations - problem.num_initial):
-        out = problem.env_step(jax.random.key(t), env, observe)
+        out = _jit(problem, "env_step")(jax.random.key(t), env, observe)
         env = out.env_state
         assert int(env.num_obs) == problem.num_initial + t + 1
         assert bool(out.done) == (t + 1 == problem.max_observations - problem.num_initial)
 
 
 def test_update_belief_matches_direct_posterior(problem):
-    env, belief = problem.reset(jax.random.key(1))
+    env, belief = _jit(problem, "reset")(jax.random.key(1))
     cells = list(np.asarray(belief.gp.cells[: problem.num_initial]))
     for a in (problem.num_cells + 3, 14, problem.num_cells + 33):
-        out = problem.env_step(jax.random.key(0), env, jnp.int32(a))
-        env, belief = out.env_state, problem.update_belief(belief, jnp.int32(a), out.obs)
+        out = _jit(problem, "env_step")(jax.random.key(0), env, jnp.int32(a))
+        env, belief = out.env_state, _jit(problem, "update_belief")(belief, jnp.int32(a), out.obs)
         cells.append(a % problem.num_cells)
     field = np.asarray(env.field)
     mean, cov = _np_posterior(problem, cells, field[cells], np.arange(problem.num_cells))
@@ -111,16 +119,16 @@ def test_update_belief_matches_direct_posterior(problem):
 def test_lazy_simulation_draws_match_joint_gaussian(problem):
     """Two adjacent cells drawn in sequence by ``step`` have the joint posterior of the
     field: the second draw is conditioned on the first (covariance ~0.59)."""
-    _, belief = problem.reset(jax.random.key(5))
+    _, belief = _jit(problem, "reset")(jax.random.key(5))
     root_cells = np.asarray(belief.gp.cells[: problem.num_initial])
     root_values = np.asarray(belief.gp.values[: problem.num_initial])
     query = np.array([28, 29])  # neighbours, far from the known cells 12 and 2
 
     def draw_two(key):
         k1, k2 = jax.random.split(key)
-        state = problem.sample_state(key, belief)
-        out1 = problem.step(k1, belief, state, jnp.int32(query[0]))
-        out2 = problem.step(k2, belief, out1.state, jnp.int32(problem.num_cells + query[1]))
+        state = _jit(problem, "sample_state")(key, belief)
+        out1 = _jit(problem, "step")(k1, belief, state, jnp.int32(query[0]))
+        out2 = _jit(problem, "step")(k2, belief, out1.state, jnp.int32(problem.num_cells + query[1]))
         return jnp.stack([out1.obs, out2.obs]).astype(jnp.float32) * problem.obs_resolution
 
     n = 6000
@@ -139,12 +147,12 @@ def test_lazy_simulation_draws_match_joint_gaussian(problem):
 
 
 def test_valid_actions_match_brute_force(problem):
-    _, belief = problem.reset(jax.random.key(2))
-    out = problem.env_step(jax.random.key(0), *problem.reset(jax.random.key(2))[:1], jnp.int32(8))
-    belief = problem.update_belief(belief, jnp.int32(8), out.obs)
-    state = problem.sample_state(jax.random.key(0), belief)
+    _, belief = _jit(problem, "reset")(jax.random.key(2))
+    out = _jit(problem, "env_step")(jax.random.key(0), *_jit(problem, "reset")(jax.random.key(2))[:1], jnp.int32(8))
+    belief = _jit(problem, "update_belief")(belief, jnp.int32(8), out.obs)
+    state = _jit(problem, "sample_state")(jax.random.key(0), belief)
     for a in (22, problem.num_cells + 1, 35):
-        state = problem.step(jax.random.key(a), belief, state, jnp.int32(a)).state
+        state = _jit(problem, "step")(jax.random.key(a), belief, state, jnp.int32(a)).state
     sensors = [8, 22, 35]
     blocked = _chebyshev_blocked(problem, sensors)
     expected = np.concatenate([~blocked, ~blocked])
@@ -159,7 +167,7 @@ def test_path_exclusion_matches_brute_force_on_non_square_grids(height, width, d
     sensors placed along a path (masked slots and observe steps excluded)."""
     problem = SensorPlacement(height=height, width=width, length_scale=1.5, delta=delta, horizon=6,
                               max_observations=12, path_capacity=6, num_initial=1)
-    _, belief = problem.reset(jax.random.key(4))
+    _, belief = _jit(problem, "reset")(jax.random.key(4))
     valid_actions, score_terms = jax.jit(problem.valid_actions), jax.jit(problem.score_terms)  # ~7x faster
     rng = np.random.default_rng(height * 10 + width)
     for _ in range(5):
@@ -175,9 +183,9 @@ def test_path_exclusion_matches_brute_force_on_non_square_grids(height, width, d
 
 
 def test_rollout_action_is_uniform_over_valid(problem):
-    _, belief = problem.reset(jax.random.key(4))
-    state = problem.sample_state(jax.random.key(0), belief)
-    state = problem.step(jax.random.key(1), belief, state, jnp.int32(14)).state
+    _, belief = _jit(problem, "reset")(jax.random.key(4))
+    state = _jit(problem, "sample_state")(jax.random.key(0), belief)
+    state = _jit(problem, "step")(jax.random.key(1), belief, state, jnp.int32(14)).state
     valid = np.asarray(problem.valid_actions(belief, state))
     keys = jax.random.split(jax.random.key(7), 20000)
     actions = np.asarray(jax.jit(jax.vmap(lambda k: problem.rollout_action(k, belief, state)))(keys))
@@ -194,9 +202,9 @@ def test_rollout_actions_all_is_uniform_over_every_action(problem):
     import dataclasses
 
     every = dataclasses.replace(problem, rollout_actions="all")
-    _, belief = every.reset(jax.random.key(4))
-    state = every.sample_state(jax.random.key(0), belief)
-    state = every.step(jax.random.key(1), belief, state, jnp.int32(14)).state  # place at 14
+    _, belief = _jit(every, "reset")(jax.random.key(4))
+    state = _jit(every, "sample_state")(jax.random.key(0), belief)
+    state = _jit(every, "step")(jax.random.key(1), belief, state, jnp.int32(14)).state  # place at 14
     valid = np.asarray(every.valid_actions(belief, state))
     assert not valid.all()
     keys = jax.random.split(jax.random.key(7), 20000)
@@ -210,7 +218,7 @@ def test_rollout_actions_all_is_uniform_over_every_action(problem):
 
 
 def test_score_terms_use_the_node_posterior(problem):
-    _, belief = problem.reset(jax.random.key(6))
+    _, belief = _jit(problem, "reset")(jax.random.key(6))
     nb = problem.root_node_belief(belief)
     path = [(9, 4), (problem.num_cells + 20, -7)]  # (action, observation code)
     for a, code in path:
@@ -233,7 +241,7 @@ def test_authors_score_form_uses_the_node_posterior(problem):
     import dataclasses
 
     authors = dataclasses.replace(problem, score_form="authors")
-    _, belief = authors.reset(jax.random.key(6))
+    _, belief = _jit(authors, "reset")(jax.random.key(6))
     nb = authors.root_node_belief(belief)
     for a, code in [(9, 4), (authors.num_cells + 20, -7)]:
         nb = authors.update_node_belief(belief, nb, jnp.int32(a), jnp.int32(code))
@@ -252,16 +260,16 @@ def test_authors_score_form_uses_the_node_posterior(problem):
 
 
 def test_obs_weight_is_exact_match(problem):
-    _, belief = problem.reset(jax.random.key(8))
-    state = problem.sample_state(jax.random.key(0), belief)
-    out = problem.step(jax.random.key(1), belief, state, jnp.int32(3))
+    _, belief = _jit(problem, "reset")(jax.random.key(8))
+    state = _jit(problem, "sample_state")(jax.random.key(0), belief)
+    out = _jit(problem, "step")(jax.random.key(1), belief, state, jnp.int32(3))
     w_same = problem.obs_weight(belief, state, jnp.int32(3), out.state, out.obs)
     w_other = problem.obs_weight(belief, state, jnp.int32(3), out.state, out.obs + 1)
     assert float(w_same) == 1.0 and float(w_other) == 0.0
 
 
 def test_greedy_places_at_best_unblocked_mean(problem):
-    _, belief = problem.reset(jax.random.key(11))
+    _, belief = _jit(problem, "reset")(jax.random.key(11))
     raw = greedy_action(problem, belief)
     assert raw.dtype == jnp.int32 and raw.shape == ()  # an action id, not a float
     action = int(raw)
@@ -292,9 +300,9 @@ def test_incremental_rollout_matches_the_generic_rollout(problem):
     """The task's O(CK + K^2) rollout has the distribution of the base class's rollout."""
     from pajax.problems.base import Problem
 
-    _, belief = problem.reset(jax.random.key(12))
-    state = problem.sample_state(jax.random.key(0), belief)
-    state = problem.step(jax.random.key(1), belief, state, jnp.int32(5)).state
+    _, belief = _jit(problem, "reset")(jax.random.key(12))
+    state = _jit(problem, "sample_state")(jax.random.key(0), belief)
+    state = _jit(problem, "step")(jax.random.key(1), belief, state, jnp.int32(5)).state
     keys = jax.random.split(jax.random.key(3), 4000)
 
     def batched(rollout):
@@ -362,17 +370,20 @@ def test_value_leaf_matches_a_brute_force_greedy_sum(problem):
     """``leaf="value"``: the discounted sum of the best remaining posterior means minus the
     cost, each outside delta of the earlier ones, capped by steps, placements and
     observations left, against a float64 posterior and a Python loop."""
-    _, belief = problem.reset(jax.random.key(4))
+    _, belief = _jit(problem, "reset")(jax.random.key(4))
     cells, values, placed = [14, 3, 22], [2.0, 0.7, 1.6], [False, True, False]
     state = _path(problem, cells, values, placed)
     checked, excluded = 0, 0
+    # the cost is a traced argument: one compiled leaf for both costs
+    leaf = jax.jit(lambda ctx, steps, cost: with_fields(dataclasses.replace(problem, leaf="value", horizon=5),
+                                                        {"place_cost": cost}).rollout(
+        jax.random.key(0), ctx, state, steps, 7))
     for cost in (0.0, 1.0):
         valued = dataclasses.replace(problem, leaf="value", horizon=5, place_cost=cost)
-        leaf = jax.jit(lambda ctx, steps, p=valued: p.rollout(jax.random.key(0), ctx, state, steps, 7))
         for num_placed, num_obs, steps in [(0, 2, 7), (0, 2, 2), (0, 2, 1), (0, 2, 0), (3, 2, 7), (0, 7, 7),
                                            (4, 2, 7)]:
             ctx = belief.replace(num_placed=jnp.int32(num_placed), num_obs=jnp.int32(num_obs))
-            got = float(leaf(ctx, jnp.int32(steps)))
+            got = float(leaf(ctx, jnp.int32(steps), jnp.float32(cost)))
             want = _np_leaf_value(valued, ctx, cells, values, placed, steps)
             assert got == pytest.approx(want, abs=2e-4), (cost, num_placed, num_obs, steps)
             checked += want > 0
@@ -382,7 +393,7 @@ def test_value_leaf_matches_a_brute_force_greedy_sum(problem):
     # 144 cells only; with many cells worth placing they give the full loop's value.
     big = SensorPlacement(height=12, width=12, length_scale=3.0, delta=1, horizon=3, max_observations=12,
                           path_capacity=8, num_initial=2, leaf="value", place_cost=-0.5)
-    _, big_belief = big.reset(jax.random.key(9))
+    _, big_belief = _jit(big, "reset")(jax.random.key(9))
     big_state = _path(big, [30, 31, 100], [1.9, 1.7, 1.1], [False, False, False])
     got = float(jax.jit(lambda ctx: big.rollout(jax.random.key(0), ctx, big_state, jnp.int32(7), 7))(big_belief))
     mean, _ = _np_belief_posterior(big, big_belief, [30, 31, 100], [1.9, 1.7, 1.1])
@@ -435,13 +446,11 @@ def _np_greedy_rollout(problem, belief, cells, values, placed, key, steps, max_s
 def test_greedy_rollout_matches_a_brute_force_loop(problem):
     """``leaf="greedy"``: the rollout's actions, draws and return against a Python loop that
     conditions a float64 GP on the belief and the path at every step."""
-    _, belief = problem.reset(jax.random.key(6))
+    _, belief = _jit(problem, "reset")(jax.random.key(6))
     cells, values, placed = [9], [1.3], [False]
     state = _path(problem, cells, values, placed)
     keys = jax.random.split(jax.random.key(8), 12)
     total_ambiguous, total_steps, kinds = 0, 0, set()
-    from pajax.search.device import with_fields
-
     # the cost and the count placed are traced arguments: one compiled rollout (and one
     # trace) for the three settings
     def run(method, cost, num_placed):

@@ -835,10 +835,13 @@ TINY = {"height": 12, "width": 12, "zone_size": 2, "fire_size": 2, "counter_init
 
 @pytest.mark.parametrize("name", ["pa_pomcpow", "pomcpow", "pomcp"])
 def test_planners_return_valid_actions(name):
-    problem = make_problem(**TINY)
+    # the task, budget and batch size of tests/test_determinism.py: its compiled search
+    from test_determinism import BUDGET, TASKS
+
+    problem = make_problem(**{k: v for k, v in TASKS["wildfire"].items() if k != "name"})
     keys = jax.random.split(jax.random.key(0), 2)
     _, belief = _jit(problem, "reset", True)(keys)
-    actions, stats = plan(problem, make_planner(name, 8), keys, belief)
+    actions, stats = plan(problem, make_planner(name, BUDGET), keys, belief)
     valid = np.asarray(jax.vmap(problem.root_valid_actions)(belief))
     assert actions.shape == (2,) and all(valid[b, actions[b]] for b in range(2))
     assert all(s is not None for s in stats)
