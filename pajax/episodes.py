@@ -19,6 +19,7 @@ from pajax.checks import MAX_SEED, check, check_bool, check_int
 from pajax.search import device
 from pajax.search.driver import plan_resolved, resolve_params
 from pajax.search.inputs import check_problem, checked_values, finite_flag
+from pajax.search.protocols import PlannerConfig, Policy, conform
 from pajax.search.stats import SearchStats
 
 __all__ = ["EpisodeRecord", "env_calls", "episode_keys", "fold_keys", "policy_call", "run_episodes"]
@@ -203,10 +204,10 @@ def run_episodes(problem, config, keys_or_seeds, max_steps: int, *, keep_tree: b
     """
     check_int(max_steps, "max_steps", 1)
     keys = episode_keys(keys_or_seeds)
-    is_policy = hasattr(config, "act")
-    check(is_policy or callable(getattr(config, "parts", None)), "config",
-          f"must be a planner config (POMCPConfig, POMCPOWConfig, PAPOMCPOWConfig, ...) or a policy, "
-          f"got {type(config).__name__}")
+    is_policy = isinstance(config, Policy)
+    if not is_policy:
+        conform(config, PlannerConfig, "config",
+                "a planner config (POMCPConfig, POMCPOWConfig, PAPOMCPOWConfig, ...) or a policy")
     check(progress is None or callable(progress), "progress", f"must be a function or None, got {progress!r}")
     check(not (is_policy and params is not None), "params", f"must be None for a policy, got {params!r}")
     batch = len(keys)

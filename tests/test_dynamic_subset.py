@@ -19,6 +19,7 @@ from experiments.registry import make_planner
 from experiments.runner import validate
 from pajax.problems import Tiger
 from pajax.search import DynamicSubset, GumbelSelection, PAPOMCPOWConfig, PrioritySelection, SubsetSelection, plan
+from pajax.search.prioritized import PANodes, apply_revision
 from pajax.search.tree import Tree
 
 RULE = DynamicSubset(reserve=2, min_visits=4, margin=1.0, max_revisions=2)
@@ -26,13 +27,23 @@ RULE = DynamicSubset(reserve=2, min_visits=4, margin=1.0, max_revisions=2)
 
 def _tree(stats, reserve=(3, 4)):
     """A root with children for actions 0, 1, ... with the given (n, q); a reserve."""
-    tree = Tree(6, None, 6)
+    tree = Tree(6, None, 6, extra=PANodes())
     for a, (n, q) in enumerate(stats):
         ha = tree.add_action_node(0, a)
         tree.n[ha], tree.v[ha] = n, q
         tree.total_n[0] += n
-    tree.pa_reserve[0] = list(reserve)
+    tree.extra.reserve[0] = list(reserve)
     return tree
+
+
+def _revise(rule, tree):
+    """The rule's revision of the root, applied by PA-POMCPOW; the rule alone edits nothing."""
+    before = (list(tree.children[0]), list(tree.extra.reserve[0]), tree.num_action_nodes)
+    proposal = rule.revise(tree, 0, tree.extra.reserve[0], tree.extra.revised.get(0, 0))
+    assert (list(tree.children[0]), list(tree.extra.reserve[0]), tree.num_action_nodes) == before
+    event = apply_revision(tree, 0, rule, 0.0)
+    assert event == (None if proposal is None else proposal.event)
+    return event
 
 
 # n = 16 and n = 4: the threshold is 1.0 * (1/4 + 1/2) = 0.75, exactly representable.
@@ -48,9 +59,9 @@ def _tree(stats, reserve=(3, 4)):
 def test_dominated_child_exactly_when_the_rule_says(stats, expected):
     tree = _tree(stats)
     assert RULE.dominated(tree, 0)[0] == expected
-    event = RULE.revise(tree, 0, init_v=0.0)
+    event = _revise(RULE, tree)
     if expected < 0:
-        assert event is None and tree.children[0] == list(range(len(stats))) and tree.pa_reserve[0] == [3, 4]
+        assert event is None and tree.children[0] == list(range(len(stats))) and tree.extra.reserve[0] == [3, 4]
         return
     assert event.removed == expected and event.added == 3
     assert (event.n, event.q) == stats[expected]
@@ -59,19 +70,19 @@ def test_dominated_child_exactly_when_the_rule_says(stats, expected):
     assert tree.children[0][:-1] == kept and tree.action[tree.children[0][-1]] == 3
     new = tree.children[0][-1]
     assert (tree.n[new], tree.v[new]) == (0, 0.0)
-    assert tree.pa_reserve[0] == [4] and tree.pa_revised[0] == 1 and tree.revisions == [event]
+    assert tree.extra.reserve[0] == [4] and tree.extra.revised[0] == 1 and tree.extra.revisions == [event]
 
 
 def test_revisions_stop_at_max_revisions_and_with_the_reserve():
     tree = _tree([(16, 0.0), (4, -5.0), (4, -6.0), (4, -7.0)], reserve=(1, 4, 5))
-    first = RULE.revise(tree, 0, 0.0)
+    first = _revise(RULE, tree)
     assert (first.removed, first.added) == (3, 4)  # reserve action 1 is already a child: skipped
-    second = RULE.revise(tree, 0, 0.0)
+    second = _revise(RULE, tree)
     assert (second.removed, second.added) == (2, 5)
-    assert RULE.revise(tree, 0, 0.0) is None  # max_revisions = 2, although child 1 is dominated
+    assert _revise(RULE, tree) is None  # max_revisions = 2, although child 1 is dominated
     assert RULE.dominated(tree, 0)[0] == 1
     unlimited = DynamicSubset(reserve=2, min_visits=4, margin=1.0, max_revisions=10)
-    assert unlimited.revise(tree, 0, 0.0) is None  # the reserve is used up
+    assert tree.extra.reserve[0] == [] and _revise(unlimited, tree) is None  # the reserve is used up
 
 
 def test_margin_inf_never_revises_and_a_zero_margin_revises_any_lower_q():
@@ -104,12 +115,12 @@ def _plan(selection, batch=2, sims=150):
 def test_revisions_in_a_search_follow_the_rule():
     rule = DynamicSubset(reserve=4, min_visits=5, margin=2.0, max_revisions=3)
     _, stats = _plan(rule)
-    events = [e for s in stats for e in s.selection["revisions"]]
+    events = [e for s in stats for e in s.planner.selection["revisions"]]
     assert len(events) >= 4  # the rule fires in this search
     for s in stats:
         tree = s.tree
         per_node: dict = {}
-        events = s.selection["revisions"]
+        events = s.planner.selection["revisions"]
         for i, e in enumerate(events):
             assert e.n >= rule.min_visits and e.best_n >= rule.min_visits
             assert e.best_q - e.q > rule.margin * (1 / math.sqrt(e.n) + 1 / math.sqrt(e.best_n))
@@ -135,7 +146,7 @@ def test_a_rule_that_never_fires_plans_as_its_base(base):
                         keys, beliefs)
     np.testing.assert_array_equal(a_base, a_dyn)
     assert [s.deterministic() for s in s_base] == [s.deterministic() for s in s_dyn]
-    assert all(not s.selection["revisions"] for s in s_dyn)
+    assert all(not s.planner.selection["revisions"] for s in s_dyn)
 
 
 def test_spec_forms_build_the_rules():

@@ -83,10 +83,10 @@ def test_bandit_episode_return_is_the_best_reward_of_the_draw():
     records, returns, _ = _episodes(_config(), THETA, np.arange(20_000, 20_200))
     rewards = np.asarray(BANDIT.rewards)
     for record, ret in zip(records, returns[:, 0]):
-        sel = record.stats[0].selection
+        sel = record.stats[0].planner.selection
         assert sel["nodes"].tolist() == [0] and np.all(sel["actions"][0] >= 0)
         assert ret == pytest.approx(rewards[sel["actions"][0]].max()) == record.total_reward
-    assert len({tuple(r.stats[0].selection["actions"][0]) for r in records}) > 5  # the draws vary
+    assert len({tuple(r.stats[0].planner.selection["actions"][0]) for r in records}) > 5  # the draws vary
     logits = THETA @ np.asarray(BANDIT.features) / TAU  # the problem's own enumeration agrees with ours
     assert BANDIT.expected_return(logits, K) == pytest.approx(_exact_return(THETA), rel=1e-12)
 

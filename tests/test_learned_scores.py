@@ -54,7 +54,7 @@ def test_linear_score_with_identity_weights_plans_as_the_paper_score(selection):
     a_linear, s_linear = plan(problem, linear, keys, beliefs)
     np.testing.assert_array_equal(a_paper, a_linear)
     assert [s.deterministic() for s in s_paper] == [s.deterministic() for s in s_linear]
-    assert s_paper[0].selection is None  # deterministic rules record nothing
+    assert s_paper[0].planner.selection is None  # deterministic rules record nothing
 
 
 def test_identity_weights_and_bad_families():
@@ -127,8 +127,8 @@ def test_score_weights_and_temperature_change_without_recompiling():
     for tau, w0 in [(1.0, 1.0), (0.01, -1.0), (5.0, 0.3)]:
         params = PAParams(score_weights=np.asarray([[w0, 0.0], [0.0, 0.0]], np.float32), temperature=np.float32(tau))
         _, stats = plan(problem, config, _keys(), _tiger_beliefs(), params=params)
-        grad = stats[0].selection["grad"]
-        assert grad.score_weights.shape == (stats[0].scored_nodes, 2, 2)
+        grad = stats[0].planner.selection["grad"]
+        assert grad.score_weights.shape == (stats[0].planner.scored_nodes, 2, 2)
         assert np.all(np.isfinite(grad.score_weights)) and np.all(np.isfinite(grad.temperature))
 
 

@@ -192,7 +192,7 @@ def test_subset_random_tie_break_children_follow_per_node_relabellings():
         nbs = node_beliefs(tree, root)
         with_children = [h for h in range(tree.num_obs_nodes) if tree.children[h]]
         assert len(with_children) >= 5
-        assert s.scored_nodes == len(with_children)  # E(h) scored once per node
+        assert s.planner.scored_nodes == len(with_children)  # E(h) scored once per node
         for h in with_children:
             children = [tree.action[ha] for ha in tree.children[h]]
             assert len(children) <= len(LAMBDAS)
@@ -229,7 +229,7 @@ def test_subset_index_tie_break_children_equal_the_reference(normalize):
         tree = s.tree
         nbs = node_beliefs(tree, root)
         with_children = [h for h in range(tree.num_obs_nodes) if tree.children[h]]
-        assert s.scored_nodes == len(with_children) >= 5
+        assert s.planner.scored_nodes == len(with_children) >= 5
         full = 0
         for h in with_children:
             children = [tree.action[ha] for ha in tree.children[h]]
@@ -282,7 +282,7 @@ def test_priority_children_follow_the_full_order_across_refills():
         # Every allowed widening adds the next action: the root's count follows the schedule,
         # and a node is scored once per chunk of children (refills included).
         assert len(tree.children[0]) == widening_count(config.tree_queries, 2.0, 0.5, SIZE) > 4 * chunk
-        assert s.scored_nodes == sum(math.ceil(len(tree.children[h]) / chunk) for h in with_children)
+        assert s.planner.scored_nodes == sum(math.ceil(len(tree.children[h]) / chunk) for h in with_children)
 
 
 @pytest.mark.parametrize("method", ["subset", "priority"])

@@ -14,6 +14,7 @@ import pytest
 from pajax.problems import Tiger
 from pajax.scoring import ScoreTerms
 from pajax.search import PAPOMCPOWConfig, PlannerParts, StepNeeds, plan
+from pajax.search.config import NoRunTimeParams
 from pajax.search.requests import RolloutRequest, StepRequest
 from pajax.search.selection import DONE
 
@@ -38,6 +39,8 @@ class _WorstFirst:
 
     k: int = 5
     cursor_dtypes = ()
+    stochastic = False
+    revising = False
 
     def check(self, lambdas):
         pass
@@ -117,10 +120,26 @@ def _most_visited(tree):
     return tree.action[max(kids, key=lambda ha: tree.n[ha])] if kids else -1
 
 
+class CountStats(NamedTuple):
+    """The flat planner's own statistics entry (a PlannerStats)."""
+
+    scoring_calls: int
+
+    def deterministic(self):
+        return {}
+
+    def record(self):
+        return {}
+
+    def calls(self):
+        return {"count": (0.0, self.scoring_calls)}
+
+
 @dataclasses.dataclass(frozen=True)
-class FlatMonteCarloConfig:
+class FlatMonteCarloConfig(NoRunTimeParams):
     tree_queries: int = 30
     max_depth: int = 4
+    tree_parallel: int = 1
 
     def depth(self, discount):
         return self.max_depth
@@ -132,7 +151,7 @@ class FlatMonteCarloConfig:
             step_needs=StepNeeds(obs_weights=False, valid_sets=False),
             start=lambda view, trees: {"calls": 0, "asked": []},
             handlers={CountRequest: _serve_counts},
-            tree_stats=lambda state, b, tree: {"scoring_calls": state["calls"]},
+            tree_stats=lambda state, b, tree: CountStats(state["calls"]),
         )
 
 
@@ -142,7 +161,7 @@ def test_a_new_planner_is_a_module_not_a_driver_edit():
     assert actions.shape == (batch,)
     for s in stats:
         assert s.simulations == 30 and s.tree.total_n[0] == 30
-        assert s.scoring_calls == 30  # one handler call per lockstep round, all trees at once
+        assert s.planner.scoring_calls == 30  # one handler call per lockstep round, all trees at once
         assert int(s.action) == _most_visited(s.tree)
         q = {s.tree.action[ha]: s.tree.v[ha] for ha in s.tree.children[0]}
         assert all(math.isfinite(v) for v in q.values())
@@ -157,8 +176,9 @@ def test_unserved_request_types_are_named():
         return 0
 
     @dataclasses.dataclass(frozen=True)
-    class Broken:
+    class Broken(NoRunTimeParams):
         tree_queries: int = 1
+        tree_parallel: int = 1
 
         def depth(self, discount):
             return 2

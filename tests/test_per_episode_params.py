@@ -55,7 +55,12 @@ def _stacked(rows) -> PerEpisode:
 
 
 def _stats_dict(stats, skip=BATCH_FIELDS) -> dict:
-    return {f.name: getattr(stats, f.name) for f in dataclasses.fields(stats) if f.name not in skip}
+    """The stats' fields and its planner entry's (``planner.NAME``), less ``skip``."""
+    out = {f.name: getattr(stats, f.name) for f in dataclasses.fields(stats) if f.name not in skip + ("planner",)}
+    if stats.planner is not None:
+        own = stats.planner._asdict()
+        out.update({f"planner.{k}": v for k, v in own.items() if k not in skip})
+    return out
 
 
 def _assert_same_tree(a, b) -> None:
@@ -90,11 +95,11 @@ def test_tiger_each_episode_searches_with_its_own_lambdas():
 
 def test_bandit_score_weights_and_recorded_gradients_per_episode():
     """A learnable score's weights per episode; the Gumbel draws' log p and its gradient
-    (``SearchStats.selection``) are each episode's own."""
+    (``PAStats.selection``) are each episode's own."""
     rows = [PAParams(score_weights=np.asarray(w, np.float32)) for w in WEIGHTS]
     alone = _per_episode_against_alone(BANDIT, _bandit_config(), np.asarray([20_000, 20_000, 20_000]), rows,
                                        BANDIT.steps)
-    log_probs = {float(r.stats[0].selection["log_prob"][0]) for r in alone}
+    log_probs = {float(r.stats[0].planner.selection["log_prob"][0]) for r in alone}
     assert len(log_probs) == 3
 
 

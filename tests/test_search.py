@@ -142,7 +142,7 @@ def test_pa_widens_to_the_best_scored_action_first(method, lambdas):
     for s in stats:
         tree = s.tree
         assert tree.action[tree.children[0][0]] == 5077
-        assert s.scoring_calls >= 1
+        assert s.planner.scoring_calls >= 1
         _check_counts(tree)
         scored = [h for h in range(tree.num_obs_nodes) if tree.children[h]]
         for h in scored:
@@ -153,10 +153,10 @@ def test_pa_widens_to_the_best_scored_action_first(method, lambdas):
         if method == "subset":
             assert max(len(c) for c in tree.children) <= len(lambdas)
             assert len(tree.children[0]) == len(lambdas)
-            assert s.scored_nodes == len(scored)
+            assert s.planner.scored_nodes == len(scored)
         else:
             assert len(tree.children[0]) == _widening_count(200, config.k_action, config.alpha_action) > 50
-            assert s.scored_nodes == sum(-(-len(tree.children[h]) // chunk) for h in scored)
+            assert s.planner.scored_nodes == sum(-(-len(tree.children[h]) // chunk) for h in scored)
 
 
 def test_pa_subset_never_exceeds_lambda_size_on_light_dark():

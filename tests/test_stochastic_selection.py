@@ -19,7 +19,7 @@ from pajax import scoring
 from pajax.problems import Tiger
 from pajax.scoring import ScoreTerms
 from pajax.search import GumbelSelection, LinearScore, PAParams, PAPOMCPOWConfig, plan
-from pajax.search.stats import selection_totals
+from pajax.search.prioritized import selection_totals
 
 LOGITS = np.asarray([0.3, -1.2, 1.5, 0.0, 0.8])
 VALID = np.asarray([True, True, True, False, True])  # action 3 is never drawn
@@ -160,8 +160,8 @@ def test_search_records_each_scored_node_and_the_root_record_is_exact():
     beliefs = jnp.asarray([[0.5, 0.5], [0.8, 0.2]], jnp.float32)
     _, stats = plan(problem, config, keys, beliefs)
     for b in range(2):
-        sel = stats[b].selection
-        assert sel["nodes"][0] == 0 and len(sel["nodes"]) == stats[b].scored_nodes
+        sel = stats[b].planner.selection
+        assert sel["nodes"][0] == 0 and len(sel["nodes"]) == stats[b].planner.scored_nodes
         assert sel["actions"].shape == (len(sel["nodes"]), 4)
         picks = sel["actions"][0]
         terms = scoring.normalize_terms(problem.score_terms(beliefs[b], beliefs[b]))
@@ -180,8 +180,8 @@ def test_search_records_each_scored_node_and_the_root_record_is_exact():
         assert np.all(sel["log_prob"] <= 0)
     # An episode's score-function term: the sums over its steps' records.
     log_prob, grad = selection_totals([stats[0], None, stats[0]])
-    np.testing.assert_allclose(log_prob, 2 * np.sum(stats[0].selection["log_prob"], dtype=np.float64))
-    np.testing.assert_allclose(grad.score_weights, 2 * np.sum(stats[0].selection["grad"].score_weights, axis=0),
+    np.testing.assert_allclose(log_prob, 2 * np.sum(stats[0].planner.selection["log_prob"], dtype=np.float64))
+    np.testing.assert_allclose(grad.score_weights, 2 * np.sum(stats[0].planner.selection["grad"].score_weights, axis=0),
                                rtol=1e-6)
     assert grad.task is None and selection_totals([None]) == (0.0, None)
 
@@ -191,8 +191,8 @@ def test_recorded_draw_pads_with_minus_one_past_the_valid_actions():
     3 actions, then -1 (no pick)."""
     config = _tiger_config(selection=GumbelSelection(k=4, grad=False))
     _, stats = plan(Tiger(), config, jax.random.split(jax.random.key(4), 1), jnp.full((1, 2), 0.5, jnp.float32))
-    actions = stats[0].selection["actions"]
-    assert len(actions) == stats[0].scored_nodes > 0
+    actions = stats[0].planner.selection["actions"]
+    assert len(actions) == stats[0].planner.scored_nodes > 0
     np.testing.assert_array_equal(np.sort(actions[:, :3], axis=1), np.tile([0, 1, 2], (len(actions), 1)))
     np.testing.assert_array_equal(actions[:, 3], -1)
 
@@ -207,9 +207,9 @@ def test_stochastic_search_depends_only_on_the_key():
     np.testing.assert_array_equal(a1[1:], a2)
     for x, y in zip(s1[1:], s2):
         assert x.deterministic() == y.deterministic()
-        np.testing.assert_array_equal(x.selection["actions"], y.selection["actions"])
-        assert x.selection["grad"] is None
-    assert s1[0].selection["actions"].tolist() != s1[1].selection["actions"].tolist()  # keys differ
+        np.testing.assert_array_equal(x.planner.selection["actions"], y.planner.selection["actions"])
+        assert x.planner.selection["grad"] is None
+    assert s1[0].planner.selection["actions"].tolist() != s1[1].planner.selection["actions"].tolist()  # keys differ
 
 
 @pytest.mark.parametrize("params, message", [

@@ -106,12 +106,11 @@ def test_pa_scores_a_node_once_when_workers_reach_it_together():
     _, stats = plan(DECISION_TIGER_WIDE, config, _keys(2), _belief_after_listens(0, 2), keep_tree=True)
     for s in stats:
         tree = s.tree
-        assert tree.scorings == sum(p is not None for p in tree.pa_actions) > 1
-        assert s.scoring_calls > 1
-        for h, remaining in enumerate(tree.pa_actions):
-            if remaining is not None:
-                actions = remaining + [tree.action[ha] for ha in tree.children[h]]
-                assert len(actions) == len(set(actions)) <= len(config.lambdas)
+        assert tree.extra.scorings == len(tree.extra.actions) > 1
+        assert s.planner.scoring_calls > 1
+        for h, remaining in tree.extra.actions.items():
+            actions = remaining + [tree.action[ha] for ha in tree.children[h]]
+            assert len(actions) == len(set(actions)) <= len(config.lambdas)
 
 
 @pytest.mark.parametrize("name", list(PLANNERS))

@@ -6,7 +6,7 @@ dJ/dtheta (:mod:`pajax.learn.estimators`) and takes one optax step on ``-g``.
 
 * ``"reinforce"``: ``batch`` episodes at theta; each step's ``sum grad log p`` of the
   E(h) draws its search made (``SearchStats.selection``, summed by
-  :func:`pajax.search.stats.selection_totals`) against the return from that step on
+  :func:`pajax.search.prioritized.selection_totals`) against the return from that step on
   (``reward_to_go``; else every draw of the episode against its whole return).
 * ``"es"``: ``pairs`` antithetic directions, ``pair_batch`` episodes on each side (the
   same seeds on both sides), all ``2 pairs pair_batch`` episodes in one lockstep batch
@@ -46,13 +46,18 @@ from pajax.checks import check, check_bool, check_int, check_positive_float
 from pajax.episodes import run_episodes
 from pajax.learn.estimators import Estimate, evolution_strategies, reinforce
 from pajax.learn.space import ScoreSpace
-from pajax.search.stats import selection_totals
+from pajax.search.prioritized import selection_totals
 
 __all__ = ["TRAIN_SEED_START", "TrainConfig", "TrainState", "Trainer", "read_curve", "train"]
 
 TRAIN_SEED_START = 20_000  # seeds below are the report (0-99) and tuning (10,000-19,999) seeds
 ESTIMATORS = ("reinforce", "es")
 RETURNS = ("total_reward", "discounted_return")
+
+
+def _episode_score(record, score: str) -> float:
+    """The return ``score`` (one of :data:`RETURNS`) of an episode record."""
+    return record.total_reward if score == "total_reward" else record.discounted_return
 
 
 @dataclasses.dataclass(frozen=True)
@@ -158,7 +163,7 @@ class Trainer:
 
     def _returns(self, params, seeds, progress) -> tuple[np.ndarray, list]:
         records = self.run(self.problem, self.planner, seeds, self.max_steps, params=params, progress=progress)
-        return np.asarray([getattr(r, self.config.score) for r in records], np.float64), records
+        return np.asarray([_episode_score(r, self.config.score) for r in records], np.float64), records
 
     def episode_terms(self, records) -> tuple[np.ndarray, np.ndarray]:
         """REINFORCE's inputs of B episodes: ``(returns [B, T], score_grads [B, T, F])``.
@@ -168,7 +173,7 @@ class Trainer:
         every draw of the episode."""
         space, config = self.space, self.config
         if not config.reward_to_go:
-            returns = np.asarray([[getattr(r, config.score)] for r in records], np.float64)
+            returns = np.asarray([[_episode_score(r, config.score)] for r in records], np.float64)
             grads = np.stack([space.score_grad(selection_totals(r.stats)[1]) for r in records])
             return returns, grads[:, None, :]
         steps = max(len(r.rewards) for r in records)

@@ -94,7 +94,8 @@ class Problem:
         """ValueError naming ``field`` unless a concrete ``action`` is one integer in
         ``[0, num_actions)`` (a traced one: only its shape and dtype are checked)."""
         check(np.ndim(action) == 0, field, f"must be one action (a scalar), got shape {np.shape(action)}")
-        dtype = np.result_type(action) if not hasattr(action, "dtype") else np.dtype(action.dtype)
+        is_array = isinstance(action, (np.ndarray, np.generic, jax.Array))
+        dtype = np.dtype(action.dtype) if is_array else np.result_type(action)
         check(np.issubdtype(dtype, np.integer) and not isinstance(action, (bool, np.bool_)), field,
               f"must be an integer action index, got {action!r}")
         if is_concrete(action):

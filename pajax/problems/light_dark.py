@@ -60,8 +60,9 @@ class LightDark(Problem):
     def __post_init__(self):
         check_int(self.radius, "radius", 1)
         check_int(self.init_half_width, "init_half_width", 0, self.radius)
-        for name in ("light", "goal_reward", "move_reward"):
-            check_number(getattr(self, name), name)
+        for name, value in (("light", self.light), ("goal_reward", self.goal_reward),
+                            ("move_reward", self.move_reward)):
+            check_number(value, name)
         check_positive_float(self.noise_floor, "noise_floor")
         check(0.0 < check_number(self.gamma, "gamma") <= 1.0, "gamma", f"must lie in (0, 1], got {self.gamma}")
 

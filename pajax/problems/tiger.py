@@ -54,8 +54,9 @@ class Tiger(Problem):
         check(0.5 <= accuracy <= 1.0, "listen_accuracy", f"must lie in [0.5, 1], got {self.listen_accuracy}")
         check_int(self.num_extra_actions, "num_extra_actions", 0)
         check(0.0 < check_number(self.gamma, "gamma") <= 1.0, "gamma", f"must lie in (0, 1], got {self.gamma}")
-        for name in ("listen_reward", "tiger_reward", "escape_reward"):
-            check_number(getattr(self, name), name)
+        for name, value in (("listen_reward", self.listen_reward), ("tiger_reward", self.tiger_reward),
+                            ("escape_reward", self.escape_reward)):
+            check_number(value, name)
         check_bool(self.rollout_listen, "rollout_listen")
 
     def check_beliefs(self, beliefs: np.ndarray) -> None:

@@ -2,9 +2,10 @@
 
 ``plan(problem, config, keys [B], beliefs, params=None) -> (actions [B], stats)`` is the
 entry point; ``config`` picks the planner (:class:`POMCPConfig`, :class:`POMCPOWConfig`,
-:class:`PAPOMCPOWConfig`, or a new planner's config: see :mod:`pajax.search.parts`);
-``params`` is shared by the B episodes, or ``PerEpisode(params)`` with a leading ``[B]``
-axis gives each episode its own.
+:class:`PAPOMCPOWConfig`, or a new planner's config: see :mod:`pajax.search.parts`; every
+plug point is a protocol of :mod:`pajax.search.protocols`); ``params`` is shared by the
+B episodes, or ``PerEpisode(params)`` with a leading ``[B]`` axis gives each episode its
+own.
 """
 
 from pajax.search.config import ActionSet
@@ -13,7 +14,8 @@ from pajax.search.driver import plan
 from pajax.search.parts import PlannerParts, SearchView, StepNeeds
 from pajax.search.pomcp import POMCPConfig
 from pajax.search.pomcpow import POMCPOWConfig
-from pajax.search.prioritized import PAParams, PAPOMCPOWConfig
+from pajax.search.prioritized import PANodes, PAParams, PAPOMCPOWConfig, PAStats
+from pajax.search.protocols import PartError
 from pajax.search.scores import LinearScore, PaperScore
 from pajax.search.selection import (
     DynamicSubset,
@@ -32,11 +34,14 @@ __all__ = [
     "DynamicSubset",
     "GumbelSelection",
     "LinearScore",
+    "PANodes",
     "PAParams",
     "PAPOMCPOWConfig",
+    "PAStats",
     "POMCPConfig",
     "POMCPOWConfig",
     "PaperScore",
+    "PartError",
     "PerEpisode",
     "PlannerParts",
     "PrioritySelection",

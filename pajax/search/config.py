@@ -8,13 +8,14 @@ construction and a bad value raises ``ValueError`` naming the field.
 from __future__ import annotations
 
 import enum
+from typing import Any
 
 import numpy as np
 
 from pajax.checks import check, check_positive_float
 
-__all__ = ["ActionSet", "action_set", "check", "check_finite_nonneg", "check_tree_parallel", "check_tree_queries",
-           "search_depth"]
+__all__ = ["ActionSet", "NoRunTimeParams", "action_set", "check", "check_finite_nonneg", "check_tree_parallel",
+           "check_tree_queries", "search_depth"]
 
 
 class ActionSet(enum.Enum):
@@ -66,6 +67,20 @@ def check_tree_parallel(value) -> None:
     """``tree_parallel``: an integer >= 1, the simulations of one tree run concurrently
     (1: sequential search; see :mod:`pajax.search.driver`)."""
     _check_count(value, "tree_parallel")
+
+
+class NoRunTimeParams:
+    """The run-time parameter methods of a planner config that takes none (a
+    :class:`~pajax.search.protocols.PlannerConfig` member pair): ``default_params()`` is
+    ``None``, and ``check_params`` refuses anything (``params`` must be ``None``)."""
+
+    def default_params(self) -> None:
+        """``None``: no run-time parameters."""
+        return None
+
+    def check_params(self, params: Any) -> None:
+        """ValueError: this config takes no run-time parameters."""
+        raise ValueError(f"params must be None: {type(self).__name__} takes no run-time parameters, got {params!r}")
 
 
 def search_depth(config, discount: float) -> int:

@@ -83,8 +83,8 @@ def split_problem(problem) -> tuple[Any, dict[str, Any]]:
     hashable jit-cache key) and those fields' values (``{name: array}``)."""
     if not dataclasses.is_dataclass(problem):
         return problem, {}
-    arrays = {f.name: getattr(problem, f.name) for f in dataclasses.fields(problem)
-              if _is_array(getattr(problem, f.name))}
+    values = {f.name: getattr(problem, f.name) for f in dataclasses.fields(problem)}  # any dataclass problem
+    arrays = {name: value for name, value in values.items() if _is_array(value)}
     if not arrays:
         return problem, {}
     static = copy.copy(problem)

@@ -47,9 +47,10 @@ from pajax.search.config import search_depth
 from pajax.search.device import PerEpisode, to_host
 from pajax.search.inputs import check_plan_inputs
 from pajax.search.parts import PlannerParts, SearchView, StepNeeds
+from pajax.search.protocols import PlannerStats
 from pajax.search.requests import Answer, RolloutRequest, StepBatch, StepRequest
 from pajax.search.stats import SearchStats, summarize_tree
-from pajax.search.tree import HostRandom, RowStore, Tree
+from pajax.search.tree import HostRandom, Rows, Tree
 
 __all__ = ["check_depth", "plan", "plan_resolved", "resolve_params"]
 
@@ -109,23 +110,6 @@ def _seed_words(keys) -> np.ndarray:
     return np.asarray(data, np.uint32).reshape(len(keys), -1)
 
 
-class Rows:
-    """Host store of simulation rows (state, observation, reward, terminal) of B trees."""
-
-    def __init__(self, states, obs):
-        self.states = RowStore(states)
-        self.obs = RowStore(obs)
-        self.reward: list[float] = []
-        self.terminal: list[bool] = []
-
-    def append(self, states, obs, reward, terminal) -> int:
-        row0 = self.states.append(states)
-        self.obs.append(obs)
-        self.reward.extend(np.asarray(reward, np.float64).tolist())
-        self.terminal.extend(np.asarray(terminal, bool).tolist())
-        return row0
-
-
 def check_depth(problem, config) -> int:
     """The search depth of ``config`` on ``problem``; ValueError naming ``max_depth`` if the
     problem's simulation states cannot hold a path that deep (``max_search_depth``)."""
@@ -143,7 +127,7 @@ class _Lockstep:
         self.parts = parts
         self.keys = keys
         self.num_trees = len(keys)
-        self.workers = int(getattr(config, "tree_parallel", 1))
+        self.workers = int(config.tree_parallel)
         self.num_slots = self.num_trees * self.workers
         self.active = np.ones(self.num_trees, bool) if active is None else np.asarray(active, bool)
         discount = float(problem.discount)
@@ -159,9 +143,10 @@ class _Lockstep:
         if empty.size:
             raise ValueError(f"beliefs: no valid action at the root of episode(s) {empty.tolist()}")
         num_actions = problem.num_actions
+        tree_data = parts.tree_data
         self.trees = [
             Tree(num_actions, bits[b].copy() if n_valid[b] < num_actions else None, int(n_valid[b]),
-                 virtual_visits=self.workers > 1)
+                 virtual_visits=self.workers > 1, extra=None if tree_data is None else tree_data())
             for b in range(self.num_trees)
         ]
         words = _seed_words(keys)
@@ -268,35 +253,35 @@ class _Lockstep:
             actions[b] = action
         return actions
 
-    def tree_stats(self, b: int) -> dict:
+    def tree_stats(self, b: int) -> PlannerStats | None:
         if self.parts.tree_stats is None:
-            return {}
+            return None
         return self.parts.tree_stats(self.state, b, self.trees[b])
 
 
 def resolve_params(config, params, batch: int | None = None):
     """``params`` checked by ``config.check_params`` (``None``: ``config.default_params()``);
-    a config with neither takes no run-time parameters, so ``params`` must be ``None``.
+    a config whose ``default_params()`` is ``None`` takes no run-time parameters, so
+    ``params`` must be ``None``.
 
     A :class:`~pajax.search.device.PerEpisode` is checked row by row (each row as one
     episode's params) and every leaf's leading axis must be ``batch`` (B); the checked
     rows come back stacked, as a ``PerEpisode``."""
+    default = config.default_params()
+    if default is None:
+        got = "a PerEpisode" if isinstance(params, PerEpisode) else repr(params)
+        check(params is None, "params",
+              f"must be None: {type(config).__name__} takes no run-time parameters, got {got}")
+        return None
     if isinstance(params, PerEpisode):
         return _resolve_per_episode(config, params, batch)
-    takes_params = hasattr(config, "default_params")
-    default = config.default_params() if takes_params else None
     if params is None:
         return default
-    check_params = getattr(config, "check_params", None)
-    check(takes_params or check_params is not None, "params",
-          f"must be None: {type(config).__name__} takes no run-time parameters, got {params!r}")
-    return check_params(params) if check_params is not None else params
+    return config.check_params(params)
 
 
 def _resolve_per_episode(config, params: PerEpisode, batch: int | None) -> PerEpisode:
     """:func:`resolve_params` of per-episode ``params`` ([B] leading axis on every leaf)."""
-    check(hasattr(config, "default_params") or hasattr(config, "check_params"), "params",
-          f"must be None: {type(config).__name__} takes no run-time parameters, got a PerEpisode")
     leaves = jax.tree_util.tree_flatten_with_path(params.params)[0]
     check(bool(leaves), "params", f"PerEpisode needs array leaves with a leading [B] axis, got {params.params!r}")
     for path, leaf in leaves:
@@ -304,11 +289,10 @@ def _resolve_per_episode(config, params: PerEpisode, batch: int | None) -> PerEp
         check(len(shape) >= 1 and shape[0] == batch, f"params{jax.tree_util.keystr(path)}",
               f"(per episode) must have a leading axis of size B = {batch}, got shape {shape}")
     host = jax.tree_util.tree_map(np.asarray, params.params)
-    check_params = getattr(config, "check_params", lambda row: row)
     rows = []
     for b in range(int(batch)):
         try:
-            rows.append(check_params(device.tree_row(host, b)))
+            rows.append(config.check_params(device.tree_row(host, b)))
         except ValueError as err:
             raise ValueError(f"{err} (per-episode params, episode {b})") from None
     return PerEpisode(jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *rows))
@@ -369,5 +353,5 @@ def _search(problem, config, keys, beliefs, params, keep_tree: bool, active):
     stats: list[SearchStats | None] = [None] * len(keys)
     for b in np.flatnonzero(search.active).tolist():
         stats[b] = summarize_tree(search.trees[b], actions[b], depths[b], elapsed, keep_tree,
-                                  **search.tree_stats(b))
+                                  planner=search.tree_stats(b))
     return actions, stats

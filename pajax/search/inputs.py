@@ -18,6 +18,8 @@ import numpy as np
 
 from pajax.checks import check
 from pajax.search import device
+from pajax.search.protocols import PlannerConfig, conform, require
+from pajax.types import dtype_of
 
 __all__ = ["check_active", "check_beliefs", "check_keys", "check_plan_inputs", "check_problem", "checked_values",
            "finite_flag"]
@@ -70,7 +72,7 @@ def check_active(active, batch: int) -> None:
     if active is None:
         return
     check(np.shape(active) == (batch,), "active", f"must have shape ({batch},), got {np.shape(active)}")
-    dtype = active.dtype if hasattr(active, "dtype") else np.asarray(active).dtype
+    dtype = dtype_of(active)
     check(dtype == np.bool_, "active", f"must be a bool mask, got dtype {dtype}")
 
 
@@ -119,16 +121,13 @@ def check_beliefs(problem, keys, beliefs, active=None) -> None:
 def check_problem(problem, methods=("reset", "step", "valid_actions")) -> None:
     """``problem`` has the :class:`pajax.problems.base.Problem` ``methods`` (a string or a
     dataclass of settings in its place has not)."""
-    missing = [m for m in methods if not callable(getattr(problem, m, None))]
-    check(not missing, "problem", f"must be a Problem (methods {', '.join(methods)}), got {type(problem).__name__}"
-                                  f" without {', '.join(missing)}")
+    require(problem, "problem", f"a Problem (methods {', '.join(methods)})", methods=methods)
 
 
 def check_plan_inputs(problem, config, keys, beliefs, active) -> jax.Array:
     """All of :func:`pajax.search.plan`'s inputs but ``params``; returns the keys."""
     check_problem(problem)
-    check(callable(getattr(config, "parts", None)), "config",
-          f"must be a planner config (POMCPConfig, POMCPOWConfig, PAPOMCPOWConfig, ...), got {type(config).__name__}")
+    conform(config, PlannerConfig, "config", "a planner config (POMCPConfig, POMCPOWConfig, PAPOMCPOWConfig, ...)")
     keys = check_keys(keys)
     check_active(active, len(keys))
     check_beliefs(problem, keys, beliefs, active)

@@ -6,15 +6,39 @@ exports a config class whose ``parts()`` returns a :class:`PlannerParts`: its si
 for it, and, optionally, its own request types with the handlers that serve them (e.g.
 PA-POMCPOW's scoring). A planner reads the search only through a :class:`SearchView`.
 
-Adding a planner: write a module with a frozen config dataclass (``tree_queries``,
-``depth(discount)``, ``parts()``, optionally ``default_params()``) and its parts; nothing
-in the driver changes.
+Adding a planner: write a module with a frozen config dataclass (a
+:class:`~pajax.search.protocols.PlannerConfig`: ``tree_queries``, ``tree_parallel``,
+``depth(discount)``, ``parts()``; with run-time parameters a
+:class:`~pajax.search.protocols.ParamsConfig`: ``default_params()`` and
+``check_params(params)`` too) and its parts; nothing in the driver changes. The parts'
+callables are the protocols of :mod:`pajax.search.protocols`, checked when a
+:class:`PlannerParts` is made; what the planner keeps per node lives in its own
+``Tree.extra`` (``tree_data``), its statistics in its own entry of ``SearchStats``
+(``tree_stats``).
 """
 
 from __future__ import annotations
 
 import dataclasses
-from typing import Any, Callable, Mapping, NamedTuple
+from typing import Callable, Hashable, Mapping, NamedTuple
+
+import numpy as np
+
+from pajax.search.device import PerEpisode
+from pajax.search.protocols import (
+    BestAction,
+    Handler,
+    PartError,
+    PlannerConfig,
+    SearchProblem,
+    Simulate,
+    Start,
+    TreeData,
+    TreeStats,
+    conform,
+)
+from pajax.search.tree import HostRandom, Rows
+from pajax.types import PyTree
 
 __all__ = ["PlannerParts", "SearchView", "StepNeeds"]
 
@@ -56,22 +80,19 @@ class SearchView:
         active: ``[B]`` bool, the episodes that search.
     """
 
-    problem: Any
-    config: Any
-    params: Any
-    ctx: Any
+    problem: SearchProblem
+    config: PlannerConfig
+    params: PyTree | PerEpisode
+    ctx: PyTree
     num_trees: int
     num_slots: int
     num_actions: int
     discount: float
     depth: int
-    obs_key: Callable
-    rows: Any
-    rngs: tuple
-    active: Any
-
-
-Handler = Callable[[SearchView, Any, list], list]
+    obs_key: Callable[[np.ndarray], Hashable]
+    rows: Rows
+    rngs: tuple[HostRandom, ...]
+    active: np.ndarray
 
 
 @dataclasses.dataclass(frozen=True)
@@ -91,13 +112,34 @@ class PlannerParts:
             for the planner's own request types (one batched call per type and round;
             ``b`` is the asking tree, which with ``tree_parallel > 1`` may ask several
             times in one call, at most ``view.num_slots`` requests in all).
-        tree_stats: ``tree_stats(state, b, tree) -> dict`` of extra
-            :class:`pajax.search.stats.SearchStats` fields.
+        tree_stats: ``tree_stats(state, b, tree) -> entry``: the planner's own
+            statistics of tree ``b`` (a :class:`~pajax.search.protocols.PlannerStats`,
+            ``SearchStats.planner``). ``None``: no entry.
+        tree_data: ``tree_data() -> data``: a new tree's planner-owned data
+            (``Tree.extra``, e.g. PA-POMCPOW's E(h) sets). ``None``: no data.
+
+    Raises:
+        PartError: a part that is not of its protocol (naming it and what it lacks).
     """
 
-    simulate: Callable
-    best_action: Callable
+    simulate: Simulate
+    best_action: BestAction
     step_needs: StepNeeds
-    start: Callable | None = None
+    start: Start | None = None
     handlers: Mapping[type, Handler] = dataclasses.field(default_factory=dict)
-    tree_stats: Callable | None = None
+    tree_stats: TreeStats | None = None
+    tree_data: TreeData | None = None
+
+    def __post_init__(self):
+        conform(self.simulate, Simulate, "parts.simulate", "a simulation generator function")
+        conform(self.best_action, BestAction, "parts.best_action", "a function best_action(tree)")
+        if not isinstance(self.step_needs, StepNeeds):
+            raise PartError(f"parts.step_needs must be a StepNeeds, got {type(self.step_needs).__name__}")
+        for name, part, protocol in (("start", self.start, Start), ("tree_stats", self.tree_stats, TreeStats),
+                                     ("tree_data", self.tree_data, TreeData)):
+            if part is not None:
+                conform(part, protocol, f"parts.{name}")
+        for kind, handler in self.handlers.items():
+            if not isinstance(kind, type):
+                raise PartError(f"parts.handlers must be keyed by request types, got {kind!r}")
+            conform(handler, Handler, f"parts.handlers[{kind.__name__}]")

@@ -29,7 +29,14 @@ import dataclasses
 import math
 
 from pajax.checks import check_bool, check_int
-from pajax.search.config import ActionSet, action_set, check_finite_nonneg, check_tree_parallel, check_tree_queries
+from pajax.search.config import (
+    ActionSet,
+    NoRunTimeParams,
+    action_set,
+    check_finite_nonneg,
+    check_tree_parallel,
+    check_tree_queries,
+)
 from pajax.search.parts import PlannerParts, SearchView, StepNeeds
 from pajax.search.requests import RolloutRequest, StepRequest
 from pajax.search.tree import HostRandom, Tree, is_valid_action, uniform_valid_action_host
@@ -38,7 +45,7 @@ __all__ = ["POMCPConfig", "TriedActions", "pomcp_best_action", "pomcp_select", "
 
 
 @dataclasses.dataclass(frozen=True)
-class POMCPConfig:
+class POMCPConfig(NoRunTimeParams):
     """BasicPOMCP settings.
 
     Attributes:

@@ -42,6 +42,7 @@ import numpy as np
 from pajax.checks import check_bool, check_int, check_number
 from pajax.search.config import (
     ActionSet,
+    NoRunTimeParams,
     action_set,
     check,
     check_finite_nonneg,
@@ -57,7 +58,7 @@ __all__ = ["POMCPOWConfig", "max_ucb", "pomcpow_best_action", "pomcpow_simulate"
 
 
 @dataclasses.dataclass(frozen=True)
-class POMCPOWConfig:
+class POMCPOWConfig(NoRunTimeParams):
     """POMCPOW.jl settings (its code defaults).
 
     Attributes:
@@ -111,14 +112,17 @@ class POMCPOWConfig:
         check_tree_queries(self.tree_queries)
         check_tree_parallel(self.tree_parallel)
         object.__setattr__(self, "below_root_actions", action_set(self.below_root_actions, "below_root_actions"))
-        for name in ("check_repeat_obs", "check_repeat_act", "enable_action_pw", "untried_value_2020"):
-            check_bool(getattr(self, name), name)
+        for name, value in (("check_repeat_obs", self.check_repeat_obs), ("check_repeat_act", self.check_repeat_act),
+                            ("enable_action_pw", self.enable_action_pw),
+                            ("untried_value_2020", self.untried_value_2020)):
+            check_bool(value, name)
         if self.max_depth is not None:
             check_int(self.max_depth, "max_depth", 1)
         check(0.0 < check_number(self.eps, "eps") < 1.0, "eps", f"must lie in (0, 1), got {self.eps}")
         check_finite_nonneg(self.c, "c")
-        for name in ("k_action", "alpha_action", "k_observation", "alpha_observation"):
-            check_finite_nonneg(getattr(self, name), name)
+        for name, value in (("k_action", self.k_action), ("alpha_action", self.alpha_action),
+                            ("k_observation", self.k_observation), ("alpha_observation", self.alpha_observation)):
+            check_finite_nonneg(value, name)
         check_number(self.init_v, "init_v", allow_inf=True)
 
     def depth(self, discount: float) -> int:

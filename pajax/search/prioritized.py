@@ -16,12 +16,12 @@ visited again):
 * ``selection``: :class:`~pajax.search.selection.SubsetSelection` (|Lambda| actions per
   node, so no node holds more than |Lambda| children) or
   :class:`~pajax.search.selection.PrioritySelection` (all actions, a chunk per refill),
-  or any rule with the same interface;
+  or any :class:`~pajax.search.protocols.SelectionRule` (checked when the config is made);
   a stochastic rule (:class:`~pajax.search.selection.GumbelSelection`) also returns the
   log-probability of its draw and its gradient in the run-time parameters, recorded per
-  scored node (:func:`selection_stats`, ``SearchStats.selection``); a revising rule
-  (:class:`~pajax.search.selection.DynamicSubset`) replaces dominated children at later
-  visits;
+  scored node (:func:`selection_stats`, ``PAStats.selection``); a revising rule
+  (:class:`~pajax.search.selection.DynamicSubset`) returns a revision that replaces a
+  dominated child at a later visit, which the search applies (:func:`apply_revision`);
 * ``next``: :func:`~pajax.search.selection.next_best` (E(h) in order) or
   :func:`~pajax.search.selection.next_uniform`, or any ``next(remaining, rng)``;
 * ``below_root_actions``: ``ActionSet.VALID`` (default) selects among the score terms'
@@ -29,6 +29,10 @@ visited again):
   (the root keeps the terms' mask). The authors' selector did not do this: it scored
   ``actions(m, b)`` of the belief it carried, which excludes the cells near placed
   sensors (sisl/PA-POMCPOW.jl 67c56f1 ``src/pomdps/gaussianpomdp.jl``, ``action_values``).
+
+What PA-POMCPOW keeps per node (node belief row, E(h), refill cursor, the revising and
+stochastic records) is its own :class:`PANodes`, ``Tree.extra`` of each tree; its
+statistics are its :class:`PAStats` entry of ``SearchStats.planner``.
 
 Run-time parameters (:class:`PAParams`: Lambda's values, the term weights, task-field
 overrides for the scoring hooks) are traced arrays: changing them never recompiles.
@@ -41,7 +45,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
-from typing import Any, Callable, NamedTuple
+from typing import Any, NamedTuple, cast
 
 import jax
 import jax.numpy as jnp
@@ -53,13 +57,22 @@ from pajax.search import device
 from pajax.search.config import ActionSet, check
 from pajax.search.parts import PlannerParts, SearchView, StepNeeds
 from pajax.search.pomcpow import POMCPOWConfig, pomcpow_best_action, pomcpow_simulate, widening_allowed
+from pajax.search.protocols import (
+    NextRule,
+    RevisingRule,
+    ScoreFamily,
+    SelectionRule,
+    StochasticRule,
+    conform,
+)
 from pajax.search.requests import Answer
 from pajax.search.scores import PaperScore, check_family
-from pajax.search.selection import DONE, SubsetSelection, next_best
+from pajax.search.selection import DONE, Revision, SubsetSelection, check_rule, next_best
 from pajax.search.tree import HostRandom, RowStore, Tree
+from pajax.types import dtype_of
 
-__all__ = ["PAPOMCPOWConfig", "PAParams", "ScoreBatch", "ScoreRequest", "bucket_size", "prioritized_widen",
-           "score_node", "score_root", "selection_stats"]
+__all__ = ["PANodes", "PAPOMCPOWConfig", "PAParams", "PAStats", "ScoreBatch", "ScoreRequest", "apply_revision",
+           "bucket_size", "prioritized_widen", "score_node", "score_root", "selection_stats", "selection_totals"]
 
 
 class PAParams(NamedTuple):
@@ -138,10 +151,10 @@ class PAPOMCPOWConfig(POMCPOWConfig):
     """
 
     lambdas: tuple[float, ...] = tuple(0.1 * i for i in range(21))
-    selection: Any = SubsetSelection()
-    next: Callable = next_best
+    selection: SelectionRule = SubsetSelection()
+    next: NextRule = next_best
     normalize: bool = True
-    score: Any = PaperScore()
+    score: ScoreFamily = PaperScore()
 
     def __post_init__(self):
         super().__post_init__()
@@ -152,14 +165,9 @@ class PAPOMCPOWConfig(POMCPOWConfig):
         check_bool(self.normalize, "normalize")
         check(len(lambdas) >= 1, "lambdas", "must not be empty")
         check(all(math.isfinite(x) and x >= 0.0 for x in lambdas), "lambdas", f"must be finite and >= 0, got {lambdas}")
-        for name in ("check", "size", "select", "cursor_values", "cursor_after"):
-            check(callable(getattr(self.selection, name, None)), "selection",
-                  f"must be a selection rule (see pajax.search.selection), got {self.selection!r}")
+        check_rule(self.selection)
         self.selection.check(lambdas)
-        if getattr(self.selection, "stochastic", False):
-            check(callable(getattr(self.selection, "log_prob", None)), "selection",
-                  f"is stochastic but has no log_prob: {self.selection!r}")
-        check(callable(self.next), "next", f"must be a function next(remaining, rng), got {self.next!r}")
+        conform(self.next, NextRule, "next", "a function next(remaining, rng)")
         check_family(self.score)
 
     def parts(self) -> PlannerParts:
@@ -175,10 +183,11 @@ class PAPOMCPOWConfig(POMCPOWConfig):
             raise ValueError(f"params must be a PAParams, got {type(params).__name__}")
         shapes = {"lambdas": (len(self.lambdas),), "reward_weight": (), "info_weight": (),
                   "score_weights": self.score.weight_shape, "temperature": ()}
-        stochastic = getattr(self.selection, "stochastic", False)
+        stochastic = self.selection.stochastic
+        given = params._asdict()
         out = {}
         for name, shape in shapes.items():
-            value = getattr(params, name)
+            value = given[name]
             if value is None:
                 out[name] = None
                 continue
@@ -187,7 +196,7 @@ class PAPOMCPOWConfig(POMCPOWConfig):
             check(name != "temperature" or stochastic, "params.temperature",
                   f"is only for a stochastic selection rule, not {type(self.selection).__name__}")
             check(np.shape(value) == shape, f"params.{name}", f"must have shape {shape}, got {np.shape(value)}")
-            dtype = value.dtype if hasattr(value, "dtype") else np.asarray(value).dtype
+            dtype = dtype_of(value)
             check(np.issubdtype(dtype, np.integer) or np.issubdtype(dtype, np.floating), f"params.{name}",
                   f"must be real numbers, got dtype {dtype}")
             if is_concrete(value):
@@ -206,17 +215,17 @@ class PAPOMCPOWConfig(POMCPOWConfig):
     def resolved_params(self, params: PAParams) -> PAParams:
         """Every numeric field of ``params`` an array (``None`` -> the config's value, the
         weights 1), ``task`` dropped: the theta of a stochastic rule's gradients."""
-        def value(name, default):
-            got = getattr(params, name)
+        def value(got, default):
             return jnp.asarray(default if got is None else got, jnp.float32)
 
         weights = self.score.default_weights
-        temperature = getattr(self.selection, "temperature", None)
+        rule = self.selection
+        temperature = cast(StochasticRule, rule).temperature if rule.stochastic else None
         return PAParams(
-            lambdas=value("lambdas", self.lambdas), reward_weight=value("reward_weight", 1.0),
-            info_weight=value("info_weight", 1.0),
-            score_weights=None if weights is None else value("score_weights", weights),
-            temperature=None if temperature is None else value("temperature", temperature),
+            lambdas=value(params.lambdas, self.lambdas), reward_weight=value(params.reward_weight, 1.0),
+            info_weight=value(params.info_weight, 1.0),
+            score_weights=None if weights is None else value(params.score_weights, weights),
+            temperature=None if temperature is None else value(params.temperature, temperature),
         )
 
 
@@ -245,7 +254,7 @@ def _finite(raw):
 def _select_stochastic(config: PAPOMCPOWConfig, params: PAParams, raw, cursor, salt):
     """A stochastic rule's draw, its log-probability and (``grad``) its gradient in
     theta (:meth:`PAPOMCPOWConfig.resolved_params`)."""
-    rule, theta, raw = config.selection, config.resolved_params(params), _finite(raw)
+    rule, theta, raw = cast(StochasticRule, config.selection), config.resolved_params(params), _finite(raw)
     actions, ok, scores = rule.select(_weighted(config, theta, raw), theta.lambdas, cursor, salt,
                                       temperature=theta.temperature)
 
@@ -267,7 +276,7 @@ def _select(problem, config: PAPOMCPOWConfig, params: PAParams, ctx, node_belief
     action of a node below the root is valid."""
     all_valid = below_root if below_root is not None and config.below_root_actions is ActionSet.ALL else None
     raw = config.score.raw(problem, ctx, node_belief, all_valid, config.normalize)
-    if getattr(config.selection, "stochastic", False):
+    if config.selection.stochastic:
         return _select_stochastic(config, params, raw, cursor, salt)
     terms = _weighted(config, params, raw)
     lambdas = jnp.asarray(config.lambdas, jnp.float32) if params.lambdas is None else params.lambdas
@@ -322,6 +331,63 @@ def _salt(rng: HostRandom) -> int:
     return rng.below(2**31 - 1)
 
 
+class PANodes:
+    """PA-POMCPOW's own data of one tree (``Tree.extra``), per observation node ``h``
+    (a key once ``h`` is scored):
+
+    * ``belief_row[h]``: the row of h's node belief in the search's belief store;
+    * ``actions[h]``: the E(h) entries not yet added as children;
+    * ``cursor[h]``: the selection rule's refill cursor (:data:`~pajax.search.selection.DONE`:
+      complete);
+    * ``scorings``: the tree's scorings (new E(h) sets and refills);
+    * what the revising and stochastic rules record: ``reserve[h]`` (a revising rule's
+      replacements), ``revised[h]`` (revisions of h), ``revisions`` (the
+      :class:`~pajax.search.selection.Revision` events in order) and ``selection_log``
+      (``(h, actions [K], {log_prob, grad})`` per stochastic scoring).
+    """
+
+    __slots__ = ("belief_row", "actions", "cursor", "scorings", "reserve", "revised", "revisions", "selection_log")
+
+    def __init__(self):
+        self.belief_row: dict[int, int] = {}
+        self.actions: dict[int, list[int]] = {}
+        self.cursor: dict[int, Any] = {}
+        self.scorings = 0
+        self.reserve: dict[int, list[int]] = {}
+        self.revised: dict[int, int] = {}
+        self.revisions: list[Revision] = []
+        self.selection_log: list[tuple[int, np.ndarray, dict]] = []
+
+
+class PAStats(NamedTuple):
+    """PA-POMCPOW's entry of :class:`pajax.search.stats.SearchStats` (``planner``), a
+    :class:`~pajax.search.protocols.PlannerStats`.
+
+    Attributes:
+        scored_nodes: scorings of this tree (new E(h) sets and refills).
+        scoring_calls, scoring_time_s: batched scoring calls of the search and their wall
+            time (shared by the B episodes).
+        selection: with a stochastic or revising selection rule, what a score-function
+            estimator needs, ``{"nodes": [M], "actions": [M, K] (-1: no pick),
+            "log_prob": [M], "grad": PAParams of [M, ...] gradients of log_prob (or
+            None), "revisions": [Revision]}`` (see docs/learned_scores.md); else None.
+    """
+
+    scored_nodes: int
+    scoring_calls: int
+    scoring_time_s: float
+    selection: dict | None = None
+
+    def deterministic(self) -> dict[str, Any]:
+        return {"scored_nodes": self.scored_nodes}
+
+    def record(self) -> dict[str, int | float]:
+        return {"scored_nodes": int(self.scored_nodes)}
+
+    def calls(self) -> dict[str, tuple[float, int]]:
+        return {"scoring": (float(self.scoring_time_s), int(self.scoring_calls))}
+
+
 class _PAState:
     """PA-POMCPOW's part of one lockstep search: the node-belief store, the scoring call,
     and its call count and wall time (shared by the B episodes)."""
@@ -332,43 +398,46 @@ class _PAState:
         self.calls, self.time = 0, 0.0
 
 
-def _record(tree: Tree, h: int, answer: Answer, config: PAPOMCPOWConfig) -> None:
+def _nodes(tree: Tree[PANodes]) -> PANodes:
+    return tree.extra
+
+
+def _record(tree: Tree[PANodes], h: int, answer: Answer, config: PAPOMCPOWConfig) -> None:
     """Records a scoring answer as (part of) E(h)."""
     out, i = answer
-    if tree.belief_row[h] < 0:
-        tree.belief_row[h] = out.row0 + i
+    nodes = _nodes(tree)
+    if h not in nodes.belief_row:
+        nodes.belief_row[h] = out.row0 + i
     actions = [a for a, ok in zip(out.actions[i].tolist(), out.ok[i].tolist()) if ok]
     rule = config.selection
     cursor = rule.cursor_after(actions, len(out.actions[i]), out.scores[i])
     if out.extra:
         picks = np.where(out.ok[i], out.actions[i], -1)
-        tree.selection_log.append((h, picks, jax.tree_util.tree_map(lambda x: x[i], out.extra)))
-    split = getattr(rule, "split", None)
-    if split is not None:
-        actions, reserve = split(actions, len(config.lambdas))
-        tree.pa_reserve.setdefault(h, []).extend(reserve)
-    if tree.pa_actions[h] is None:
-        tree.pa_actions[h] = []
-    tree.pa_actions[h].extend(actions)
-    tree.pa_cursor[h] = cursor
-    tree.scorings += 1
+        nodes.selection_log.append((h, picks, jax.tree_util.tree_map(lambda x: x[i], out.extra)))
+    if rule.revising:
+        actions, reserve = cast(RevisingRule, rule).split(actions, len(config.lambdas))
+        nodes.reserve.setdefault(h, []).extend(reserve)
+    nodes.actions.setdefault(h, []).extend(actions)
+    nodes.cursor[h] = cursor
+    nodes.scorings += 1
 
 
-def _start(view: SearchView, trees: list[Tree]) -> _PAState:
+def _start(view: SearchView, trees: list[Tree[PANodes]]) -> _PAState:
     """Scores the B roots in one call (Algorithm 1's E(root))."""
-    view.config.score.check_problem(view.problem)
+    config = cast(PAPOMCPOWConfig, view.config)
+    config.score.check_problem(view.problem)
     state = _PAState(view)
     begin = time.perf_counter()
     salts = np.asarray([_salt(rng) for rng in view.rngs], np.int32)
-    score_roots = device.mapped(view.problem, score_root, static=(view.config,))
+    score_roots = device.mapped(view.problem, score_root, static=(config,))
     belief, actions, ok, scores, extra = device.to_host(score_roots(view.params, view.ctx, salts))
     state.time += time.perf_counter() - begin
     state.calls += 1
     state.beliefs = RowStore(belief)
     out = ScoreBatch(state.beliefs.append(belief), actions, ok, scores, extra)
     for b in np.flatnonzero(view.active).tolist():
-        _record(trees[b], 0, Answer(out, b), view.config)
-        if not trees[b].pa_actions[0]:
+        _record(trees[b], 0, Answer(out, b), config)
+        if not _nodes(trees[b]).actions[0]:
             raise ValueError(f"beliefs: the score terms have no valid action at the root of episode {b}")
     return state
 
@@ -381,7 +450,7 @@ def _serve_scores(view: SearchView, state: _PAState, asked: list) -> list[Answer
     rows = np.full(n, asked[0][0], np.int64)
     belief_rows, obs_rows = np.zeros(n, np.int64), np.zeros(n, np.int64)
     actions, update, below_root = np.zeros(n, np.int32), np.zeros(n, bool), np.zeros(n, bool)
-    selection = view.config.selection
+    selection = cast(PAPOMCPOWConfig, view.config).selection
     cursor = [np.zeros(n, dtype) for dtype in selection.cursor_dtypes]
     salts = np.zeros(n, np.int32)
     for j, (b, req) in enumerate(asked):
@@ -390,6 +459,7 @@ def _serve_scores(view: SearchView, state: _PAState, asked: list) -> list[Answer
         actions[j], update[j], below_root[j] = req.action, req.update, not req.root
         for field, value in zip(cursor, selection.cursor_values(req.cursor)):
             field[j] = value
+    assert state.beliefs is not None  # made by _start
     belief, chosen, ok, scores, extra = device.to_host(state.score(
         view.params, rows, view.ctx, state.beliefs.gather(belief_rows), actions,
         view.rows.obs.gather(obs_rows), update, tuple(cursor), salts, below_root,
@@ -401,8 +471,8 @@ def _serve_scores(view: SearchView, state: _PAState, asked: list) -> list[Answer
 
 
 # ---------------------------------------------------------------------- host: Algorithm 1
-def _take_next(tree: Tree, rng: HostRandom, config: PAPOMCPOWConfig, h: int) -> None:
-    remaining = tree.pa_actions[h]
+def _take_next(tree: Tree[PANodes], rng: HostRandom, config: PAPOMCPOWConfig, h: int) -> None:
+    remaining = _nodes(tree).actions[h]
     if not remaining:
         return
     a = remaining.pop(config.next(remaining, rng))
@@ -410,25 +480,49 @@ def _take_next(tree: Tree, rng: HostRandom, config: PAPOMCPOWConfig, h: int) -> 
         tree.add_action_node(h, a, config.init_v)
 
 
-def _score_then_widen(tree: Tree, rng: HostRandom, view: SearchView, state, h: int):
+def _score_then_widen(tree: Tree[PANodes], rng: HostRandom, view: SearchView, state, h: int):
+    nodes = _nodes(tree)
     ha = tree.parent[h]
-    answer = yield ScoreRequest(tree.belief_row[tree.node[ha]], tree.action[ha], tree.obs_row[h], True, None)
-    if tree.pa_actions[h] is None:  # else a concurrent simulation's scoring of h came first
-        _record(tree, h, answer, view.config)
+    answer = yield ScoreRequest(nodes.belief_row[tree.node[ha]], tree.action[ha], tree.obs_row[h], True, None)
+    if h not in nodes.actions:  # else a concurrent simulation's scoring of h came first
+        _record(tree, h, answer, cast(PAPOMCPOWConfig, view.config))
     more = prioritized_widen(tree, rng, view, state, h)
     if more is not None:
         yield from more
 
 
-def _refill_then_take(tree: Tree, rng: HostRandom, view: SearchView, h: int):
-    cursor = tree.pa_cursor[h]
-    answer = yield ScoreRequest(tree.belief_row[h], 0, -1, False, cursor, h == 0)
-    if tree.pa_cursor[h] is cursor:  # else a concurrent simulation's refill of h came first
-        _record(tree, h, answer, view.config)
-    _take_next(tree, rng, view.config, h)
+def _refill_then_take(tree: Tree[PANodes], rng: HostRandom, view: SearchView, h: int):
+    nodes = _nodes(tree)
+    config = cast(PAPOMCPOWConfig, view.config)
+    cursor = nodes.cursor[h]
+    answer = yield ScoreRequest(nodes.belief_row[h], 0, -1, False, cursor, h == 0)
+    if nodes.cursor[h] is cursor:  # else a concurrent simulation's refill of h came first
+        _record(tree, h, answer, config)
+    _take_next(tree, rng, config, h)
 
 
-def prioritized_widen(tree: Tree, rng: HostRandom, view: SearchView, state, h: int):
+def apply_revision(tree: Tree[PANodes], h: int, rule: RevisingRule, init_v: float) -> Revision | None:
+    """Asks the revising ``rule`` for a revision of ``h`` (given h's reserve and revision
+    count) and applies it: the dominated child leaves ``h``'s children (its visits stay in
+    N(h)), the reserve entries it used are taken, the replacement is added (n = 0, v =
+    ``init_v``) and the :class:`~pajax.search.selection.Revision` recorded; returns it, or
+    ``None`` if the rule revises nothing."""
+    nodes = _nodes(tree)
+    reserve = nodes.reserve.get(h)
+    if not reserve:
+        return None
+    revise = rule.revise(tree, h, reserve, nodes.revised.get(h, 0))
+    if revise is None:
+        return None
+    del reserve[:revise.used]
+    tree.children[h].remove(revise.child)
+    tree.add_action_node(h, revise.event.added, init_v)
+    nodes.revised[h] = nodes.revised.get(h, 0) + 1
+    nodes.revisions.append(revise.event)
+    return revise.event
+
+
+def prioritized_widen(tree: Tree[PANodes], rng: HostRandom, view: SearchView, state, h: int):
     """Algorithm 1's widening at ``h``: score on the first visit, then add Next(E(h)) while
     POMCPOW's widening test allows, refilling E(h) when it runs out and the rule can.
 
@@ -437,44 +531,63 @@ def prioritized_widen(tree: Tree, rng: HostRandom, view: SearchView, state, h: i
     virtual visits, and two simulations may ask for the same scoring of h at once: the
     first answer is recorded, the later one dropped (a wasted scoring, never a duplicate
     E(h))."""
-    config: PAPOMCPOWConfig = view.config
-    if tree.pa_actions[h] is None:
+    config = cast(PAPOMCPOWConfig, view.config)
+    nodes = _nodes(tree)
+    if h not in nodes.actions:
         return _score_then_widen(tree, rng, view, state, h)
-    revise = getattr(config.selection, "revise", None)
-    if revise is not None:
-        revise(tree, h, config.init_v)
+    if config.selection.revising:
+        apply_revision(tree, h, cast(RevisingRule, config.selection), config.init_v)
     if not widening_allowed(len(tree.children[h]), tree.visits(h), config.k_action, config.alpha_action):
         return None
-    if not tree.pa_actions[h] and tree.pa_cursor[h] is not DONE:
+    if not nodes.actions[h] and nodes.cursor[h] is not DONE:
         return _refill_then_take(tree, rng, view, h)
     _take_next(tree, rng, config, h)
     return None
 
 
-def _simulate(tree: Tree, rng: HostRandom, view: SearchView, state, root_row: int):
+def _simulate(tree: Tree[PANodes], rng: HostRandom, view: SearchView, state, root_row: int):
     return pomcpow_simulate(tree, rng, view, state, root_row, widen_actions=prioritized_widen)
 
 
-def selection_stats(tree: Tree) -> dict | None:
-    """What a score-function estimator needs of one tree (``SearchStats.selection``):
+def selection_stats(tree: Tree[PANodes]) -> dict | None:
+    """What a score-function estimator needs of one tree (``PAStats.selection``):
     ``None`` when the rule is neither stochastic nor revising."""
-    if not tree.selection_log and not tree.revisions and not tree.pa_reserve:
+    nodes = _nodes(tree)
+    if not nodes.selection_log and not nodes.revisions and not nodes.reserve:
         return None
-    log = tree.selection_log
+    log = nodes.selection_log
     if log:
         records = [record for _, _, record in log]
         stacked = jax.tree_util.tree_map(lambda *xs: np.stack(xs), *records)
-        nodes = np.asarray([h for h, _, _ in log], np.int64)
+        node_ids = np.asarray([h for h, _, _ in log], np.int64)
         actions = np.stack([picks for _, picks, _ in log]).astype(np.int64)
     else:
-        stacked, nodes, actions = {}, np.zeros(0, np.int64), np.zeros((0, 0), np.int64)
-    return {"nodes": nodes, "actions": actions, "log_prob": stacked.get("log_prob"),
-            "grad": stacked.get("grad"), "revisions": list(tree.revisions)}
+        stacked, node_ids, actions = {}, np.zeros(0, np.int64), np.zeros((0, 0), np.int64)
+    return {"nodes": node_ids, "actions": actions, "log_prob": stacked.get("log_prob"),
+            "grad": stacked.get("grad"), "revisions": list(nodes.revisions)}
 
 
-def _tree_stats(state: _PAState, b: int, tree: Tree) -> dict:
-    return {"scored_nodes": tree.scorings, "scoring_calls": state.calls, "scoring_time_s": state.time,
-            "selection": selection_stats(tree)}
+def selection_totals(stats) -> tuple[float, Any]:
+    """``(sum log p, sum grad log p)`` of every E(h) draw recorded in ``stats`` (a sequence
+    of :class:`~pajax.search.stats.SearchStats`, e.g. one episode's steps; ``None``
+    entries and steps without a :class:`PAStats` skipped): the score-function term of an
+    episode, ``grad`` a pytree like the run-time params (``None`` if no draw recorded a
+    gradient)."""
+    log_prob, grad = 0.0, None
+    for s in stats:
+        sel = s.planner.selection if s is not None and isinstance(s.planner, PAStats) else None
+        if sel is None or sel["log_prob"] is None:
+            continue
+        log_prob += float(np.sum(sel["log_prob"], dtype=np.float64))
+        if sel["grad"] is not None:
+            step = jax.tree_util.tree_map(lambda x: np.sum(x, axis=0, dtype=np.float64), sel["grad"])
+            grad = step if grad is None else jax.tree_util.tree_map(np.add, grad, step)
+    return log_prob, grad
+
+
+def _tree_stats(state: _PAState, b: int, tree: Tree[PANodes]) -> PAStats:
+    return PAStats(scored_nodes=_nodes(tree).scorings, scoring_calls=state.calls, scoring_time_s=state.time,
+                   selection=selection_stats(tree))
 
 
 # PA steps never read a node's valid-action set (E(h) comes from the score terms).
@@ -485,4 +598,5 @@ PARTS = PlannerParts(
     start=_start,
     handlers={ScoreRequest: _serve_scores},
     tree_stats=_tree_stats,
+    tree_data=PANodes,
 )

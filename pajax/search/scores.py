@@ -1,7 +1,8 @@
 """Score families: how PA-POMCPOW turns a node belief into the score terms of E(h).
 
 Every selection rule (:mod:`pajax.search.selection`) ranks actions by ``reward + lambda
-info`` of a :class:`~pajax.scoring.ScoreTerms`. A **score family** says where those two
+info`` of a :class:`~pajax.scoring.ScoreTerms`. A **score family**
+(:class:`pajax.search.protocols.ScoreFamily`) says where those two
 terms come from, in two device steps of one node:
 
 * ``raw(problem, ctx, node_belief, all_valid, normalize)``: what does not depend on the
@@ -35,6 +36,7 @@ import numpy as np
 
 from pajax import scoring
 from pajax.search.config import check
+from pajax.search.protocols import ScoreFamily, conform, require
 
 __all__ = ["LinearScore", "PaperScore", "check_family", "identity_weights"]
 
@@ -53,7 +55,7 @@ class PaperScore:
     default_weights = None
 
     def check_problem(self, problem) -> None:
-        check(callable(getattr(problem, "score_terms", None)), "problem", "has no score_terms")
+        require(problem, "problem", "a problem with score terms (the PaperScore family)", methods=("score_terms",))
 
     def raw(self, problem, ctx, node_belief, all_valid, normalize: bool):
         terms = problem.score_terms(ctx, node_belief)
@@ -116,7 +118,9 @@ class LinearScore:
         return self.weights
 
     def check_problem(self, problem) -> None:
-        names = tuple(getattr(problem, "score_feature_names", ()))
+        require(problem, "problem", "a problem with score features (a LinearScore)",
+                ("score_feature_names",), ("score_features",))
+        names = tuple(problem.score_feature_names)
         unknown = [f for f in self.features if f not in names]
         check(not unknown, "score.features",
               f"{unknown} not among {type(problem).__name__}'s score features {names}")
@@ -136,11 +140,11 @@ class LinearScore:
         return scoring.ScoreTerms(reward, info, raw.valid)
 
 
-def check_family(score) -> None:
-    """ValueError naming ``score`` unless it is a score family (see the module docstring)."""
-    for name in ("raw", "combine", "check_problem"):
-        check(callable(getattr(score, name, None)), "score",
-              f"must be a score family (see pajax.search.scores), got {score!r}")
-    shape = getattr(score, "weight_shape", None)
+def check_family(score: ScoreFamily) -> None:
+    """:class:`~pajax.search.protocols.PartError` naming ``score`` and its missing members
+    unless it is a :class:`~pajax.search.protocols.ScoreFamily`; ValueError for a bad
+    ``weight_shape``."""
+    conform(score, ScoreFamily, "score", "a score family (see pajax.search.scores)")
+    shape = score.weight_shape
     check(shape is None or (isinstance(shape, tuple) and math.prod(shape) > 0), "score",
           f"weight_shape must be None or a non-empty shape, got {shape!r}")

@@ -1,8 +1,8 @@
 """SelectActions and Next(E(h)): the pluggable parts of PA-POMCPOW's action widening.
 
-A **selection rule** turns the score terms of one node belief into (part of) E(h), on the
-device, and tells the host whether a later refill can produce more. It is a frozen
-(hashable) object with:
+A **selection rule** (:class:`pajax.search.protocols.SelectionRule`) turns the score
+terms of one node belief into (part of) E(h), on the device, and tells the host whether a
+later refill can produce more. It is a frozen (hashable) object with:
 
 * ``check(lambdas)``: raise ``ValueError`` naming the field if it cannot use this Lambda;
 * ``size(num_lambdas) -> K``: how many actions one scoring returns (static);
@@ -11,7 +11,9 @@ device, and tells the host whether a later refill can produce more. It is a froz
 * ``cursor_dtypes``: the dtypes of the device form of its refill cursor (``()``: none),
   ``cursor_values(cursor)`` the host cursor (or ``None`` at a first scoring) as that
   tuple, and ``cursor_after(actions, k, scores)`` the cursor after a scoring that
-  produced ``actions`` (the usable ones of K), :data:`DONE` when nothing more can come.
+  produced ``actions`` (the usable ones of K), :data:`DONE` when nothing more can come;
+* ``stochastic`` and ``revising`` (bools): whether it also has the members of the two
+  extensions below (checked when a ``PAPOMCPOWConfig`` is made).
 
 Built-ins: :class:`SubsetSelection` (the paper's subset method, Algorithm 2),
 :class:`PrioritySelection` (the prioritisation method, produced a chunk at a time),
@@ -19,18 +21,21 @@ Built-ins: :class:`SubsetSelection` (the paper's subset method, Algorithm 2),
 and :class:`DynamicSubset` (a subset or Gumbel rule whose E(h) the search revises from
 the action values).
 
-Optional extensions of the interface, read by PA-POMCPOW:
+Extensions of the interface, read by PA-POMCPOW:
 
-* **stochastic rules** (``stochastic = True``): ``select(..., temperature=tau)`` and
+* **stochastic rules** (``stochastic = True``, :class:`~pajax.search.protocols.StochasticRule`):
+  ``temperature`` (its default tau), ``select(..., temperature=tau)`` and
   ``log_prob(terms, lambdas, actions, ok, temperature) -> []``, exact and differentiable;
   ``grad`` (bool): the scoring also returns the gradient of that log-probability with
   respect to the run-time parameters (recorded per scored node in the search statistics);
-* **revising rules**: ``split(actions, num_lambdas) -> (E(h), reserve)`` on the host after
-  a scoring, and ``revise(tree, h, init_v)`` at every later visit of ``h``.
+* **revising rules** (``revising = True``, :class:`~pajax.search.protocols.RevisingRule`):
+  ``split(actions, num_lambdas) -> (E(h), reserve)`` on the host after a scoring, and
+  ``revise(tree, h, reserve, revised) -> Revise | None`` at every later visit of ``h``:
+  it reads the tree, and the planner applies the :class:`Revise` it returns.
 
-A **next rule** is ``next(remaining, rng) -> index`` into the list of E(h) entries not
-yet added: :func:`next_best` (the paper: the next in order) and :func:`next_uniform` (the
-authors' code: ``rand(acts)``).
+A **next rule** (:class:`~pajax.search.protocols.NextRule`) is ``next(remaining, rng) ->
+index`` into the list of E(h) entries not yet added: :func:`next_best` (the paper: the
+next in order) and :func:`next_uniform` (the authors' code: ``rand(acts)``).
 """
 
 from __future__ import annotations
@@ -38,7 +43,7 @@ from __future__ import annotations
 import dataclasses
 import enum
 import math
-from typing import Any, NamedTuple
+from typing import Any, NamedTuple, Sequence
 
 import jax
 import jax.numpy as jnp
@@ -46,7 +51,8 @@ import numpy as np
 
 from pajax import scoring
 from pajax.search.config import check
-from pajax.search.tree import HostRandom
+from pajax.search.protocols import PartError, RevisingRule, SelectionRule, StochasticRule, conform
+from pajax.search.tree import HostRandom, Tree
 
 __all__ = [
     "DONE",
@@ -54,9 +60,11 @@ __all__ = [
     "GumbelSelection",
     "PriorityCursor",
     "PrioritySelection",
+    "Revise",
     "Revision",
     "SubsetSelection",
     "TieBreak",
+    "check_rule",
     "next_best",
     "next_uniform",
     "relabel",
@@ -145,6 +153,8 @@ class SubsetSelection:
 
     tie_break: TieBreak = TieBreak.RANDOM
     cursor_dtypes = ()
+    stochastic = False
+    revising = False
 
     def __post_init__(self):
         check(isinstance(self.tie_break, TieBreak), "tie_break", f"must be a TieBreak, got {self.tie_break!r}")
@@ -196,6 +206,8 @@ class PrioritySelection:
 
     chunk: int = 16
     cursor_dtypes = (np.float32, np.int32, np.bool_)
+    stochastic = False
+    revising = False
 
     def __post_init__(self):
         ok = isinstance(self.chunk, (int, np.integer)) and not isinstance(self.chunk, bool) and self.chunk >= 1
@@ -267,6 +279,7 @@ class GumbelSelection:
     temperature: float = 1.0
     grad: bool = True
     stochastic = True
+    revising = False
     cursor_dtypes = ()
 
     def __post_init__(self):
@@ -317,6 +330,17 @@ class Revision(NamedTuple):
     best_q: float
 
 
+class Revise(NamedTuple):
+    """What a revising rule asks of its planner at node ``event.node``: drop the action node
+    ``child`` from the node's children, take the first ``used`` reserve entries (the last
+    is ``event.added``, the others are already children), add ``event.added`` as a new
+    child, and record ``event``."""
+
+    child: int
+    used: int
+    event: Revision
+
+
 @dataclasses.dataclass(frozen=True)
 class DynamicSubset:
     """A subset or Gumbel rule whose E(h) the search revises from the action values.
@@ -345,18 +369,20 @@ class DynamicSubset:
         max_revisions: revisions per node (>= 1).
     """
 
-    base: Any = SubsetSelection()
+    base: SubsetSelection | GumbelSelection = SubsetSelection()
     reserve: int = 4
     min_visits: int = 10
     margin: float = 1.0
     max_revisions: int = 4
     cursor_dtypes = ()
+    revising = True
 
     def __post_init__(self):
         check(isinstance(self.base, (SubsetSelection, GumbelSelection)), "base",
               f"must be a SubsetSelection or a GumbelSelection (E(h) in one scoring), got {self.base!r}")
-        for name in ("reserve", "min_visits", "max_revisions"):
-            _positive_int(getattr(self, name), name)
+        for name, value in (("reserve", self.reserve), ("min_visits", self.min_visits),
+                            ("max_revisions", self.max_revisions)):
+            _positive_int(value, name)
         ok = isinstance(self.margin, (int, float)) and not isinstance(self.margin, bool)
         check(ok and not math.isnan(self.margin) and self.margin >= 0, "margin",
               f"must be a number >= 0 (inf: never revise), got {self.margin!r}")
@@ -367,11 +393,11 @@ class DynamicSubset:
 
     @property
     def grad(self) -> bool:
-        return bool(getattr(self.base, "grad", False))
+        return isinstance(self.base, GumbelSelection) and self.base.grad
 
     @property
-    def temperature(self):
-        return getattr(self.base, "temperature", None)
+    def temperature(self) -> float | None:
+        return self.base.temperature if isinstance(self.base, GumbelSelection) else None
 
     def check(self, lambdas: tuple) -> None:
         self.base.check(lambdas)
@@ -405,7 +431,7 @@ class DynamicSubset:
         size = self.base.size(num_lambdas)
         return actions[:size], actions[size:]
 
-    def dominated(self, tree, h: int) -> tuple[int, int]:
+    def dominated(self, tree: Tree, h: int) -> tuple[int, int]:
         """``(a, b)``: the child of ``h`` to replace and the best child, ``(-1, b)`` if
         none is dominated (``b = -1`` without an eligible best)."""
         n, v = tree.n, tree.v
@@ -424,26 +450,40 @@ class DynamicSubset:
                     worst = ha
         return worst, best
 
-    def revise(self, tree, h: int, init_v: float) -> Revision | None:
-        """One revision of ``h``'s E(h) if the rule says so (see the class docstring);
-        the :class:`Revision`, also appended to ``tree.revisions``, or ``None``."""
-        reserve = tree.pa_reserve.get(h)
-        if not reserve or tree.pa_revised.get(h, 0) >= self.max_revisions:
+    def revise(self, tree: Tree, h: int, reserve: Sequence[int], revised: int) -> Revise | None:
+        """The revision of ``h``'s E(h) if the rule says so (see the class docstring), given
+        ``h``'s ``reserve`` and its ``revised`` revisions so far; ``None`` if none. Reads the
+        tree only: the planner applies the :class:`Revise`."""
+        if not reserve or revised >= self.max_revisions:
             return None
         worst, best = self.dominated(tree, h)
         if worst < 0:
             return None
-        while reserve and (h, reserve[0]) in tree.action_child:
-            reserve.pop(0)
-        if not reserve:
+        used = 0
+        while used < len(reserve) and (h, reserve[used]) in tree.action_child:
+            used += 1  # already a child of h: skipped
+        if used == len(reserve):
             return None
-        added = reserve.pop(0)
-        tree.children[h].remove(worst)
-        tree.add_action_node(h, added, init_v)
-        tree.pa_revised[h] = tree.pa_revised.get(h, 0) + 1
-        event = Revision(h, tree.action[worst], added, tree.n[worst], tree.v[worst], tree.n[best], tree.v[best])
-        tree.revisions.append(event)
-        return event
+        event = Revision(h, tree.action[worst], reserve[used], tree.n[worst], tree.v[worst], tree.n[best],
+                         tree.v[best])
+        return Revise(child=worst, used=used + 1, event=event)
+
+
+# ---------------------------------------------------------------------- the check
+def check_rule(rule: Any) -> None:
+    """:class:`~pajax.search.protocols.PartError` naming ``selection`` and what it lacks
+    unless ``rule`` is a :class:`~pajax.search.protocols.SelectionRule`, with the members
+    of a :class:`~pajax.search.protocols.StochasticRule` if ``rule.stochastic`` and of a
+    :class:`~pajax.search.protocols.RevisingRule` if ``rule.revising``."""
+    what = "a selection rule (see pajax.search.selection)"
+    conform(rule, SelectionRule, "selection", what)
+    for name, flag, protocol in (("stochastic", rule.stochastic, StochasticRule),
+                                 ("revising", rule.revising, RevisingRule)):
+        if not isinstance(flag, (bool, np.bool_)):
+            raise PartError(f"selection must be {what}, got {type(rule).__name__} whose {name} is {flag!r}, "
+                            f"not a bool")
+        if flag:
+            conform(rule, protocol, "selection", f"a {protocol.__name__} (its flag is set)")
 
 
 # ---------------------------------------------------------------------- next rules

@@ -1,14 +1,16 @@
-"""Per-episode statistics of one planning step."""
+"""Per-episode statistics of one planning step, the same for every planner (a planner's
+own figures are its entry, ``SearchStats.planner``)."""
 
 from __future__ import annotations
 
 import dataclasses
-from typing import Any
 
-import jax
 import numpy as np
 
-__all__ = ["SearchStats", "selection_totals", "summarize_tree"]
+from pajax.search.protocols import PlannerStats, conform
+from pajax.search.tree import Tree
+
+__all__ = ["SearchStats", "summarize_tree"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -23,13 +25,10 @@ class SearchStats:
         mean_depth: mean number of tree levels a simulation descended.
         time_s: wall time of the whole lockstep search (shared by its B episodes).
         root_actions, root_n, root_q: the root's children (insertion order): action, N, Q.
-        scored_nodes: PA-POMCPOW: scorings of this tree (new E(h) sets and refills).
-        scoring_calls, scoring_time_s: batched scoring calls of the search and their wall
-            time (shared by the B episodes).
-        selection: PA-POMCPOW with a stochastic or revising selection rule: what a
-            score-function estimator needs, ``{"nodes": [M], "actions": [M, K] (-1: no
-            pick), "log_prob": [M], "grad": PAParams of [M, ...] gradients of log_prob
-            (or None), "revisions": [Revision]}`` (see docs/learned_scores.md); else None.
+        planner: the planner's own entry (a :class:`~pajax.search.protocols.PlannerStats`
+            from ``PlannerParts.tree_stats``; ``None`` for POMCP and POMCPOW), e.g.
+            PA-POMCPOW's :class:`pajax.search.prioritized.PAStats` (its scorings, scoring
+            calls and time, and its selection record).
         tree: the host-side :class:`pajax.search.tree.Tree` if ``keep_tree=True``.
     """
 
@@ -43,14 +42,13 @@ class SearchStats:
     root_actions: np.ndarray
     root_n: np.ndarray
     root_q: np.ndarray
-    scored_nodes: int = 0
-    scoring_calls: int = 0
-    scoring_time_s: float = 0.0
-    selection: Any = None
-    tree: Any = None
+    planner: PlannerStats | None = None
+    tree: Tree | None = None
 
     def deterministic(self) -> dict:
-        """The fields that depend only on the episode's key (no timings, no batch counts)."""
+        """The fields that depend only on the episode's key (no timings, no batch counts),
+        the planner entry's own included."""
+        own = {} if self.planner is None else self.planner.deterministic()
         return {
             "action": self.action,
             "simulations": self.simulations,
@@ -61,13 +59,16 @@ class SearchStats:
             "root_actions": self.root_actions.tolist(),
             "root_n": self.root_n.tolist(),
             "root_q": self.root_q.tolist(),
-            "scored_nodes": self.scored_nodes,
+            **own,
         }
 
 
-def summarize_tree(tree, action: int, depths: list[int], time_s: float, keep_tree: bool, **extra) -> SearchStats:
-    """Builds the :class:`SearchStats` of one tree after its search; ``extra``: the
-    planner's own fields (e.g. ``scored_nodes``)."""
+def summarize_tree(tree: Tree, action: int, depths: list[int], time_s: float, keep_tree: bool,
+                   planner: PlannerStats | None = None) -> SearchStats:
+    """Builds the :class:`SearchStats` of one tree after its search; ``planner``: the
+    planner's own entry (checked to be a :class:`~pajax.search.protocols.PlannerStats`)."""
+    if planner is not None:
+        conform(planner, PlannerStats, "parts.tree_stats(...)", "a PlannerStats entry")
     root = tree.root_values()
     return SearchStats(
         action=int(action),
@@ -80,23 +81,6 @@ def summarize_tree(tree, action: int, depths: list[int], time_s: float, keep_tre
         root_actions=root["action"],
         root_n=root["n"],
         root_q=root["q"],
+        planner=planner,
         tree=tree if keep_tree else None,
-        **extra,
     )
-
-
-def selection_totals(stats) -> tuple[float, Any]:
-    """``(sum log p, sum grad log p)`` of every E(h) draw recorded in ``stats`` (a sequence
-    of :class:`SearchStats`, e.g. one episode's steps; ``None`` entries skipped): the
-    score-function term of an episode, ``grad`` a pytree like the run-time params
-    (``None`` if no draw recorded a gradient)."""
-    log_prob, grad = 0.0, None
-    for s in stats:
-        sel = None if s is None else s.selection
-        if sel is None or sel["log_prob"] is None:
-            continue
-        log_prob += float(np.sum(sel["log_prob"], dtype=np.float64))
-        if sel["grad"] is not None:
-            step = jax.tree_util.tree_map(lambda x: np.sum(x, axis=0, dtype=np.float64), sel["grad"])
-            grad = step if grad is None else jax.tree_util.tree_map(np.add, grad, step)
-    return log_prob, grad

@@ -1,9 +1,11 @@
 """Host-side search trees: flat per-node records indexed by integer node id.
 
-One :class:`Tree` per episode, shared by POMCP and POMCPOW (PA-POMCPOW adds its E(h)
-sets). Observation (belief) nodes ``h`` and action nodes ``ha`` have separate id spaces; the
-root is observation node 0. As in POMCPOW.jl, every per-node quantity is an entry of a flat
-container indexed by node id. The containers are Python lists (amortised doubling), not
+One :class:`Tree` per episode, the same for every planner; what a planner keeps per node
+beyond the visit statistics (PA-POMCPOW: node beliefs, E(h) sets, refill cursors) is its
+own object, ``Tree.extra`` (made by its ``PlannerParts.tree_data``). Observation (belief)
+nodes ``h`` and action nodes ``ha`` have separate id spaces; the root is observation node
+0. As in POMCPOW.jl, every per-node quantity is an entry of a flat container indexed by
+node id. The containers are Python lists (amortised doubling), not
 NumPy arrays: the search reads and writes single entries from Python, where a list is ~3x
 faster than a NumPy scalar access; :meth:`Tree.arrays` exports NumPy arrays.
 
@@ -27,12 +29,12 @@ from __future__ import annotations
 
 import bisect
 import math
-from typing import Any
+from typing import Any, Generic, TypeVar
 
 import jax
 import numpy as np
 
-__all__ = ["Tree", "RowStore", "HostRandom", "is_valid_action", "uniform_valid_action_host"]
+__all__ = ["Tree", "RowStore", "Rows", "HostRandom", "is_valid_action", "uniform_valid_action_host"]
 
 
 class HostRandom:
@@ -139,22 +141,42 @@ class RowStore:
         return jax.tree_util.tree_unflatten(self._treedef, [store[row] for store in self._leaves])
 
 
-class Tree:
+class Rows:
+    """Host store of simulation rows (state, observation, reward, terminal) of B trees."""
+
+    def __init__(self, states, obs):
+        self.states = RowStore(states)
+        self.obs = RowStore(obs)
+        self.reward: list[float] = []
+        self.terminal: list[bool] = []
+
+    def append(self, states, obs, reward, terminal) -> int:
+        row0 = self.states.append(states)
+        self.obs.append(obs)
+        self.reward.extend(np.asarray(reward, np.float64).tolist())
+        self.terminal.extend(np.asarray(terminal, bool).tolist())
+        return row0
+
+
+X = TypeVar("X")
+
+
+class Tree(Generic[X]):
     """The tree of one episode's search (see the module docstring).
 
     Observation-node fields (index ``h``): ``total_n``, ``children`` (action-node ids in
     insertion order), ``depth``, ``parent`` (action node, -1 at the root), ``obs_row`` (row
     of the node's observation, -1 at the root), ``valid_bits``/``n_valid`` (the node's action
-    set: packed mask, ``None`` = all), ``particles``/``cum_weights`` (POMCPOW (s', r) rows),
-    ``belief_row``/``pa_actions``/``pa_cursor`` (PA-POMCPOW's node belief and E(h);
-    ``pa_reserve``, ``pa_revised``, ``revisions`` and ``selection_log`` hold what the
-    revising and stochastic selection rules record).
+    set: packed mask, ``None`` = all), ``particles``/``cum_weights`` (POMCPOW (s', r) rows).
     Action-node fields (index ``ha``): ``n``, ``v``, ``action``, ``node`` (parent h),
     ``generated`` (child h per generated observation, repeats kept), ``n_obs_children``.
     Lookups: ``action_child[(h, a)] -> ha``, ``obs_child[(ha, obs_key)] -> h``.
+    ``extra``: the planner's own data of this tree (``None`` for POMCP and POMCPOW;
+    PA-POMCPOW's :class:`pajax.search.prioritized.PANodes`), which the tree never reads.
     """
 
-    def __init__(self, num_actions: int, root_valid_bits, root_n_valid: int, virtual_visits: bool = False):
+    def __init__(self, num_actions: int, root_valid_bits, root_n_valid: int, virtual_visits: bool = False,
+                 extra: X = None):
         self.num_actions = num_actions
         self.virtual_visits = bool(virtual_visits)
         self.virtual_n: dict[int, int] = {}  # ha -> in-flight visits (virtual_visits only)
@@ -168,9 +190,6 @@ class Tree:
         self.n_valid: list[int] = []
         self.particles: list[list[int]] = []
         self.cum_weights: list[list[float]] = []
-        self.belief_row: list[int] = []
-        self.pa_actions: list[list[int] | None] = []
-        self.pa_cursor: list[Any] = []
         self.n: list[int] = []
         self.v: list[float] = []
         self.action: list[int] = []
@@ -179,12 +198,7 @@ class Tree:
         self.n_obs_children: list[int] = []
         self.action_child: dict[tuple[int, int], int] = {}
         self.obs_child: dict[tuple[int, Any], int] = {}
-        self.scorings = 0  # PA-POMCPOW: scorings of this tree (E(h) sets and refills)
-        # PA-POMCPOW's optional selection records, keyed by node (empty for the default rules):
-        self.pa_reserve: dict[int, list[int]] = {}  # a revising rule's replacements per node
-        self.pa_revised: dict[int, int] = {}  # revisions per node
-        self.revisions: list = []  # selection.Revision events, in order
-        self.selection_log: list = []  # (node, actions [K], {log_prob, grad}) per stochastic scoring
+        self.extra: X = extra
         self.add_obs_node(-1, -1, root_valid_bits, root_n_valid)
 
     @property
@@ -207,9 +221,6 @@ class Tree:
         self.n_valid.append(int(n_valid))
         self.particles.append([])
         self.cum_weights.append([])
-        self.belief_row.append(-1)
-        self.pa_actions.append(None)
-        self.pa_cursor.append(None)
         return h
 
     def add_action_node(self, h: int, action: int, init_v: float = 0.0) -> int:

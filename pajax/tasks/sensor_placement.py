@@ -193,11 +193,12 @@ class SensorPlacement(Problem):
     leaf: str = "random"
 
     def __post_init__(self):
-        for name in ("height", "width", "horizon", "max_observations", "path_capacity",
-                     "node_capacity"):
-            check_int(getattr(self, name), name, 1)
-        for name in ("num_initial", "delta"):
-            check_int(getattr(self, name), name, 0)
+        for name, value in (("height", self.height), ("width", self.width), ("horizon", self.horizon),
+                            ("max_observations", self.max_observations), ("path_capacity", self.path_capacity),
+                            ("node_capacity", self.node_capacity)):
+            check_int(value, name, 1)
+        for name, value in (("num_initial", self.num_initial), ("delta", self.delta)):
+            check_int(value, name, 0)
         cells = self.height * self.width
         check(cells <= MAX_CELLS, "height x width",
               f"must be at most {MAX_CELLS:,} cells (MAX_CELLS), got {self.height} x {self.width} = {cells:,} (one "
@@ -206,8 +207,9 @@ class SensorPlacement(Problem):
               f"must be below max_observations={self.max_observations}, got {self.num_initial}")
         check(0.0 < check_number(self.gamma, "gamma") <= 1.0, "gamma", f"must be a value in (0, 1], got {self.gamma!r}")
         check_number(self.place_cost, "place_cost")
-        for name in ("obs_resolution", "obs_clip", "length_scale", "variance"):
-            check_positive_float(getattr(self, name), name)
+        for name, value in (("obs_resolution", self.obs_resolution), ("obs_clip", self.obs_clip),
+                            ("length_scale", self.length_scale), ("variance", self.variance)):
+            check_positive_float(value, name)
         check(self.score_form in SCORE_FORMS, "score_form",
               f"must be one of {SCORE_FORMS}, got {self.score_form!r}")
         check(self.rollout_actions in ROLLOUT_ACTIONS, "rollout_actions",

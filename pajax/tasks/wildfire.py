@@ -296,18 +296,21 @@ class Wildfire(Problem):
     beta: float = -1.0
 
     def __post_init__(self):
-        ints = ("height", "width", "fuel_max", "burn_rate", "substeps", "fire_size",
-                "zone_size", "counter_init")
-        for name in ints:
-            value = getattr(self, name)
+        ints = (("height", self.height), ("width", self.width), ("fuel_max", self.fuel_max),
+                ("burn_rate", self.burn_rate), ("substeps", self.substeps), ("fire_size", self.fire_size),
+                ("zone_size", self.zone_size), ("counter_init", self.counter_init))
+        for name, value in ints:
             if not is_int(value) or value < 1:
                 raise ValueError(f"{name}: expected a positive integer, got {value!r}")
         if not is_int(self.clear_radius) or self.clear_radius < 0:
             raise ValueError(f"clear_radius: expected a non-negative integer, got {self.clear_radius!r}")
-        floats = ("fuel_std", "breach_cost", "wind_init", "wind_step", "noise_gain", "burn_threshold",
-                  "noise_floor", "noise_range", "obs_resolution", "fuel_mean", "gamma", "theta", "beta")
-        for name in floats:
-            check_number(getattr(self, name), name)
+        floats = (("fuel_std", self.fuel_std), ("breach_cost", self.breach_cost), ("wind_init", self.wind_init),
+                  ("wind_step", self.wind_step), ("noise_gain", self.noise_gain),
+                  ("burn_threshold", self.burn_threshold), ("noise_floor", self.noise_floor),
+                  ("noise_range", self.noise_range), ("obs_resolution", self.obs_resolution),
+                  ("fuel_mean", self.fuel_mean), ("gamma", self.gamma), ("theta", self.theta), ("beta", self.beta))
+        for name, value in floats:
+            check_number(value, name)
         if self.fuel_max > _FUEL_MASK:
             raise ValueError(f"fuel_max: at most {_FUEL_MASK} (7-bit cell codes), got {self.fuel_max}")
         if self.zone_size > min(self.height, self.width):
@@ -323,29 +326,32 @@ class Wildfire(Problem):
             raise ValueError(f"fire_size: {self.fire_size} exceeds the grid {self.height} x {self.width}")
         if np.any(self.initial_burning & self.keepout):
             raise ValueError(f"fire_size: the initial fire of {self.fire_size} overlaps a keep-out zone")
-        for name in ("fuel_std", "breach_cost", "wind_init", "wind_step", "noise_gain"):
-            value = getattr(self, name)
+        for name, value in (("fuel_std", self.fuel_std), ("breach_cost", self.breach_cost),
+                            ("wind_init", self.wind_init), ("wind_step", self.wind_step),
+                            ("noise_gain", self.noise_gain)):
             if not (math.isfinite(value) and value >= 0.0):
                 raise ValueError(f"{name}: expected a finite value >= 0, got {value!r}")
-        for name in ("burn_threshold", "noise_floor", "noise_range", "obs_resolution"):
-            value = getattr(self, name)
+        for name, value in (("burn_threshold", self.burn_threshold), ("noise_floor", self.noise_floor),
+                            ("noise_range", self.noise_range), ("obs_resolution", self.obs_resolution)):
             if not (math.isfinite(value) and value > 0.0):
                 raise ValueError(f"{name}: expected a finite value > 0, got {value!r}")
         if not (math.isfinite(self.fuel_mean) and 0.0 <= self.fuel_mean <= self.fuel_max):
             raise ValueError(f"fuel_mean: expected a value in [0, fuel_max], got {self.fuel_mean!r}")
         if not 0.0 < self.gamma <= 1.0:
             raise ValueError(f"gamma: expected a value in (0, 1], got {self.gamma!r}")
-        for name in ("theta", "beta"):
-            if not math.isfinite(getattr(self, name)):
-                raise ValueError(f"{name}: expected a finite value, got {getattr(self, name)!r}")
+        for name, value in (("theta", self.theta), ("beta", self.beta)):
+            if not math.isfinite(value):
+                raise ValueError(f"{name}: expected a finite value, got {value!r}")
         key_res = self.obs_key_resolution
         if key_res is not None and not (check_number(key_res, "obs_key_resolution") >= self.obs_resolution):
             raise ValueError(f"obs_key_resolution: expected None or a finite value >= obs_resolution "
                              f"({self.obs_resolution}), got {key_res!r}")
-        for name, allowed in (("stencil", STENCILS), ("noise_direction", NOISE_DIRECTIONS),
-                              ("clear_timing", CLEAR_TIMINGS), ("rollout_policy", ROLLOUT_POLICIES)):
-            if getattr(self, name) not in allowed:
-                raise ValueError(f"{name}: expected one of {allowed}, got {getattr(self, name)!r}")
+        for name, value, allowed in (("stencil", self.stencil, STENCILS),
+                                     ("noise_direction", self.noise_direction, NOISE_DIRECTIONS),
+                                     ("clear_timing", self.clear_timing, CLEAR_TIMINGS),
+                                     ("rollout_policy", self.rollout_policy, ROLLOUT_POLICIES)):
+            if value not in allowed:
+                raise ValueError(f"{name}: expected one of {allowed}, got {value!r}")
 
     # ------------------------------------------------------------------ static facts
     @property
