@@ -1,8 +1,9 @@
 """One planning step split by part, for the benchmarks' ``--profile``.
 
 The lockstep search's batched model calls (root sampling, the generative step, the
-rollout) are wrapped with timers that wait for their results; PA-POMCPOW's scoring time
-is its own ``scoring_time_s``; the rest is the host (trees, row stores, gathers,
+rollout) are wrapped with timers that wait for their results; a planner's own calls are
+timed by the planner (its stats entry's ``calls()``: PA-POMCPOW's ``scoring``); the rest
+is the host (trees, row stores, gathers,
 transfers, dispatch).
 """
 
@@ -63,15 +64,17 @@ def profile_parts(problem, config, beliefs, queries: int) -> dict[str, float]:
         _, stats = plan(problem, config, jax.random.split(jax.random.key(2), batch), beliefs)
         total = time.perf_counter() - start
     first = next(s for s in stats if s is not None)
-    totals["scoring"] = float(getattr(first, "scoring_time_s", None) or 0.0)
-    counts["scoring"] = int(getattr(first, "scoring_calls", None) or 0)
+    own = {} if first.planner is None else first.planner.calls()  # the planner's own calls (PA: scoring)
+    for name, (seconds, calls) in own.items():
+        totals[name], counts[name] = float(seconds), int(calls)
     scale = 1e3 / (queries * batch)
     parts = {name: totals.get(name, 0.0) * scale for name in ("sample", "step", "rollout", "scoring")}
     parts["host"] = total * scale - sum(parts.values())
     parts["total"] = total * scale
     for name in ("sample", "step", "rollout", "scoring"):
         parts[f"calls_{name}"] = counts.get(name, 0) / queries
-    parts["scored_nodes"] = sum(s.scored_nodes for s in stats if s is not None and s.scored_nodes is not None)
-    scoring_ms = totals["scoring"] * 1e3
+    parts["scored_nodes"] = sum(s.planner.record().get("scored_nodes", 0) for s in stats
+                                if s is not None and s.planner is not None)
+    scoring_ms = totals.get("scoring", 0.0) * 1e3
     parts["ms_per_scored_node"] = scoring_ms / parts["scored_nodes"] if parts["scored_nodes"] else None
     return parts

@@ -12,8 +12,10 @@ module turns them into a problem and a planner config (or a policy):
   50, "preset": "authors"}``: the task's ``make_problem`` applies the preset's task
   settings and the planners get the preset's overrides (``TaskEntry.presets``) instead
   of the task's default ones; a spec's planner dict still overrides both.
-* **planners**: ``PLANNERS`` maps a planner name to its config class; the planner dicts of
-  a spec hold the config's fields (JSON values) plus the JSON forms of the typed
+* **planners**: ``PLANNER_ENTRIES`` maps a planner name to a :class:`PlannerEntry` (its
+  config class, its JSON-only options and their translation, whether it takes
+  ``params_from``), ``PLANNERS`` to the config class alone; the planner dicts of a spec
+  hold the config's fields (JSON values) plus, for PA-POMCPOW, the JSON forms of its typed
   options: ``method`` ("subset" / "priority" / "gumbel"), ``tie_break`` ("random" /
   "index"), ``priority_chunk`` (int), ``gumbel_k`` (int), ``temperature`` (float) and
   ``record_grad`` (bool) of the Gumbel method, ``dynamic`` (``{"reserve", "min_visits",
@@ -38,7 +40,7 @@ import importlib
 import json
 import math
 import pathlib
-from typing import Any, Callable, Mapping
+from typing import Any, Callable, Mapping, NamedTuple
 
 import numpy as np
 
@@ -58,19 +60,13 @@ from pajax.search import (
     next_uniform,
 )
 
-__all__ = ["PLANNERS", "PROJECT_ROOT", "TASKS", "TaskEntry", "build", "describe_task", "learned_planner",
-           "make_planner", "planner_names", "task_entry", "to_json"]
+__all__ = ["PLANNERS", "PLANNER_ENTRIES", "PROJECT_ROOT", "PlannerEntry", "TASKS", "TaskEntry", "build",
+           "describe_task", "learned_planner", "make_planner", "planner_names", "task_entry", "to_json"]
 
 TASKS: dict[str, str] = {
     "sensor_placement": "experiments.sensor_config",
     "wildfire": "experiments.wildfire_config",
     "tiger": "experiments.tiger_config",
-}
-
-PLANNERS: dict[str, type] = {
-    "pa_pomcpow": PAPOMCPOWConfig,
-    "pomcpow": POMCPOWConfig,
-    "pomcp": POMCPConfig,
 }
 
 _NEXT_RULES = {"best": next_best, "uniform": next_uniform}
@@ -208,10 +204,8 @@ def _score(value: Any) -> Any:
                                                       weights=weights))
 
 
-def _typed_options(name: str, settings: dict[str, Any]) -> dict[str, Any]:
-    """JSON forms of the typed PA-POMCPOW options to their values (other planners: as is)."""
-    if name != "pa_pomcpow":
-        return settings
+def _pa_typed_options(settings: dict[str, Any]) -> dict[str, Any]:
+    """JSON forms of the typed PA-POMCPOW options to their values."""
     settings = dict(settings)
     selection = _selection(settings)
     if selection is not None:
@@ -226,6 +220,32 @@ def _typed_options(name: str, settings: dict[str, Any]) -> dict[str, Any]:
     if isinstance(settings.get("lambdas"), list):  # JSON's list; anything else is the config's to reject
         settings["lambdas"] = tuple(settings["lambdas"])
     return settings
+
+
+class PlannerEntry(NamedTuple):
+    """A searching planner of the registry.
+
+    Attributes:
+        config: its config class (the spec's planner dict holds its fields).
+        options: the JSON-only options it takes besides the fields (e.g. ``method``).
+        typed: ``typed(settings) -> settings``: the JSON forms of its typed options (and
+            of any field JSON cannot hold) to their values; ``None``: settings as they are.
+        learned: it takes ``params_from`` (a training run's learned planner settings).
+    """
+
+    config: type
+    options: tuple[str, ...] = ()
+    typed: Callable[[dict[str, Any]], dict[str, Any]] | None = None
+    learned: bool = False
+
+
+PLANNER_ENTRIES: dict[str, PlannerEntry] = {
+    "pa_pomcpow": PlannerEntry(PAPOMCPOWConfig, ("method", "tie_break", "priority_chunk", "dynamic",
+                                                 *_GUMBEL_OPTIONS), _pa_typed_options, learned=True),
+    "pomcpow": PlannerEntry(POMCPOWConfig),
+    "pomcp": PlannerEntry(POMCPConfig),
+}
+PLANNERS: dict[str, type] = {name: entry.config for name, entry in PLANNER_ENTRIES.items()}
 
 
 PROJECT_ROOT = pathlib.Path(__file__).resolve().parents[1]  # a relative params_from is resolved here
@@ -254,8 +274,9 @@ def _with_learned(name: str, overrides: dict[str, Any]) -> dict[str, Any]:
         return overrides
     overrides = dict(overrides)
     path = overrides.pop("params_from")
-    if name != "pa_pomcpow":
-        raise ValueError(f"planner.params_from: only for pa_pomcpow, not {name}")
+    if name not in PLANNER_ENTRIES or not PLANNER_ENTRIES[name].learned:
+        learned = sorted(n for n, e in PLANNER_ENTRIES.items() if e.learned)
+        raise ValueError(f"planner.params_from: only for {', '.join(learned)}, not {name}")
     if "score" in overrides:
         raise ValueError("planner.params_from: gives the score; drop planner.score")
     return {**learned_planner(path), **overrides}
@@ -276,14 +297,15 @@ def make_planner(task: str, name: str, budget: int, *, preset: str | None = None
         return FunctionPolicy(entry.policies[name])
     if name not in PLANNERS:
         raise ValueError(f"planner: unknown planner {name!r}; expected one of {planner_names(task)}")
-    cls = PLANNERS[name]
+    planner = PLANNER_ENTRIES[name]
     settings = {**task_overrides.get(name, {}), **overrides}
-    fields = {f.name for f in dataclasses.fields(cls)} | {"method", "tie_break", "priority_chunk", "dynamic",
-                                                           *_GUMBEL_OPTIONS}
+    fields = {f.name for f in dataclasses.fields(planner.config)} | set(planner.options)
     unknown = set(settings) - fields
     if unknown:
         raise ValueError(f"planner: unknown setting(s) {sorted(unknown)} for {name}")
-    return cls(tree_queries=budget, **_typed_options(name, settings))
+    if planner.typed is not None:
+        settings = planner.typed(settings)
+    return planner.config(tree_queries=budget, **settings)
 
 
 def to_json(value: Any) -> Any:

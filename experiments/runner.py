@@ -106,6 +106,22 @@ def estimate(task: dict, planner: dict, budget: int) -> dict:
             "simulations_per_episode": budget * int(entry.max_steps(problem)) if searching else 0}
 
 
+# Per-step figures every record carries, with the value of a step whose planner does not
+# produce them: the committed results (and experiments.regress, which compares
+# scored_nodes exactly) hold scored_nodes for every searching planner, 0 where nothing is
+# scored. A planner's other figures (PlannerStats.record) follow in their own order.
+RECORD_DEFAULTS: dict[str, int | float] = {"scored_nodes": 0}
+
+
+def _planner_figures(stats) -> dict[str, list]:
+    """``{key: [value per step]}`` of the planners' own figures (their stats entries'
+    ``record()``; ``RECORD_DEFAULTS`` where a step's planner has no such figure)."""
+    steps = [{} if s.planner is None else s.planner.record() for s in stats]
+    keys = list(RECORD_DEFAULTS) + [k for step in steps for k in step if k not in RECORD_DEFAULTS]
+    keys = list(dict.fromkeys(keys))
+    return {k: [step.get(k, RECORD_DEFAULTS.get(k, 0)) for step in steps] for k in keys}
+
+
 def make_record(episode) -> dict[str, Any]:
     """The JSON figures of one :class:`pajax.episodes.EpisodeRecord`."""
     stats = [s for s in episode.stats if s is not None]
@@ -119,7 +135,7 @@ def make_record(episode) -> dict[str, Any]:
         "nodes": [int(s.obs_nodes + s.action_nodes) for s in stats],
         "max_depth": [int(s.max_depth) for s in stats],
         "mean_depth": [float(s.mean_depth) for s in stats],
-        "scored_nodes": [int(s.scored_nodes) for s in stats],
+        **_planner_figures(stats),
     }
     if stats:
         first = stats[0]
