@@ -5,7 +5,7 @@ compiled calls take theta as traced ``params``: changing it never recompiles), e
 dJ/dtheta (:mod:`pajax.learn.estimators`) and takes one optax step on ``-g``.
 
 * ``"reinforce"``: ``batch`` episodes at theta; each step's ``sum grad log p`` of the
-  E(h) draws its search made (``SearchStats.selection``, summed by
+  E(h) draws its search made (``SearchStats.planner.selection``, summed by
   :func:`pajax.search.prioritized.selection_totals`) against the return from that step on
   (``reward_to_go``; else every draw of the episode against its whole return).
 * ``"es"``: ``pairs`` antithetic directions, ``pair_batch`` episodes on each side (the
