@@ -43,6 +43,7 @@ _MUTATION_TESTS = {
     "pajax.search.prioritized.": ("test_pa_widening.py", "test_search.py", "test_params.py", "test_parts.py",
                                   *_RULES, "test_learned_scores.py", "test_per_episode_params.py"),
     "pajax.search.protocols.": ("test_protocols.py", "test_parts.py"),
+    "pajax.search.jsonform.": ("test_jsonform.py",),
     "pajax.search.selection.": ("test_pa_widening.py", "test_search.py", "test_params.py", "test_parts.py", *_RULES),
     "pajax.search.": ("test_search_whitebox.py", "test_search.py", "test_tree.py", "test_search_light_dark.py",
                       "test_parts.py", "test_params.py", "test_pa_widening.py", *_RULES, "test_learned_scores.py",

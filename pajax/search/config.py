@@ -1,8 +1,10 @@
-"""What every planner config shares: field checks and the search depth.
+"""What every planner config shares: field checks, the enums of their settings, the search depth.
 
 Each planner module holds its own frozen config (:mod:`pajax.search.pomcp`,
 :mod:`pajax.search.pomcpow`, :mod:`pajax.search.prioritized`); every field is checked on
-construction and a bad value raises ``ValueError`` naming the field.
+construction and a bad value raises ``ValueError`` naming the field. An enum field also
+takes its value (``below_root_actions="all"``), read by
+:func:`pajax.search.jsonform.enum_value`, as its JSON form is.
 """
 
 from __future__ import annotations
@@ -14,7 +16,7 @@ import numpy as np
 
 from pajax.checks import check, check_positive_float
 
-__all__ = ["ActionSet", "NoRunTimeParams", "action_set", "check", "check_finite_nonneg", "check_tree_parallel",
+__all__ = ["ActionSet", "NoRunTimeParams", "check", "check_finite_nonneg", "check_tree_parallel",
            "check_tree_queries", "search_depth"]
 
 
@@ -33,18 +35,6 @@ class ActionSet(enum.Enum):
 
     VALID = "valid"
     ALL = "all"
-
-
-def action_set(value, name: str) -> ActionSet:
-    """``value`` as an :class:`ActionSet` (its string value is accepted); ValueError
-    naming ``name`` otherwise."""
-    if isinstance(value, ActionSet):
-        return value
-    try:
-        return ActionSet(value)
-    except ValueError:
-        raise ValueError(f"{name} must be an ActionSet or one of {[m.value for m in ActionSet]}, "
-                         f"got {value!r}") from None
 
 
 def check_finite_nonneg(value: float, name: str) -> None:

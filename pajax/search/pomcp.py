@@ -32,11 +32,11 @@ from pajax.checks import check_bool, check_int
 from pajax.search.config import (
     ActionSet,
     NoRunTimeParams,
-    action_set,
     check_finite_nonneg,
     check_tree_parallel,
     check_tree_queries,
 )
+from pajax.search.jsonform import JsonForm, enum_value
 from pajax.search.parts import PlannerParts, SearchView, StepNeeds
 from pajax.search.requests import RolloutRequest, StepRequest
 from pajax.search.tree import HostRandom, Tree, is_valid_action, uniform_valid_action_host
@@ -45,7 +45,7 @@ __all__ = ["POMCPConfig", "TriedActions", "pomcp_best_action", "pomcp_select", "
 
 
 @dataclasses.dataclass(frozen=True)
-class POMCPConfig(NoRunTimeParams):
+class POMCPConfig(JsonForm, NoRunTimeParams):
     """BasicPOMCP settings.
 
     Attributes:
@@ -76,7 +76,8 @@ class POMCPConfig(NoRunTimeParams):
     def __post_init__(self):
         check_tree_queries(self.tree_queries)
         check_tree_parallel(self.tree_parallel)
-        object.__setattr__(self, "below_root_actions", action_set(self.below_root_actions, "below_root_actions"))
+        object.__setattr__(self, "below_root_actions",
+                           enum_value(ActionSet, self.below_root_actions, "below_root_actions"))
         check_int(self.max_depth, "max_depth", 1)
         check_finite_nonneg(self.c, "c")
         check_bool(self.untried_first, "untried_first")

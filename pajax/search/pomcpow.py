@@ -43,12 +43,12 @@ from pajax.checks import check_bool, check_int, check_number
 from pajax.search.config import (
     ActionSet,
     NoRunTimeParams,
-    action_set,
     check,
     check_finite_nonneg,
     check_tree_parallel,
     check_tree_queries,
 )
+from pajax.search.jsonform import JsonForm, enum_value
 from pajax.search.parts import PlannerParts, SearchView, StepNeeds
 from pajax.search.requests import RolloutRequest, StepRequest
 from pajax.search.tree import HostRandom, Tree, uniform_valid_action_host
@@ -58,7 +58,7 @@ __all__ = ["POMCPOWConfig", "max_ucb", "pomcpow_best_action", "pomcpow_simulate"
 
 
 @dataclasses.dataclass(frozen=True)
-class POMCPOWConfig(NoRunTimeParams):
+class POMCPOWConfig(JsonForm, NoRunTimeParams):
     """POMCPOW.jl settings (its code defaults).
 
     Attributes:
@@ -111,7 +111,8 @@ class POMCPOWConfig(NoRunTimeParams):
     def __post_init__(self):
         check_tree_queries(self.tree_queries)
         check_tree_parallel(self.tree_parallel)
-        object.__setattr__(self, "below_root_actions", action_set(self.below_root_actions, "below_root_actions"))
+        object.__setattr__(self, "below_root_actions",
+                           enum_value(ActionSet, self.below_root_actions, "below_root_actions"))
         for name, value in (("check_repeat_obs", self.check_repeat_obs), ("check_repeat_act", self.check_repeat_act),
                             ("enable_action_pw", self.enable_action_pw),
                             ("untried_value_2020", self.untried_value_2020)):

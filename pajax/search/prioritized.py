@@ -45,7 +45,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
-from typing import Any, NamedTuple, cast
+from typing import Annotated, Any, Mapping, NamedTuple, cast
 
 import jax
 import jax.numpy as jnp
@@ -53,7 +53,7 @@ import numpy as np
 
 from pajax import scoring
 from pajax.checks import check_bool, check_number, is_concrete
-from pajax.search import device
+from pajax.search import device, jsonform
 from pajax.search.config import ActionSet, check
 from pajax.search.parts import PlannerParts, SearchView, StepNeeds
 from pajax.search.pomcpow import POMCPOWConfig, pomcpow_best_action, pomcpow_simulate, widening_allowed
@@ -66,8 +66,18 @@ from pajax.search.protocols import (
     conform,
 )
 from pajax.search.requests import Answer
-from pajax.search.scores import PaperScore, check_family
-from pajax.search.selection import DONE, Revision, SubsetSelection, check_rule, next_best
+from pajax.search.scores import SCORE_FAMILIES, PaperScore, check_family
+from pajax.search.selection import (
+    DONE,
+    NEXT_RULES,
+    SELECTION_OPTIONS,
+    SELECTION_RULES,
+    Revision,
+    SubsetSelection,
+    check_rule,
+    next_best,
+    rule_from_options,
+)
 from pajax.search.tree import HostRandom, RowStore, Tree
 from pajax.types import dtype_of
 
@@ -148,13 +158,39 @@ class PAPOMCPOWConfig(POMCPOWConfig):
         score: the score family (:mod:`pajax.search.scores`): default the paper's
             :class:`~pajax.search.scores.PaperScore`; a
             :class:`~pajax.search.scores.LinearScore` learns weights over features.
+
+    JSON form (:meth:`from_dict`, :meth:`to_dict`): POMCPOW's fields, ``lambdas`` a
+    list, ``selection`` and ``score`` tagged dicts of the built-in parts (or a score's
+    name, ``"paper"``), ``next`` a rule's name (``"best"``, ``"uniform"``); a spec may
+    give the selection rule by its flat options instead (``method``, ``tie_break``,
+    ``priority_chunk``, ``gumbel_k``, ``temperature``, ``record_grad``, ``dynamic``:
+    :func:`~pajax.search.selection.rule_from_options`).
     """
 
     lambdas: tuple[float, ...] = tuple(0.1 * i for i in range(21))
-    selection: SelectionRule = SubsetSelection()
-    next: NextRule = next_best
+    selection: Annotated[SelectionRule, SELECTION_RULES] = SubsetSelection()
+    next: Annotated[NextRule, NEXT_RULES] = next_best
     normalize: bool = True
-    score: ScoreFamily = PaperScore()
+    score: Annotated[ScoreFamily, SCORE_FAMILIES] = PaperScore()
+
+    @classmethod
+    def from_dict(cls, data, field: str = ""):
+        """The config of its JSON form ``data`` (see the class docstring), the selection
+        rule given either as ``selection`` or by its flat options; ValueError naming the
+        setting by its path in ``field`` (e.g. ``"planner"``)."""
+        if not isinstance(data, Mapping):
+            return jsonform.from_dict(cls, data, field)  # names what data should be
+        jsonform.check_keys(cls, data, field, extra=SELECTION_OPTIONS)
+        options = {k: data[k] for k in SELECTION_OPTIONS if k in data}
+        data = {k: v for k, v in data.items() if k not in options}
+        if options:
+            if "selection" in data:
+                raise ValueError(f"{jsonform.join(field, 'selection')}: give the rule or its options "
+                                 f"{sorted(options)}, not both")
+            rule = rule_from_options(options, field)
+            if rule is not None:
+                data["selection"] = rule
+        return jsonform.from_dict(cls, data, field)
 
     def __post_init__(self):
         super().__post_init__()

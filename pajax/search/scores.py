@@ -36,9 +36,10 @@ import numpy as np
 
 from pajax import scoring
 from pajax.search.config import check
+from pajax.search.jsonform import JsonForm, OneOf
 from pajax.search.protocols import ScoreFamily, conform, require
 
-__all__ = ["LinearScore", "PaperScore", "check_family", "identity_weights"]
+__all__ = ["SCORE_FAMILIES", "LinearScore", "PaperScore", "check_family", "identity_weights"]
 
 
 def _widen(valid, all_valid):
@@ -46,7 +47,7 @@ def _widen(valid, all_valid):
 
 
 @dataclasses.dataclass(frozen=True)
-class PaperScore:
+class PaperScore(JsonForm):
     """The paper's score terms: ``problem.score_terms`` (eq. 1), normalised to [-1, 1]
     if the config's ``normalize``; no weights of its own (Lambda and the term weights
     are ``PAParams``' ``lambdas``, ``reward_weight``, ``info_weight``)."""
@@ -76,7 +77,7 @@ def identity_weights(features: tuple[str, ...]) -> tuple[tuple[float, ...], tupl
 
 
 @dataclasses.dataclass(frozen=True)
-class LinearScore:
+class LinearScore(JsonForm):
     """A learnable score: two linear heads over per-action features.
 
     ``reward'(a) = sum_f w[0, f] phi_f(a)``, ``info'(a) = sum_f w[1, f] phi_f(a)``, with
@@ -138,6 +139,9 @@ class LinearScore:
         weights = jnp.asarray(self.weights if weights is None else weights, jnp.float32)
         reward, info = weights @ raw.values
         return scoring.ScoreTerms(reward, info, raw.valid)
+
+
+SCORE_FAMILIES = OneOf({"paper": PaperScore, "linear": LinearScore})  # the built-ins, a config's score field
 
 
 def check_family(score: ScoreFamily) -> None:

@@ -51,11 +51,15 @@ import numpy as np
 
 from pajax import scoring
 from pajax.search.config import check
+from pajax.search.jsonform import JsonForm, OneOf, build, enum_value, from_dict, join
 from pajax.search.protocols import PartError, RevisingRule, SelectionRule, StochasticRule, conform
 from pajax.search.tree import HostRandom, Tree
 
 __all__ = [
     "DONE",
+    "NEXT_RULES",
+    "SELECTION_OPTIONS",
+    "SELECTION_RULES",
     "DynamicSubset",
     "GumbelSelection",
     "PriorityCursor",
@@ -69,6 +73,7 @@ __all__ = [
     "next_uniform",
     "relabel",
     "relabel_keys",
+    "rule_from_options",
 ]
 
 
@@ -143,12 +148,12 @@ def _usable(chosen, terms):
 
 # ---------------------------------------------------------------------- subset method
 @dataclasses.dataclass(frozen=True)
-class SubsetSelection:
+class SubsetSelection(JsonForm):
     """The subset method (paper Algorithm 2): for each lambda_j of Lambda in order, the
     best action by ``E[r] + lambda_j I`` not yet picked; at most |Lambda| actions per node.
 
     Attributes:
-        tie_break: :class:`TieBreak` (default ``RANDOM``).
+        tie_break: :class:`TieBreak` or its value (default ``RANDOM``).
     """
 
     tie_break: TieBreak = TieBreak.RANDOM
@@ -157,7 +162,7 @@ class SubsetSelection:
     revising = False
 
     def __post_init__(self):
-        check(isinstance(self.tie_break, TieBreak), "tie_break", f"must be a TieBreak, got {self.tie_break!r}")
+        object.__setattr__(self, "tie_break", enum_value(TieBreak, self.tie_break, "tie_break"))
 
     def check(self, lambdas: tuple) -> None:
         check(len(lambdas) >= 2, "lambdas",
@@ -195,7 +200,7 @@ class PriorityCursor(NamedTuple):
 
 
 @dataclasses.dataclass(frozen=True)
-class PrioritySelection:
+class PrioritySelection(JsonForm):
     """The prioritisation method: every valid action by descending ``E[r] + lambda I``
     (one lambda), produced ``chunk`` at a time; ties go to the lowest id (the refill
     cursor is defined in id order).
@@ -260,7 +265,7 @@ def _logits(terms, lam, temperature):
 
 
 @dataclasses.dataclass(frozen=True)
-class GumbelSelection:
+class GumbelSelection(JsonForm):
     """E(h) drawn without replacement by Plackett–Luce over ``(E[r] + lambda I) / tau``
     (one lambda), by Gumbel-top-k (:func:`pajax.scoring.gumbel_top_k`); ``k`` actions in
     one scoring (no refills). As ``tau -> 0`` it is the prioritisation method's first
@@ -342,7 +347,7 @@ class Revise(NamedTuple):
 
 
 @dataclasses.dataclass(frozen=True)
-class DynamicSubset:
+class DynamicSubset(JsonForm):
     """A subset or Gumbel rule whose E(h) the search revises from the action values.
 
     One scoring returns E(h) (``base``'s picks) and a **reserve** of the ``reserve`` next
@@ -496,3 +501,59 @@ def next_best(remaining: list[int], rng: HostRandom) -> int:
 def next_uniform(remaining: list[int], rng: HostRandom) -> int:
     """The authors' ``rand(acts)``: a uniformly random remaining action."""
     return rng.below(len(remaining))
+
+
+# ---------------------------------------------------------------------- the JSON forms
+SELECTION_RULES = OneOf({"subset": SubsetSelection, "priority": PrioritySelection, "gumbel": GumbelSelection,
+                         "dynamic": DynamicSubset})  # the built-in rules, a config's selection field
+NEXT_RULES = OneOf({"best": next_best, "uniform": next_uniform})  # the built-in Next rules, by name
+
+# PA-POMCPOW's flat JSON options of its selection rule (a spec's planner dict), see rule_from_options.
+SELECTION_OPTIONS = ("method", "tie_break", "priority_chunk", "gumbel_k", "temperature", "record_grad", "dynamic")
+_GUMBEL_OPTIONS = {"gumbel_k": "k", "temperature": "temperature", "record_grad": "grad"}
+_DYNAMIC_FIELDS = tuple(f.name for f in dataclasses.fields(DynamicSubset) if f.name != "base")
+
+
+def _subset_or_priority(method, tie_break, chunk, field: str):
+    """The subset / priority rule of the flat options (``None``: the config's default)."""
+    if method == "priority":
+        if tie_break is not None:
+            raise ValueError(f"{join(field, 'tie_break')}: the priority method always breaks ties by the lowest id")
+        return PrioritySelection() if chunk is None else build(PrioritySelection, {"chunk": chunk}, field,
+                                                               {"chunk": "priority_chunk"})
+    if chunk is not None:
+        raise ValueError(f"{join(field, 'priority_chunk')}: only for method='priority'")
+    return None if tie_break is None else build(SubsetSelection, {"tie_break": tie_break}, field)
+
+
+def rule_from_options(options: dict[str, Any], field: str = "") -> SelectionRule | None:
+    """The selection rule of PA-POMCPOW's flat JSON options (its spec form; ``None``: the
+    config's default rule): ``method`` ("subset", "priority", "gumbel"), ``tie_break``
+    ("random", "index": the subset method's), ``priority_chunk`` (the priority method's
+    ``chunk``), ``gumbel_k``, ``temperature`` and ``record_grad`` (the Gumbel method's
+    ``k``, ``temperature`` and ``grad``), ``dynamic`` (a dict of
+    :class:`DynamicSubset`'s settings, any subset: the method's rule wrapped in it).
+    ValueError naming the option by its path in ``field``."""
+    unknown = set(options) - set(SELECTION_OPTIONS)
+    if unknown:
+        raise ValueError(f"{join(field, sorted(unknown)[0])}: not a selection option {list(SELECTION_OPTIONS)}")
+    method, tie_break, chunk = options.get("method"), options.get("tie_break"), options.get("priority_chunk")
+    gumbel = {k: options[k] for k in _GUMBEL_OPTIONS if k in options}
+    dynamic = options.get("dynamic")
+    if method not in (None, "subset", "priority", "gumbel"):
+        raise ValueError(f"{join(field, 'method')}: expected 'subset', 'priority' or 'gumbel', got {method!r}")
+    if gumbel and method != "gumbel":
+        raise ValueError(f"{join(field, sorted(gumbel)[0])}: only for method='gumbel'")
+    if method == "gumbel":
+        if tie_break is not None or chunk is not None:
+            raise ValueError(f"{join(field, 'tie_break / priority_chunk')}: not for method='gumbel'")
+        rule = build(GumbelSelection, {_GUMBEL_OPTIONS[k]: v for k, v in gumbel.items()}, field,
+                     {v: k for k, v in _GUMBEL_OPTIONS.items()})
+    else:
+        rule = _subset_or_priority(method, tie_break, chunk, field)
+    if dynamic is None:
+        return rule
+    if not isinstance(dynamic, dict) or set(dynamic) - set(_DYNAMIC_FIELDS):
+        raise ValueError(f"{join(field, 'dynamic')}: expected a dict of {list(_DYNAMIC_FIELDS)}, got {dynamic!r}")
+    base = SubsetSelection() if rule is None else rule
+    return from_dict(DynamicSubset, {**dynamic, "base": base}, join(field, "dynamic"))
