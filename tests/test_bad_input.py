@@ -357,7 +357,8 @@ def test_validate_takes_a_numpy_integer_grid():
 @pytest.mark.parametrize("task, planner, message", [
     ("sensor_placement", {"name": "pomcp"}, r"^task must be a table/object \(dict\), got 'sensor_placement'"),
     ({"name": "sensor_placement"}, "pomcp", r"^planner must be a table/object \(dict\), got 'pomcp'"),
-    ({"name": "sensor_placement"}, {"name": "pa_pomcpow", "lambdas": 0.5}, r"^lambdas must be a sequence of numbers"),
+    ({"name": "sensor_placement"}, {"name": "pa_pomcpow", "lambdas": 0.5},
+     r"^planner\.lambdas must be a sequence of numbers"),  # the config's check, named by its path in the point
 ])
 def test_validate_names_a_point_that_is_not_a_table_or_lambdas_that_are_not_a_list(task, planner, message):
     """Were 'dictionary update sequence element #0 ...' and "'float' object is not iterable"."""
