@@ -108,8 +108,8 @@ _AUTHORS_POMCPOW: dict[str, Any] = {
     "max_depth": 25,  # rge.jl l.55, l.59; at.jl l.32, l.36
     # check_repeat_obs = check_repeat_act = true (rge.jl l.55-60, at.jl l.31-36): our defaults.
     # POMCPOW.jl's MaxUCB in March 2020 (src/criteria.jl before cdba2d4 / PR #31, 2021-12-08):
-    # an untried child scores v = 0 while N(h) <= 1.
-    "untried_value_2020": True,
+    # an untried child scores v = 0 while N(h) <= 1 (BasicPOMCP's rule).
+    "untried": "basicpomcp",
     # Below the root POMCPOW.jl calls actions(m, StateBelief(...)); gp.jl l.90-125 defines
     # actions only for a GaussianProcessState or GaussianProcessBelief, so POMDPs.jl's
     # fallback actions(m) gives every action, the exclusion around sensors ignored.
@@ -135,7 +135,7 @@ AUTHORS_PLANNERS: dict[str, dict[str, Any]] = {
     "pa_pomcpow": {**_AUTHORS_PA, "lambdas": tuple(round(0.01 * i, 2) for i in range(101))},
     "pomcpow": dict(_AUTHORS_POMCPOW),  # rge.jl l.59-60
     # rge.jl l.63: POMCPSolver(tree_queries=queries, max_depth=25); BasicPOMCP's UCB keeps
-    # its quirk (untried_first=False, our default).
+    # its quirk (untried="basicpomcp", our default).
     "pomcp": {"max_depth": 25, "below_root_actions": "all"},
 }
 

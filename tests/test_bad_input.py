@@ -285,7 +285,7 @@ def test_configs_reject_wrong_types(cls, field, value):
 
 
 @pytest.mark.parametrize("kwargs, field", [({"tree_queries": 2.7}, "tree_queries"), ({"max_depth": 2.5}, "max_depth"),
-                                           ({"untried_first": 1}, "untried_first"), ({"c": True}, "c")])
+                                           ({"untried": True}, "untried"), ({"c": True}, "c")])
 def test_pomcp_config_rejects_wrong_types(kwargs, field):
     with pytest.raises(ValueError, match=f"^{field} must"):
         POMCPConfig(**kwargs)

@@ -27,6 +27,7 @@ from pajax.search import (
     PrioritySelection,
     SubsetSelection,
     TieBreak,
+    UntriedRule,
     jsonform,
     next_best,
     next_uniform,
@@ -56,6 +57,8 @@ def _configs():
         name = cls.__name__
         for actions in ActionSet:
             out[f"{name}-{actions.value}"] = cls(below_root_actions=actions)
+        for rule in UntriedRule:
+            out[f"{name}-untried_{rule.value}"] = cls(untried=rule)
         out[f"{name}-tree_parallel"] = cls(tree_parallel=4, tree_queries=7, max_depth=3, c=0.0)
     out["pomcpow-inf"] = POMCPOWConfig(init_v=-math.inf, max_depth=None, eps=0.5, enable_action_pw=False,
                                        check_repeat_obs=False, check_repeat_act=False)
@@ -195,10 +198,43 @@ def test_flat_options_build_the_rules(options, lambdas, expected):
     (PAPOMCPOWConfig, {"score": {"name": "linear", "weights": [[1.0]]}}, "planner.score.weights must have shape"),
     (PAPOMCPOWConfig, {"next": "nope"}, "planner.next: expected 'best' or 'uniform'"),
     (PAPOMCPOWConfig, {"next": "os:getcwd"}, "planner.next: expected 'best' or 'uniform'"),
+    (POMCPOWConfig, {"untried": "yes"}, "planner.untried must be an UntriedRule or one of ['basicpomcp', 'pomcpow']"),
+    (POMCPConfig, {"untried_first": 1}, "planner.untried_first must be one of [True, False], got 1"),
+    (POMCPOWConfig, {"untried_value_2020": "yes"}, "planner.untried_value_2020 must be one of [True, False]"),
+    (POMCPOWConfig, {"untried_value_2020": True, "untried": "pomcpow"},
+     "planner.untried_value_2020: the old name of untried; give untried alone"),
+    (POMCPConfig, {"untried_value_2020": True}, "planner.untried_value_2020: unknown setting for POMCPConfig"),
+    (POMCPOWConfig, {"untried_first": True}, "planner.untried_first: unknown setting for POMCPOWConfig"),
 ])
 def test_bad_settings_are_named_by_their_path(cls, data, message):
     with pytest.raises(ValueError, match=re.escape(message)):
         cls.from_dict(data, "planner")
+
+
+# ---------------------------------------------------------------------- the untried-action rule
+@pytest.mark.parametrize("cls, key, value, rule", [
+    (POMCPConfig, "untried_first", False, UntriedRule.BASICPOMCP),
+    (POMCPConfig, "untried_first", True, UntriedRule.POMCPOW),
+    (POMCPOWConfig, "untried_value_2020", False, UntriedRule.POMCPOW),
+    (POMCPOWConfig, "untried_value_2020", True, UntriedRule.BASICPOMCP),
+    (PAPOMCPOWConfig, "untried_value_2020", False, UntriedRule.POMCPOW),
+    (PAPOMCPOWConfig, "untried_value_2020", True, UntriedRule.BASICPOMCP),
+])
+def test_the_old_untried_keys_are_read(cls, key, value, rule):
+    """The two booleans of opposite polarity that committed specs and records hold are
+    one rule now, written under its own key."""
+    config = cls.from_dict({key: value})
+    assert config == cls(untried=rule) == cls.from_dict({"untried": rule.value})
+    assert config.to_dict()["untried"] == rule.value and key not in config.to_dict()
+
+
+def test_the_defaults_keep_their_untried_rules():
+    """The old defaults: untried_first=False (BasicPOMCP's rule), untried_value_2020=False
+    (POMCPOW.jl's since PR #31)."""
+    assert POMCPConfig().untried is UntriedRule.BASICPOMCP
+    assert POMCPOWConfig().untried is PAPOMCPOWConfig().untried is UntriedRule.POMCPOW
+    assert POMCPConfig.from_dict({"untried_first": False}) == POMCPConfig()
+    assert POMCPOWConfig.from_dict({"untried_value_2020": False}) == POMCPOWConfig()
 
 
 def test_without_a_field_the_message_names_the_setting_alone():
@@ -271,3 +307,6 @@ def test_a_committed_records_settings_read_back_as_its_config(path, line):
     assert config == build(record["task"], record["planner"], record["budget"])[2]
     written = config.to_dict()
     assert {k: written[k] for k in settings if k in written} == {k: v for k, v in settings.items() if k in written}
+    for old, (new, values) in type(config).JSON_ALIASES.items():  # a renamed setting: the same value
+        if old in settings:
+            assert written[new] == values[settings[old]].value and new not in settings

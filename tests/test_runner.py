@@ -37,7 +37,7 @@ def test_authors_preset_is_the_scripts_settings():
     import math
 
     from experiments.registry import build
-    from pajax.search import ActionSet, next_uniform
+    from pajax.search import ActionSet, UntriedRule, next_uniform
 
     _, problem, pa = build({"name": "sensor_placement", "grid": 50, "preset": "authors"}, {"name": "pa_pomcpow"}, 7)
     assert (problem.height, problem.kernel, problem.delta, problem.num_initial, problem.horizon) == (
@@ -46,12 +46,14 @@ def test_authors_preset_is_the_scripts_settings():
     assert (problem.place_cost, problem.score_form, problem.rollout_actions, problem.gamma) == (
         0.0, "authors", "all", 0.9)
     assert pa.lambdas == tuple(i / 100 for i in range(101)) and pa.k_observation == 10.0
-    assert (pa.normalize, pa.next, pa.untried_value_2020, pa.max_depth) == (False, next_uniform, True, 25)
+    assert (pa.normalize, pa.next, pa.untried, pa.max_depth) == (False, next_uniform, UntriedRule.BASICPOMCP, 25)
     assert pa.below_root_actions is ActionSet.VALID and pa.tree_queries == 7
     _, _, pomcpow = build({"name": "sensor_placement", "grid": 50, "preset": "authors"}, {"name": "pomcpow"}, 7)
-    assert pomcpow.below_root_actions is ActionSet.ALL and pomcpow.untried_value_2020 and pomcpow.max_depth == 25
+    assert pomcpow.below_root_actions is ActionSet.ALL and pomcpow.untried is UntriedRule.BASICPOMCP
+    assert pomcpow.max_depth == 25
     _, _, pomcp = build({"name": "sensor_placement", "grid": 50, "preset": "authors"}, {"name": "pomcp"}, 7)
-    assert pomcp.below_root_actions is ActionSet.ALL and pomcp.max_depth == 25 and not pomcp.untried_first
+    assert pomcp.below_root_actions is ActionSet.ALL and pomcp.max_depth == 25
+    assert pomcp.untried is UntriedRule.BASICPOMCP
     task = {"name": "sensor_placement", "grid": 25, "preset": "authors_trees"}
     _, problem, pa = build(task, {"name": "pa_pomcpow"}, 500)
     assert problem.length_scale == math.exp(2.0)
@@ -69,7 +71,7 @@ def test_paper_preset_is_the_default():
     paper = build({"name": "sensor_placement", "grid": 25, "preset": "paper"}, {"name": "pa_pomcpow"}, 10)
     assert plain[1] == paper[1] and plain[2] == paper[2]
     assert plain[1].length_scale == 2.5 and plain[1].place_cost == 1.0 and plain[1].rollout_actions == "valid"
-    assert not plain[2].untried_value_2020 and plain[2].normalize and len(plain[2].lambdas) == 20
+    assert plain[2].untried.value == "pomcpow" and plain[2].normalize and len(plain[2].lambdas) == 20
 
 
 def test_recommended_preset_is_the_paper_protocol_with_the_value_leaf():

@@ -13,7 +13,15 @@ from pajax.episodes import run_episodes
 from pajax.problems import Tiger
 from pajax.problems.tiger import LISTEN, OPEN_LEFT, OPEN_RIGHT
 from pajax.scoring import ScoreTerms
-from pajax.search import PAPOMCPOWConfig, POMCPConfig, POMCPOWConfig, PrioritySelection, SubsetSelection, plan
+from pajax.search import (
+    PAPOMCPOWConfig,
+    POMCPConfig,
+    POMCPOWConfig,
+    PrioritySelection,
+    SubsetSelection,
+    UntriedRule,
+    plan,
+)
 
 # Tiger with gamma = 0.5 and listening rollouts: with the classic gamma = 0.95 the optimal
 # margin between opening after 3 consistent listens and listening once more is ~2 reward
@@ -341,11 +349,11 @@ def test_max_ucb_2020_rule(v_tried, total, v_untried, rule_2020):
     tree, tried, untried = _one_root_child_tried(v_tried, total, v_untried)
     expected_2020 = tried if rule_2020 == "tried" else untried
     expected_now = tried if v_untried == -math.inf else untried
-    assert max_ucb(tree, 0, 1.0, HostRandom(0), untried_2020=True) == expected_2020
+    assert max_ucb(tree, 0, 1.0, HostRandom(0), untried=UntriedRule.BASICPOMCP) == expected_2020
     assert max_ucb(tree, 0, 1.0, HostRandom(0)) == expected_now
 
 
-def test_untried_value_2020_changes_the_search_only_when_set():
+def test_the_2020_untried_rule_changes_the_search_only_when_set():
     """Tiger with a reward of +1 for listening, every root action added on the first visit:
     after two simulations today's rule has tried two root actions once each; the 2020 rule
     tries the first one again on the second visit when its return was above 0 (an untried
@@ -360,11 +368,11 @@ def test_untried_value_2020_changes_the_search_only_when_set():
 
     problem = _RewardedListenTiger(rollout_listen=True)
     base = POMCPOWConfig(tree_queries=2, max_depth=3, enable_action_pw=False)
-    for rule in (False, True):
-        config = dataclasses.replace(base, untried_value_2020=rule)
+    for rule in (UntriedRule.POMCPOW, UntriedRule.BASICPOMCP):
+        config = dataclasses.replace(base, untried=rule)
         _, stats = plan(problem, config, _keys(8, 3), _belief_after_listens(0, 8), keep_tree=True)
         counts = [sorted(s.root_n.tolist()) for s in stats]
-        if not rule:
+        if rule is UntriedRule.POMCPOW:
             assert all(n == [0, 1, 1] for n in counts), counts
             continue
         assert all(n in ([0, 1, 1], [0, 0, 2]) for n in counts) and [0, 0, 2] in counts, counts
@@ -418,8 +426,8 @@ def test_below_root_actions(name):
 def test_below_root_actions_names_the_field():
     with pytest.raises(ValueError, match="below_root_actions"):
         POMCPConfig(below_root_actions="some")
-    with pytest.raises(ValueError, match="untried_value_2020"):
-        POMCPOWConfig(untried_value_2020="yes")
+    with pytest.raises(ValueError, match="^untried must be an UntriedRule"):
+        POMCPOWConfig(untried="yes")
 
 
 @pytest.mark.parametrize("config", [POMCPConfig(tree_queries=40, max_depth=6, c=2.0),

@@ -24,10 +24,12 @@ from scipy import stats
 from pajax.beliefs.gaussian import GaussianBelief
 from pajax.problems import LightDark, Tiger
 from pajax.problems.light_dark import DECLARE
-from pajax.search import POMCPConfig, POMCPOWConfig, plan
+from pajax.search import POMCPConfig, POMCPOWConfig, UntriedRule, plan
 from pajax.search.pomcp import pomcp_best_action, pomcp_select
 from pajax.search.pomcpow import _ucb_2020, max_ucb, pomcpow_best_action, widening_allowed
 from pajax.search.tree import HostRandom, Tree
+
+BASIC = UntriedRule.BASICPOMCP  # POMCP's default rule
 
 
 def chi_square_ok(counts, probs):
@@ -125,45 +127,45 @@ def test_max_ucb_2020_rule_prefers_a_tried_child_on_the_second_visit():
     # N(h) = 1: the untried child scores its v = 0, below the tried child's 0.4 (today's
     # rule: +inf, the untried child); N(h) = 2: the untried child scores +inf under both.
     tree = make_tree([(0, 1, 0.4), (1, 0, 0.0)], 1)
-    assert max_ucb(tree, 0, 1.0, HostRandom([0]), untried_2020=True) == 0
-    assert max_ucb(tree, 0, 1.0, HostRandom([0]), untried_2020=False) == 1
+    assert max_ucb(tree, 0, 1.0, HostRandom([0]), untried=UntriedRule.BASICPOMCP) == 0
+    assert max_ucb(tree, 0, 1.0, HostRandom([0]), untried=UntriedRule.POMCPOW) == 1
     tree.total_n[0] = 2
-    assert max_ucb(tree, 0, 1.0, HostRandom([0]), untried_2020=True) == 1
+    assert max_ucb(tree, 0, 1.0, HostRandom([0]), untried=UntriedRule.BASICPOMCP) == 1
     # every child tried, N = 20: the same UCB as today's rule (1.8119 beats 1.7239, 1.5473)
     tree = make_tree([(0, 10, 1.0), (1, 2, 0.5), (2, 8, 1.2)], 20)
-    assert max_ucb(tree, 0, 1.0, HostRandom([0]), untried_2020=True) == 2
+    assert max_ucb(tree, 0, 1.0, HostRandom([0]), untried=UntriedRule.BASICPOMCP) == 2
 
 
 # ------------------------------------------------------------------ BasicPOMCP UCB
 def test_pomcp_select_hand_computed_with_every_child_tried():
     tree = make_tree([(0, 10, 1.0), (1, 2, 0.5), (2, 8, 1.2)], 20)
-    assert pomcp_select(tree, 0, 1.0, False, HostRandom([0])) == 2
+    assert pomcp_select(tree, 0, 1.0, BASIC, HostRandom([0])) == 2
     tree = make_tree([(0, 1, -1.0), (1, 2, 0.0), (2, 3, 0.6)], 6)
-    assert pomcp_select(tree, 0, 3.0, False, HostRandom([0])) == 0
+    assert pomcp_select(tree, 0, 3.0, BASIC, HostRandom([0])) == 0
     assert tree.num_action_nodes == 3  # nothing materialised
 
 
 def test_pomcp_untried_action_scores_zero_while_root_visited_at_most_once():
     # N(h) = 1: a tried action with v = 3 beats the untried ones (v = 0): BasicPOMCP #21.
     tree = make_tree([(1, 1, 3.0)], 1, num_actions=4)
-    assert pomcp_select(tree, 0, 5.0, False, HostRandom([0])) == 0
+    assert pomcp_select(tree, 0, 5.0, BASIC, HostRandom([0])) == 0
     assert tree.num_action_nodes == 1
-    # ... unless untried_first: then an untried action (+inf) is materialised.
+    # ... unless untried=POMCPOW: then an untried action (+inf) is materialised.
     rng = HostRandom([1])
-    ha = pomcp_select(tree, 0, 5.0, True, rng)
+    ha = pomcp_select(tree, 0, 5.0, UntriedRule.POMCPOW, rng)
     assert ha == 1 and tree.action[ha] in (0, 2, 3) and tree.n[ha] == 0 and tree.v[ha] == 0.0
     assert tree.children[0] == [0, 1] and tree.action_child[(0, tree.action[ha])] == ha
     # N(h) = 1 and v < 0: the untried actions (score 0) win, uniformly.
     picks = []
     for seed in range(3000):
         tree = make_tree([(1, 1, -0.5)], 1, num_actions=4)
-        ha = pomcp_select(tree, 0, 5.0, False, HostRandom([seed]))
+        ha = pomcp_select(tree, 0, 5.0, BASIC, HostRandom([seed]))
         assert ha == 1
         picks.append(tree.action[ha])
     assert chi_square_ok(np.bincount(picks, minlength=4), [1, 0, 1, 1])
     # N(h) = 2: untried actions score +inf, tried ones v + c sqrt(ln 2 / n).
     tree = make_tree([(1, 2, 30.0)], 2, num_actions=4)
-    assert tree.action[pomcp_select(tree, 0, 1.0, False, HostRandom([0]))] in (0, 2, 3)
+    assert tree.action[pomcp_select(tree, 0, 1.0, BASIC, HostRandom([0]))] in (0, 2, 3)
 
 
 def test_pomcp_ties_count_each_untried_action_once():
@@ -173,13 +175,13 @@ def test_pomcp_ties_count_each_untried_action_once():
     picks = []
     for seed in range(3000):
         tree = make_tree([(1, 1, 0.0)], 1, num_actions=4, valid=valid)
-        picks.append(tree.action[pomcp_select(tree, 0, 2.0, False, HostRandom([seed]))])
+        picks.append(tree.action[pomcp_select(tree, 0, 2.0, BASIC, HostRandom([seed]))])
     assert chi_square_ok(np.bincount(picks, minlength=4), [1, 1, 1, 0])
     # With every action tried: ties among tried children only (c = 0).
     picks = []
     for seed in range(2000):
         tree = make_tree([(0, 2, 1.0), (1, 3, 0.5), (2, 1, 1.0)], 6, num_actions=3)
-        picks.append(pomcp_select(tree, 0, 0.0, False, HostRandom([seed])))
+        picks.append(pomcp_select(tree, 0, 0.0, BASIC, HostRandom([seed])))
     assert chi_square_ok(np.bincount(picks, minlength=3), [1, 0, 1])
 
 
@@ -193,18 +195,18 @@ def test_pomcp_select_matches_the_numpy_formula_on_random_trees():
         tree = make_tree([(a, int(n[a]), float(v[a])) for a in range(k)], total, num_actions=k)
         scores = v + np.sqrt(np.log(total) / n) if total > 1 else v.astype(np.float64)
         best = np.flatnonzero(scores == scores.max())
-        assert pomcp_select(tree, 0, 1.0, bool(trial % 2), HostRandom([trial])) in best.tolist()
+        assert pomcp_select(tree, 0, 1.0, tuple(UntriedRule)[trial % 2], HostRandom([trial])) in best.tolist()
 
 
 def test_pomcp_select_tried_unvisited_child_and_no_valid_action():
     # A materialised child with n = 0 scores its v while N(h) <= 1, +inf after.
     tree = make_tree([(0, 0, 2.0), (1, 1, 1.0)], 1, num_actions=3)
-    assert pomcp_select(tree, 0, 1.0, False, HostRandom([0])) == 0  # 2.0 > 1.0 > 0 (untried)
+    assert pomcp_select(tree, 0, 1.0, BASIC, HostRandom([0])) == 0  # 2.0 > 1.0 > 0 (untried)
     tree = make_tree([(0, 0, -5.0), (1, 3, 9.0)], 3, num_actions=2)
-    assert pomcp_select(tree, 0, 1.0, False, HostRandom([0])) == 0
+    assert pomcp_select(tree, 0, 1.0, BASIC, HostRandom([0])) == 0
     # No valid action and no child: -1, nothing materialised.
     tree = make_tree([], 0, num_actions=4, valid=[False] * 4)
-    assert pomcp_select(tree, 0, 1.0, False, HostRandom([0])) == -1 and tree.num_action_nodes == 0
+    assert pomcp_select(tree, 0, 1.0, BASIC, HostRandom([0])) == -1 and tree.num_action_nodes == 0
 
 
 # ------------------------------------------------------------------ widening and final actions

@@ -11,7 +11,7 @@ from experiments.registry import make_planner
 from pajax.episodes import run_episodes
 from pajax.problems import Tiger
 from pajax.problems.tiger import LISTEN, OPEN_RIGHT
-from pajax.search import PAPOMCPOWConfig, POMCPConfig, POMCPOWConfig, plan
+from pajax.search import PAPOMCPOWConfig, POMCPConfig, POMCPOWConfig, UntriedRule, plan
 from pajax.search.pomcp import pomcp_select
 from pajax.search.pomcpow import max_ucb
 from pajax.search.tree import HostRandom, Tree
@@ -72,7 +72,7 @@ def _two_tried_children():
 
 @pytest.mark.parametrize("select", [
     lambda tree: max_ucb(tree, 0, 1.0, HostRandom(0)),
-    lambda tree: pomcp_select(tree, 0, 1.0, False, HostRandom(0)),
+    lambda tree: pomcp_select(tree, 0, 1.0, UntriedRule.BASICPOMCP, HostRandom(0)),
 ])
 def test_a_virtual_visit_diverts_the_next_selection(select):
     """UCB: 1 + sqrt(log 2) beats 0.9 + sqrt(log 2); with a virtual visit of the best child

@@ -8,7 +8,7 @@ B episodes, or ``PerEpisode(params)`` with a leading ``[B]`` axis gives each epi
 own.
 """
 
-from pajax.search.config import ActionSet
+from pajax.search.config import ActionSet, UntriedRule
 from pajax.search.device import PerEpisode
 from pajax.search.driver import plan
 from pajax.search.parts import PlannerParts, SearchView, StepNeeds
@@ -51,6 +51,7 @@ __all__ = [
     "SubsetSelection",
     "TieBreak",
     "Tree",
+    "UntriedRule",
     "next_best",
     "next_uniform",
     "plan",

@@ -16,7 +16,7 @@ import numpy as np
 
 from pajax.checks import check, check_positive_float
 
-__all__ = ["ActionSet", "NoRunTimeParams", "check", "check_finite_nonneg", "check_tree_parallel",
+__all__ = ["ActionSet", "NoRunTimeParams", "UntriedRule", "check", "check_finite_nonneg", "check_tree_parallel",
            "check_tree_queries", "search_depth"]
 
 
@@ -35,6 +35,24 @@ class ActionSet(enum.Enum):
 
     VALID = "valid"
     ALL = "all"
+
+
+class UntriedRule(enum.Enum):
+    """How UCB scores an untried child (n = 0) of a node h, named after the code whose
+    rule it is.
+
+    ``BASICPOMCP``: its value (v = 0; POMCPOW's ``init_v``) while ``N(h) <= 1``, ``+inf``
+    after: BasicPOMCP.jl's UCB (so on a node's second visit a tried child with v > 0
+    beats an untried one, BasicPOMCP's GitHub issues/21), and POMCPOW.jl's MaxUCB before
+    its PR #31 (commit cdba2d4, 2021-12-08), which the authors' 2020 scripts ran with.
+    ``POMCPOW``: ``+inf`` always, POMCPOW.jl's MaxUCB since PR #31 (the fix of that
+    quirk). POMCP's default is ``BASICPOMCP``, POMCPOW's and PA-POMCPOW's ``POMCPOW``,
+    the rules of the codes they follow. :func:`pajax.search.pomcp.pomcp_select` and
+    :func:`pajax.search.pomcpow.max_ucb` apply it, each with its code's other details.
+    """
+
+    BASICPOMCP = "basicpomcp"
+    POMCPOW = "pomcpow"
 
 
 def check_finite_nonneg(value: float, name: str) -> None:

@@ -6,8 +6,8 @@
 * UCB: ``v + c sqrt(log N(h) / n)``; an untried child scores ``v = 0`` while
   ``N(h) <= 1`` (BasicPOMCP's quirk, its GitHub issues/21: on the second visit an untried action can
   lose to a tried one with v > 0 or tie with it), ``+inf`` otherwise.
-  ``POMCPConfig(untried_first=True)`` scores untried children ``+inf`` always (POMCPOW's
-  fix). Exact ties are broken uniformly (each untried action counts once) with the tree's
+  ``POMCPConfig(untried=UntriedRule.POMCPOW)`` scores untried children ``+inf`` always
+  (POMCPOW's fix). Exact ties are broken uniformly (each untried action counts once) with the tree's
   own random stream.
 * Observations are matched exactly through ``problem.obs_key``; an unseen one makes a new
   leaf valued by a rollout of ``steps - 1`` steps. Depth limit ``max_depth`` (default 20).
@@ -28,10 +28,11 @@ from __future__ import annotations
 import dataclasses
 import math
 
-from pajax.checks import check_bool, check_int
+from pajax.checks import check_int
 from pajax.search.config import (
     ActionSet,
     NoRunTimeParams,
+    UntriedRule,
     check_finite_nonneg,
     check_tree_parallel,
     check_tree_queries,
@@ -52,10 +53,12 @@ class POMCPConfig(JsonForm, NoRunTimeParams):
         tree_queries: simulations per planning step (>= 1).
         max_depth: tree depth limit; rollouts run ``max_depth - depth - 1`` steps.
         c: UCB exploration constant (>= 0).
-        untried_first: ``False`` (default) keeps BasicPOMCP's rule that an untried action
-            scores its initial value 0 while ``N(h) <= 1`` (so a tried action can be chosen
-            again on the second visit, BasicPOMCP's GitHub issues/21); ``True`` scores untried
-            actions ``+inf`` always (the POMCPOW PR #31 fix).
+        untried: the :class:`~pajax.search.config.UntriedRule` (or its value):
+            ``BASICPOMCP`` (default) keeps BasicPOMCP's rule that an untried action scores
+            its initial value 0 while ``N(h) <= 1`` (so a tried action can be chosen again
+            on the second visit, BasicPOMCP's GitHub issues/21); ``POMCPOW`` scores untried
+            actions ``+inf`` always (the POMCPOW PR #31 fix). JSON: the old key
+            ``untried_first`` (a bool, ``true`` for ``POMCPOW``) is still read.
         below_root_actions: the action set of the nodes below the root
             (:class:`~pajax.search.config.ActionSet` or its string value): ``VALID``
             (default) the node's ``valid_actions``, ``ALL`` every action (BasicPOMCP's
@@ -69,9 +72,11 @@ class POMCPConfig(JsonForm, NoRunTimeParams):
     tree_queries: int = 1000
     max_depth: int = 20
     c: float = 1.0
-    untried_first: bool = False
+    untried: UntriedRule = UntriedRule.BASICPOMCP
     below_root_actions: ActionSet = ActionSet.VALID
     tree_parallel: int = 1
+
+    JSON_ALIASES = {"untried_first": ("untried", {True: UntriedRule.POMCPOW, False: UntriedRule.BASICPOMCP})}
 
     def __post_init__(self):
         check_tree_queries(self.tree_queries)
@@ -80,7 +85,7 @@ class POMCPConfig(JsonForm, NoRunTimeParams):
                            enum_value(ActionSet, self.below_root_actions, "below_root_actions"))
         check_int(self.max_depth, "max_depth", 1)
         check_finite_nonneg(self.c, "c")
-        check_bool(self.untried_first, "untried_first")
+        object.__setattr__(self, "untried", enum_value(UntriedRule, self.untried, "untried"))
 
     def depth(self, discount: float) -> int:
         """Depth limit of the search (BasicPOMCP: ``max_depth``)."""
@@ -109,9 +114,10 @@ class TriedActions:
         return (self.tree.action[ha] for ha in self.tree.children[self.h])
 
 
-def pomcp_select(tree: Tree, h: int, c: float, untried_first: bool, rng: HostRandom) -> int:
+def pomcp_select(tree: Tree, h: int, c: float, untried: UntriedRule, rng: HostRandom) -> int:
     """BasicPOMCP's UCB choice at ``h`` over tried and (implicit) untried children (the
-    counts include in-flight virtual visits, :meth:`Tree.child_visits`).
+    counts include in-flight virtual visits, :meth:`Tree.child_visits`); ``untried``:
+    ``POMCPOW`` scores the implicit untried children ``+inf`` already at ``N(h) <= 1``.
 
     Returns:
         the chosen action-node id (a chosen untried action is materialised first); -1 if
@@ -134,6 +140,7 @@ def pomcp_select(tree: Tree, h: int, c: float, untried_first: bool, rng: HostRan
         elif score == best:
             ties.append(ha)
     n_tied_untried = 0
+    untried_first = untried is UntriedRule.POMCPOW
     if n_untried > 0:
         untried_score = math.inf if (untried_first or ltn > 0) else 0.0
         if untried_score > best:
@@ -164,7 +171,7 @@ def pomcp_simulate(tree: Tree, rng: HostRandom, view: SearchView, state, root_ro
     if store.terminal[root_row]:
         return 0
     while steps > 0 and not store.terminal[row]:
-        ha = pomcp_select(tree, h, config.c, config.untried_first, rng)
+        ha = pomcp_select(tree, h, config.c, config.untried, rng)
         if ha < 0:  # no valid action: a leaf of value 0, as in POMCPOW
             break
         tree.add_virtual_visit(h, ha)

@@ -10,7 +10,7 @@ the code and the paper differ we follow the code:
   ``check_repeat_act``);
 * MaxUCB: ``v`` if ``v`` is infinite, ``+inf`` if ``n == 0``, else
   ``v + c sqrt(log N(h) / n)``; exact ties broken uniformly with the tree's stream
-  (``untried_value_2020=True``: the rule before POMCPOW.jl PR #31, see
+  (``untried=UntriedRule.BASICPOMCP``: the rule before POMCPOW.jl PR #31, see
   :func:`max_ucb`);
 * observation widening while ``n_children(ha) <= k_o n(ha)^alpha_o``: a generated
   observation equal (``obs_key``) to an existing child's reuses it (``check_repeat_obs``);
@@ -43,6 +43,7 @@ from pajax.checks import check_bool, check_int, check_number
 from pajax.search.config import (
     ActionSet,
     NoRunTimeParams,
+    UntriedRule,
     check,
     check_finite_nonneg,
     check_tree_parallel,
@@ -72,13 +73,15 @@ class POMCPOWConfig(JsonForm, NoRunTimeParams):
         check_repeat_act: never add the same action twice to a node.
         enable_action_pw: ``False`` adds every valid action on the first visit.
         init_v: initial Q of a new action node.
-        untried_value_2020: ``False`` (default): MaxUCB scores an untried child
-            (n = 0) ``+inf``, POMCPOW.jl since PR #31 (commit cdba2d4, 2021-12-08).
-            ``True``: the rule before it, which the authors' 2020 scripts ran with: an
-            untried child scores its value v (``init_v``, 0) while ``N(h) <= 1`` (so on
-            a node's second visit a tried child with v > 0 beats an untried one), ``+inf``
-            after that (POMCPOW.jl ``src/criteria.jl`` before cdba2d4; see
-            :func:`max_ucb`).
+        untried: the :class:`~pajax.search.config.UntriedRule` (or its value):
+            ``POMCPOW`` (default): MaxUCB scores an untried child (n = 0) ``+inf``,
+            POMCPOW.jl since PR #31 (commit cdba2d4, 2021-12-08). ``BASICPOMCP``: the rule
+            before it, which the authors' 2020 scripts ran with: an untried child scores
+            its value v (``init_v``, 0) while ``N(h) <= 1`` (so on a node's second visit a
+            tried child with v > 0 beats an untried one), ``+inf`` after that
+            (POMCPOW.jl ``src/criteria.jl`` before cdba2d4; see :func:`max_ucb`). JSON:
+            the old key ``untried_value_2020`` (a bool, ``true`` for ``BASICPOMCP``) is
+            still read.
         below_root_actions: the action set of the nodes below the root
             (:class:`~pajax.search.config.ActionSet`, or its string value):
             ``VALID`` (default) the node's ``valid_actions``, ``ALL`` every action (what
@@ -104,9 +107,11 @@ class POMCPOWConfig(JsonForm, NoRunTimeParams):
     check_repeat_act: bool = True
     enable_action_pw: bool = True
     init_v: float = 0.0
-    untried_value_2020: bool = False
+    untried: UntriedRule = UntriedRule.POMCPOW
     below_root_actions: ActionSet = ActionSet.VALID
     tree_parallel: int = 1
+
+    JSON_ALIASES = {"untried_value_2020": ("untried", {True: UntriedRule.BASICPOMCP, False: UntriedRule.POMCPOW})}
 
     def __post_init__(self):
         check_tree_queries(self.tree_queries)
@@ -114,9 +119,9 @@ class POMCPOWConfig(JsonForm, NoRunTimeParams):
         object.__setattr__(self, "below_root_actions",
                            enum_value(ActionSet, self.below_root_actions, "below_root_actions"))
         for name, value in (("check_repeat_obs", self.check_repeat_obs), ("check_repeat_act", self.check_repeat_act),
-                            ("enable_action_pw", self.enable_action_pw),
-                            ("untried_value_2020", self.untried_value_2020)):
+                            ("enable_action_pw", self.enable_action_pw)):
             check_bool(value, name)
+        object.__setattr__(self, "untried", enum_value(UntriedRule, self.untried, "untried"))
         if self.max_depth is not None:
             check_int(self.max_depth, "max_depth", 1)
         check(0.0 < check_number(self.eps, "eps") < 1.0, "eps", f"must lie in (0, 1), got {self.eps}")
@@ -161,18 +166,19 @@ def _ucb_2020(vv: float, nn: int, ltn: float, c: float) -> float:
     return vv + c * math.sqrt(ltn / nn)
 
 
-def max_ucb(tree: Tree, h: int, c: float, rng: HostRandom, untried_2020: bool = False) -> int:
+def max_ucb(tree: Tree, h: int, c: float, rng: HostRandom, untried: UntriedRule = UntriedRule.POMCPOW) -> int:
     """MaxUCB at ``h`` over its children (see the module docstring); -1 if none.
 
-    ``untried_2020``: score with POMCPOW.jl's rule before PR #31 (:func:`_ucb_2020`:
-    an untried child scores its v while ``N(h) <= 1``) instead of today's (an untried
-    child scores ``+inf`` unless its v is infinite). The counts include in-flight virtual
-    visits (:meth:`Tree.child_visits`).
+    ``untried=UntriedRule.BASICPOMCP``: score with POMCPOW.jl's rule before PR #31
+    (:func:`_ucb_2020`: an untried child scores its v while ``N(h) <= 1``) instead of
+    today's (``POMCPOW``: an untried child scores ``+inf`` unless its v is infinite). The
+    counts include in-flight virtual visits (:meth:`Tree.child_visits`).
     """
     kids = tree.children[h]
     n, total = tree.child_visits(h)
     ltn = math.log(total) if total > 0 else 0.0
     v = tree.v
+    untried_2020 = untried is UntriedRule.BASICPOMCP
     best, ties = -math.inf, []
     for ha in kids:
         vv, nn = v[ha], n[ha]
@@ -247,7 +253,7 @@ def pomcpow_simulate(tree: Tree, rng: HostRandom, view: SearchView, state, root_
         requests = widen_actions(tree, rng, view, state, h)
         if requests is not None:
             yield from requests
-        ha = max_ucb(tree, h, config.c, rng, config.untried_value_2020)
+        ha = max_ucb(tree, h, config.c, rng, config.untried)
         if ha < 0:
             break
         generated = tree.generated[ha]
