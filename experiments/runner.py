@@ -88,7 +88,7 @@ _cached_sizes = functools.lru_cache(maxsize=64)(_sizes)
 def estimate(task: dict, planner: dict, budget: int) -> dict:
     """The sizes of one episode of a valid point, for the sweep's caps: ``bytes_per_episode``
     (:data:`WORK_FACTOR` x its belief and environment state, plus a search tree of
-    ``budget`` simulations: ``max_depth`` state rows each and two nodes, each with a
+    ``budget`` simulations: search-depth state rows each and two nodes, each with a
     packed valid-action mask), ``simulations_per_episode`` (``budget`` x the episode
     limit; 0 for a policy) and ``field`` (the setting that drives the memory). A coarse
     estimate of the dominant terms (within a small factor), not a measurement."""
@@ -98,7 +98,7 @@ def estimate(task: dict, planner: dict, budget: int) -> dict:
     except TypeError:  # an unhashable problem
         device, state = _sizes(problem)
     searching = hasattr(config, "parts")
-    depth = int(getattr(config, "max_depth", 1))
+    depth = check_depth(problem, config) if searching else 1  # a default max_depth (None) included
     tree = budget * (depth * (state + 16) + 2 * (problem.num_actions // 8 + _NODE_BYTES)) if searching else 0
     sizes = [k for k in ("grid", "height", "width") if k in task]
     field = "budget" if tree > WORK_FACTOR * device else "task" + ("." + "/".join(sizes) if sizes else "")

@@ -141,7 +141,7 @@ class FlatMonteCarloConfig(NoRunTimeParams):
     max_depth: int = 4
     tree_parallel: int = 1
 
-    def depth(self, discount):
+    def depth(self, discount, limit=None):
         return self.max_depth
 
     def parts(self):
@@ -180,7 +180,7 @@ def test_unserved_request_types_are_named():
         tree_queries: int = 1
         tree_parallel: int = 1
 
-        def depth(self, discount):
+        def depth(self, discount, limit=None):
             return 2
 
         def parts(self):

@@ -148,7 +148,7 @@ def test_planner_parts_missing_a_member_are_refused_naming_them():
 class _NoTreeParallel(NoRunTimeParams):
     tree_queries: int = 2
 
-    def depth(self, discount):
+    def depth(self, discount, limit=None):
         return 2
 
     def parts(self):

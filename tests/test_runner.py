@@ -31,6 +31,23 @@ def test_validate_names_the_field(task, planner, budget, field):
         sensor_runner.validate(task, planner, budget)
 
 
+def test_every_planner_with_its_defaults_fits_every_task_with_its_defaults():
+    """A task supplies what its planners need: each config's default depth fits each task's
+    simulation states (the sensor task's path_capacity caps POMCPOW's eps horizon)."""
+    import warnings
+
+    from experiments.registry import PLANNERS, TASKS, task_entry
+    from pajax.search.driver import check_depth
+
+    for task in TASKS:
+        problem = task_entry(task).make_problem()
+        for config in PLANNERS.values():
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                depth = check_depth(problem, config())
+            assert 1 <= depth <= (problem.max_search_depth or depth)
+
+
 # ---------------------------------------------------------------------- the authors' presets
 def test_authors_preset_is_the_scripts_settings():
     """The values as sisl/PA-POMCPOW.jl 67c56f1's scripts wrote them (see sensor_config)."""

@@ -430,6 +430,50 @@ def test_below_root_actions_names_the_field():
         POMCPOWConfig(untried="yes")
 
 
+# ---------------------------------------------------------------------- the default depth
+def test_a_default_depth_stays_within_the_problems_capacity():
+    """max_depth=None (POMCPOW's default): the eps horizon, capped (with a warning) by the
+    states' capacity; a max_depth that is set is never changed."""
+    import warnings
+
+    default = POMCPOWConfig()
+    assert default.depth(0.9) == 44 == math.ceil(math.log(0.01) / math.log(0.9))
+    with pytest.warns(UserWarning, match=r"max_depth=None searches to the problem's max_search_depth 25 \(the eps "
+                                         r"horizon: 44\); set max_depth"):
+        assert default.depth(0.9, 25) == 25
+    with pytest.warns(UserWarning, match="unbounded"):
+        assert default.depth(1.0, 7) == 7
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert default.depth(0.9, 50) == 44
+        assert POMCPOWConfig(max_depth=30).depth(0.9, 25) == 30  # set: the driver refuses it
+        assert POMCPOWConfig(max_depth=30).depth(1.0, 25) == POMCPOWConfig(max_depth=30).depth(1.0) == 30
+        assert POMCPConfig().depth(0.9, 5) == 20
+    with pytest.raises(ValueError, match="max_depth must be set when the discount is 1"):
+        default.depth(1.0)
+
+
+@pytest.mark.parametrize("make", [POMCPOWConfig, PAPOMCPOWConfig])
+def test_a_default_config_plans_on_a_task_of_smaller_capacity(make):
+    """The sensor task's states hold path_capacity = 4 steps, the eps horizon at gamma 0.9
+    is 44: the default searches 4 deep; a max_depth above 4 is refused, saying what to set."""
+    from pajax.search.driver import check_depth
+    from pajax.tasks.sensor_placement import SensorPlacement
+
+    problem = SensorPlacement(height=5, width=5, length_scale=1.5, delta=1, horizon=3, path_capacity=4,
+                              node_capacity=3)
+    keys = _keys(2, 1)
+    _, beliefs = jax.vmap(problem.reset)(keys)
+    config = make(tree_queries=12, **({"lambdas": (0.0, 1.0)} if make is PAPOMCPOWConfig else {}))
+    with pytest.warns(UserWarning, match="max_search_depth 4"):
+        _, stats = plan(problem, config, keys, beliefs)
+    assert all(1 <= s.max_depth <= 4 for s in stats)
+    assert check_depth(problem, dataclasses.replace(config, max_depth=4)) == 4
+    with pytest.raises(ValueError, match=r"^max_depth: search depth 5 exceeds the problem's max_search_depth 4; "
+                                         r"set max_depth <= 4$"):
+        plan(problem, dataclasses.replace(config, max_depth=5), keys, beliefs)
+
+
 @pytest.mark.parametrize("config", [POMCPConfig(tree_queries=40, max_depth=6, c=2.0),
                                     POMCPOWConfig(tree_queries=40, max_depth=6, c=2.0, k_observation=2.0,
                                                   alpha_observation=0.2)])

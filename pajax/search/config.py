@@ -91,8 +91,9 @@ class NoRunTimeParams:
         raise ValueError(f"params must be None: {type(self).__name__} takes no run-time parameters, got {params!r}")
 
 
-def search_depth(config, discount: float) -> int:
-    """The depth limit a planner with ``config`` searches to, for discount ``gamma``."""
+def search_depth(config, discount: float, limit: int | None = None) -> int:
+    """The depth limit a planner with ``config`` searches to, for discount ``gamma``, on a
+    problem whose simulation states hold ``limit`` steps (``None``: any depth)."""
     if not 0.0 < discount <= 1.0:
         raise ValueError(f"discount must lie in (0, 1], got {discount}")
-    return config.depth(discount)
+    return config.depth(discount, limit)

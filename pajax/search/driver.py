@@ -111,12 +111,15 @@ def _seed_words(keys) -> np.ndarray:
 
 
 def check_depth(problem, config) -> int:
-    """The search depth of ``config`` on ``problem``; ValueError naming ``max_depth`` if the
-    problem's simulation states cannot hold a path that deep (``max_search_depth``)."""
-    depth = search_depth(config, float(problem.discount))
+    """The search depth of ``config`` on ``problem`` (whose simulation states hold
+    ``max_search_depth`` steps: a config's default depth stays within it, see
+    :meth:`pajax.search.POMCPOWConfig.depth`); ValueError naming ``max_depth`` if a depth
+    the config sets is deeper than that."""
     limit = problem.max_search_depth
+    depth = search_depth(config, float(problem.discount), limit)
     if limit is not None and depth > limit:
-        raise ValueError(f"max_depth: search depth {depth} exceeds the problem's max_search_depth {limit}")
+        raise ValueError(f"max_depth: search depth {depth} exceeds the problem's max_search_depth {limit}; "
+                         f"set max_depth <= {limit}")
     return depth
 
 

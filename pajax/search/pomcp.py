@@ -87,9 +87,11 @@ class POMCPConfig(JsonForm, NoRunTimeParams):
         check_finite_nonneg(self.c, "c")
         object.__setattr__(self, "untried", enum_value(UntriedRule, self.untried, "untried"))
 
-    def depth(self, discount: float) -> int:
-        """Depth limit of the search (BasicPOMCP: ``max_depth``)."""
-        del discount
+    def depth(self, discount: float, limit: int | None = None) -> int:
+        """Depth limit of the search (BasicPOMCP: ``max_depth``, whatever ``limit``; its
+        default 20 fits every registered task, and a problem whose states hold fewer
+        steps is refused with what to set)."""
+        del discount, limit
         return int(self.max_depth)
 
     def parts(self) -> PlannerParts:

@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import warnings
 
 import numpy as np
 
@@ -131,18 +132,33 @@ class POMCPOWConfig(JsonForm, NoRunTimeParams):
             check_finite_nonneg(value, name)
         check_number(self.init_v, "init_v", allow_inf=True)
 
-    def depth(self, discount: float) -> int:
+    def depth(self, discount: float, limit: int | None = None) -> int:
         """``min(max_depth, ceil(log eps / log gamma))``; gamma = 1 gives ``max_depth``.
 
+        ``max_depth=None`` (the default, POMCPOW.jl's unbounded ``typemax(Int)``) on a
+        problem whose simulation states hold at most ``limit`` steps (its
+        ``max_search_depth``, e.g. the sensor task's ``path_capacity``): the problem's
+        capacity is the cap, ``min(limit, ceil(log eps / log gamma))`` (gamma = 1:
+        ``limit``), with a warning where it cuts the eps horizon. A ``max_depth`` that is
+        set is never changed (the driver refuses one above ``limit``, naming it).
+
         Raises:
-            ValueError: gamma = 1 with ``max_depth=None`` (the depth would be infinite).
+            ValueError: gamma = 1 with ``max_depth=None`` and no ``limit`` (the depth
+                would be infinite).
         """
-        if discount >= 1.0:
-            if self.max_depth is None:
+        horizon = None if discount >= 1.0 else math.ceil(math.log(self.eps) / math.log(discount))
+        if self.max_depth is not None:
+            return int(self.max_depth if horizon is None else min(self.max_depth, horizon))
+        if limit is None:
+            if horizon is None:
                 raise ValueError("max_depth must be set when the discount is 1")
-            return int(self.max_depth)
-        horizon = math.ceil(math.log(self.eps) / math.log(discount))
-        return int(horizon if self.max_depth is None else min(self.max_depth, horizon))
+            return int(horizon)
+        if horizon is None or horizon > limit:
+            eps_depth = "unbounded (discount 1)" if horizon is None else f"{horizon}"
+            warnings.warn(f"{type(self).__name__}: max_depth=None searches to the problem's max_search_depth "
+                          f"{limit} (the eps horizon: {eps_depth}); set max_depth to choose the depth", stacklevel=3)
+            return int(limit)
+        return int(horizon)
 
     def parts(self) -> PlannerParts:
         return PARTS if self.below_root_actions is ActionSet.VALID else PARTS_ALL_ACTIONS

@@ -152,7 +152,13 @@ class PlannerConfig(Protocol):
     tree_queries: int
     tree_parallel: int
 
-    def depth(self, discount: float) -> int: ...
+    def depth(self, discount: float, limit: int | None = None) -> int:
+        """The search depth for ``discount`` on a problem whose simulation states hold
+        ``limit`` steps (its ``max_search_depth``; ``None``: any depth). A depth the
+        config sets itself may exceed ``limit`` (the driver then refuses it, naming the
+        setting); one it leaves to its default should stay within it."""
+        ...
+
     def parts(self) -> PlannerParts: ...
 
 
