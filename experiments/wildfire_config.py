@@ -21,7 +21,7 @@ from experiments.registry import TaskEntry, describe_task
 from experiments.registry import make_planner as _registry_planner
 from pajax.tasks.wildfire import Wildfire, expert_action
 
-__all__ = ["AUTHORS_PLANNERS", "AUTHORS_TASK", "BUDGETS", "MAX_STEPS", "PLANNER_OVERRIDES", "PRESETS", "PRESET_TASKS",
+__all__ = ["AUTHORS_PLANNERS", "AUTHORS_TASK", "BUDGETS", "PLANNER_OVERRIDES", "PRESETS", "PRESET_TASKS",
            "RECOMMENDED_PLANNERS", "RECOMMENDED_TASK", "TASK", "TASK_OVERRIDES", "make_planner", "make_problem"]
 
 # Settings of the experiments that differ from the Wildfire dataclass defaults. None do:
@@ -39,9 +39,9 @@ TASK_OVERRIDES: dict[str, Any] = {}
 # Table 2 (100, 250, 500 for a 40 x 40 grid).
 BUDGETS = (100, 250, 500)
 
-# Every episode ends by itself after ceil(counter_init / substeps) = ceil(100 / 5) = 20
-# steps (all counters at 0); the authors' RolloutSimulator cap of 50 never binds.
-MAX_STEPS = 20
+# The episode length: every episode ends by itself after Wildfire.max_episode_steps =
+# ceil(counter_init / substeps) steps (ceil(100 / 5) = 20 by default; all counters at 0),
+# so that is the limit (TASK.max_steps); the authors' RolloutSimulator cap of 50 never binds.
 
 MAX_DEPTH = 20  # authors' run_wildfire_experiment.jl: max_depth = 20 for every solver
 
@@ -141,7 +141,7 @@ TASK = TaskEntry(
     planner_overrides=PLANNER_OVERRIDES,
     # Paper: the myopic Expert that rings the keep-out zone nearest the fire, then the next.
     policies={"expert": expert_action},
-    max_steps=lambda problem: MAX_STEPS,
+    max_steps=lambda problem: problem.max_episode_steps,
     label=lambda task: describe_task(task, ("height", "width"),
                                      f"{task.get('height', 40)}×{task.get('width', 40)} wildfire"),
     presets=PRESETS,
