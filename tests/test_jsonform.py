@@ -259,10 +259,14 @@ def test_typed_values_pass_to_the_constructor():
 def test_enum_value_is_the_one_enum_parser():
     assert jsonform.enum_value(TieBreak, "index", "tie_break") is TieBreak.INDEX
     assert jsonform.enum_value(ActionSet, ActionSet.ALL, "x") is ActionSet.ALL
-    assert SubsetSelection("index") == SubsetSelection(TieBreak.INDEX)  # the constructors read values too
+    assert SubsetSelection.from_dict({"tie_break": "index"}) == SubsetSelection(TieBreak.INDEX)
+    assert POMCPConfig(below_root_actions="all", untried="pomcpow") == POMCPConfig(  # the configs' constructors too
+        below_root_actions=ActionSet.ALL, untried=UntriedRule.POMCPOW)
     message = "tie_break must be a TieBreak or one of ['random', 'index'], got 1"
     with pytest.raises(ValueError, match=re.escape(message)):
-        SubsetSelection(1)
+        SubsetSelection.from_dict({"tie_break": 1})
+    with pytest.raises(ValueError, match="^tie_break must be a TieBreak, got 'index'"):
+        SubsetSelection("index")  # a part's constructor takes the member only
 
 
 # ---------------------------------------------------------------------- the committed records

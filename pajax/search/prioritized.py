@@ -161,7 +161,8 @@ class PAPOMCPOWConfig(POMCPOWConfig):
 
     JSON form (:meth:`from_dict`, :meth:`to_dict`): POMCPOW's fields, ``lambdas`` a
     list, ``selection`` and ``score`` tagged dicts of the built-in parts (or a score's
-    name, ``"paper"``), ``next`` a rule's name (``"best"``, ``"uniform"``); a spec may
+    name, ``"paper"``), ``next`` a rule's name (``"best"``, ``"uniform"``; written
+    ``"module:function"``); a spec may
     give the selection rule by its flat options instead (``method``, ``tie_break``,
     ``priority_chunk``, ``gumbel_k``, ``temperature``, ``record_grad``, ``dynamic``:
     :func:`~pajax.search.selection.rule_from_options`).

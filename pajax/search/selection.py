@@ -51,7 +51,7 @@ import numpy as np
 
 from pajax import scoring
 from pajax.search.config import check
-from pajax.search.jsonform import JsonForm, OneOf, build, enum_value, from_dict, join
+from pajax.search.jsonform import JsonForm, OneOf, build, from_dict, join
 from pajax.search.protocols import PartError, RevisingRule, SelectionRule, StochasticRule, conform
 from pajax.search.tree import HostRandom, Tree
 
@@ -153,7 +153,8 @@ class SubsetSelection(JsonForm):
     best action by ``E[r] + lambda_j I`` not yet picked; at most |Lambda| actions per node.
 
     Attributes:
-        tie_break: :class:`TieBreak` or its value (default ``RANDOM``).
+        tie_break: :class:`TieBreak` (default ``RANDOM``; its JSON form, :meth:`from_dict`,
+            takes the value, ``"index"``).
     """
 
     tie_break: TieBreak = TieBreak.RANDOM
@@ -162,7 +163,7 @@ class SubsetSelection(JsonForm):
     revising = False
 
     def __post_init__(self):
-        object.__setattr__(self, "tie_break", enum_value(TieBreak, self.tie_break, "tie_break"))
+        check(isinstance(self.tie_break, TieBreak), "tie_break", f"must be a TieBreak, got {self.tie_break!r}")
 
     def check(self, lambdas: tuple) -> None:
         check(len(lambdas) >= 2, "lambdas",
@@ -523,7 +524,7 @@ def _subset_or_priority(method, tie_break, chunk, field: str):
                                                                {"chunk": "priority_chunk"})
     if chunk is not None:
         raise ValueError(f"{join(field, 'priority_chunk')}: only for method='priority'")
-    return None if tie_break is None else build(SubsetSelection, {"tie_break": tie_break}, field)
+    return None if tie_break is None else from_dict(SubsetSelection, {"tie_break": tie_break}, field)
 
 
 def rule_from_options(options: dict[str, Any], field: str = "") -> SelectionRule | None:
