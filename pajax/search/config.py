@@ -1,8 +1,10 @@
-"""What every planner config shares: field checks and the search depth.
+"""What every planner config shares: field checks, the enums of their settings, the search depth.
 
 Each planner module holds its own frozen config (:mod:`pajax.search.pomcp`,
 :mod:`pajax.search.pomcpow`, :mod:`pajax.search.prioritized`); every field is checked on
-construction and a bad value raises ``ValueError`` naming the field.
+construction and a bad value raises ``ValueError`` naming the field. An enum field also
+takes its value (``below_root_actions="all"``), read by
+:func:`pajax.search.jsonform.enum_value`, as its JSON form is.
 """
 
 from __future__ import annotations
@@ -14,7 +16,7 @@ import numpy as np
 
 from pajax.checks import check, check_positive_float
 
-__all__ = ["ActionSet", "NoRunTimeParams", "action_set", "check", "check_finite_nonneg", "check_tree_parallel",
+__all__ = ["ActionSet", "NoRunTimeParams", "UntriedRule", "check", "check_finite_nonneg", "check_tree_parallel",
            "check_tree_queries", "search_depth"]
 
 
@@ -35,16 +37,22 @@ class ActionSet(enum.Enum):
     ALL = "all"
 
 
-def action_set(value, name: str) -> ActionSet:
-    """``value`` as an :class:`ActionSet` (its string value is accepted); ValueError
-    naming ``name`` otherwise."""
-    if isinstance(value, ActionSet):
-        return value
-    try:
-        return ActionSet(value)
-    except ValueError:
-        raise ValueError(f"{name} must be an ActionSet or one of {[m.value for m in ActionSet]}, "
-                         f"got {value!r}") from None
+class UntriedRule(enum.Enum):
+    """How UCB scores an untried child (n = 0) of a node h, named after the code whose
+    rule it is.
+
+    ``BASICPOMCP``: its value (v = 0; POMCPOW's ``init_v``) while ``N(h) <= 1``, ``+inf``
+    after: BasicPOMCP.jl's UCB (so on a node's second visit a tried child with v > 0
+    beats an untried one, BasicPOMCP's GitHub issues/21), and POMCPOW.jl's MaxUCB before
+    its PR #31 (commit cdba2d4, 2021-12-08), which the authors' 2020 scripts ran with.
+    ``POMCPOW``: ``+inf`` always, POMCPOW.jl's MaxUCB since PR #31 (the fix of that
+    quirk). POMCP's default is ``BASICPOMCP``, POMCPOW's and PA-POMCPOW's ``POMCPOW``,
+    the rules of the codes they follow. :func:`pajax.search.pomcp.pomcp_select` and
+    :func:`pajax.search.pomcpow.max_ucb` apply it, each with its code's other details.
+    """
+
+    BASICPOMCP = "basicpomcp"
+    POMCPOW = "pomcpow"
 
 
 def check_finite_nonneg(value: float, name: str) -> None:
@@ -83,8 +91,9 @@ class NoRunTimeParams:
         raise ValueError(f"params must be None: {type(self).__name__} takes no run-time parameters, got {params!r}")
 
 
-def search_depth(config, discount: float) -> int:
-    """The depth limit a planner with ``config`` searches to, for discount ``gamma``."""
+def search_depth(config, discount: float, limit: int | None = None) -> int:
+    """The depth limit a planner with ``config`` searches to, for discount ``gamma``, on a
+    problem whose simulation states hold ``limit`` steps (``None``: any depth)."""
     if not 0.0 < discount <= 1.0:
         raise ValueError(f"discount must lie in (0, 1], got {discount}")
-    return config.depth(discount)
+    return config.depth(discount, limit)
