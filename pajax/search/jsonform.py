@@ -216,6 +216,16 @@ class OneOf:
     def __repr__(self) -> str:
         return f"OneOf({list(self.members)})"
 
+    def register(self, name: str, member: Any) -> None:
+        """Add ``member`` (a part class or a function) under ``name``, so a spec can name
+        it: the one line a new selection rule, score family or Next rule needs. A name
+        already taken raises ValueError naming it."""
+        if not isinstance(name, str) or not name:
+            raise ValueError(f"name: expected a non-empty string, got {name!r}")
+        if name in self.members:
+            raise ValueError(f"name: {name!r} is already registered ({self.members[name]!r})")
+        self.members[name] = member
+
     def _member(self, tag: Any) -> Any:
         if not isinstance(tag, str):
             return None
