@@ -58,11 +58,14 @@ def _clear_compiled():
     import functools
     import gc
 
+    import _shared
+
     from pajax.beliefs.gp import field
     from pajax.search import device
     from pajax.tasks import SensorPlacement, Wildfire
 
     jax.clear_caches()
+    _shared.clear_caches()
     device._CACHE.clear()
     field._cached_embedding.cache_clear()
     for obj in gc.get_objects():

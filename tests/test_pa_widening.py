@@ -27,6 +27,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from _shared import reset_batch
 from scipy import stats
 
 from pajax import scoring
@@ -311,7 +312,7 @@ def test_sensor_nodes_deeper_than_node_capacity_use_the_ancestor_belief():
     config = PAPOMCPOWConfig(tree_queries=60, max_depth=8, lambdas=lambdas, selection=BY_INDEX,
                              k_action=1.0, alpha_action=0.0, k_observation=1.0, alpha_observation=0.0)
     keys = jax.random.split(jax.random.key(6), 2)
-    _, beliefs = jax.vmap(problem.reset)(keys)
+    _, beliefs = reset_batch(problem, keys)
     _, stats_ = plan(problem, config, keys, beliefs, keep_tree=True)
 
     @jax.jit

@@ -8,6 +8,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from _shared import reset_batch
 
 from pajax.episodes import run_episodes
 from pajax.problems import Tiger
@@ -164,7 +165,7 @@ def test_pa_subset_never_exceeds_lambda_size_on_light_dark():
 
     problem = LightDark()
     config = PAPOMCPOWConfig(tree_queries=150, lambdas=(0.0, 2.0), max_depth=8)
-    _, belief = jax.vmap(problem.reset)(_keys(2))
+    _, belief = reset_batch(problem, _keys(2))
     _, stats = plan(problem, config, _keys(2, 5), belief, keep_tree=True)
     for s in stats:
         assert max(len(c) for c in s.tree.children) <= 2
@@ -436,7 +437,7 @@ def test_pomcp_and_pomcpow_on_a_small_sensor_task(config):
     problem = SensorPlacement(height=10, width=10, length_scale=2.0, delta=2, horizon=4,
                               max_observations=20, path_capacity=8)
     keys = _keys(2, 3)
-    _, beliefs = jax.vmap(problem.reset)(keys)
+    _, beliefs = reset_batch(problem, keys)
     actions, stats = plan(problem, config, keys, beliefs, keep_tree=True)
     n_cells = problem.num_cells
     rows, cols = np.divmod(np.arange(n_cells), problem.width)

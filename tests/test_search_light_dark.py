@@ -5,6 +5,7 @@ import dataclasses
 import jax
 import numpy as np
 import pytest
+from _shared import reset_batch
 
 from pajax.episodes import run_episodes
 from pajax.problems import LightDark
@@ -18,7 +19,7 @@ POMCPOW = POMCPOWConfig(c=90.0, tree_queries=300, max_depth=20, k_observation=5.
 def _initial(batch):
     problem = LightDark()
     keys = jax.random.split(jax.random.key(0), batch)
-    return problem, jax.vmap(problem.reset)(keys)[1], jax.random.split(jax.random.key(1), batch)
+    return problem, reset_batch(problem, keys)[1], jax.random.split(jax.random.key(1), batch)
 
 
 def test_pomcp_flat_pomcpow_deeper_batched():

@@ -19,6 +19,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from _shared import reset_batch
 from scipy import stats
 
 from pajax.beliefs.gaussian import GaussianBelief
@@ -329,7 +330,7 @@ def test_pomcpow_node_weights_are_z_of_some_position_on_light_dark():
     tree, but its weight must be N(o_h; x, sigma(x)) for one of the 121 positions x."""
     problem = LightDark()
     batch = 2
-    _, beliefs = jax.vmap(problem.reset)(jax.random.split(jax.random.key(0), batch))
+    _, beliefs = reset_batch(problem, jax.random.split(jax.random.key(0), batch))
     _, stats_ = plan(problem, LD_CONFIG, jax.random.split(jax.random.key(5), batch), beliefs, keep_tree=True)
     positions = np.arange(-problem.radius, problem.radius + 1, dtype=np.float64)
     checked = 0
