@@ -159,20 +159,22 @@ def test_search_records_each_scored_node_and_the_root_record_is_exact():
     keys = jax.random.split(jax.random.key(3), 2)
     beliefs = jnp.asarray([[0.5, 0.5], [0.8, 0.2]], jnp.float32)
     _, stats = plan(problem, config, keys, beliefs)
+
+    def root_log_prob(weights, lam, tau, belief, picks):
+        terms = scoring.normalize_terms(problem.score_terms(belief, belief))
+        reward, info = weights @ jnp.stack([terms.reward, terms.info])
+        return GumbelSelection(k=4).log_prob(ScoreTerms(reward, info, terms.valid), lam, picks, picks >= 0,
+                                             temperature=tau)
+
+    # one compiled call for both episodes (op by op, every operation compiles on its own)
+    root_value_and_grad = jax.jit(jax.value_and_grad(root_log_prob, argnums=(0, 1, 2)))
     for b in range(2):
         sel = stats[b].planner.selection
         assert sel["nodes"][0] == 0 and len(sel["nodes"]) == stats[b].planner.scored_nodes
         assert sel["actions"].shape == (len(sel["nodes"]), 4)
         picks = sel["actions"][0]
-        terms = scoring.normalize_terms(problem.score_terms(beliefs[b], beliefs[b]))
-
-        def root_log_prob(weights, lam, tau, terms=terms, picks=picks):
-            reward, info = weights @ jnp.stack([terms.reward, terms.info])
-            return GumbelSelection(k=4).log_prob(ScoreTerms(reward, info, terms.valid), lam, jnp.asarray(picks),
-                                                 jnp.asarray(picks >= 0), temperature=tau)
-
         theta = (jnp.eye(2, dtype=jnp.float32), jnp.ones(1, jnp.float32), jnp.float32(0.5))
-        value, (g_w, g_lam, g_tau) = jax.value_and_grad(root_log_prob, argnums=(0, 1, 2))(*theta)
+        value, (g_w, g_lam, g_tau) = root_value_and_grad(*theta, beliefs[b], jnp.asarray(picks))
         np.testing.assert_allclose(sel["log_prob"][0], value, rtol=1e-5)
         np.testing.assert_allclose(sel["grad"].score_weights[0], g_w, rtol=1e-4, atol=1e-6)
         np.testing.assert_allclose(sel["grad"].lambdas[0], g_lam, rtol=1e-4, atol=1e-6)

@@ -905,7 +905,9 @@ def test_table2_specs_are_the_papers_grid():
 
 
 # --------------------------------------------------------------------------- smoke
-TINY = {"height": 12, "width": 12, "zone_size": 2, "fire_size": 2, "counter_init": 15, "noise_range": 6.0}
+# the 12 x 12 task of tests/test_determinism.py with longer-lived zones (3 steps, not 1): the
+# counters are state, so its episode step is the determinism runs' compiled env_step
+TINY = {"height": 12, "width": 12, "zone_size": 3, "fire_size": 2, "counter_init": 15}
 
 
 @pytest.mark.parametrize("name", ["pa_pomcpow", "pomcpow", "pomcp"])
