@@ -33,8 +33,9 @@ def test_the_sensor_case_has_no_near_score_ties():
     import jax
 
     problem = golden_trees._sensor()
-    _, belief = problem.reset(jax.random.PRNGKey(0))
-    terms = problem.score_terms(belief, problem.root_node_belief(belief))
+    # compiled (op by op every operation compiles on its own)
+    _, belief = jax.jit(problem.reset)(jax.random.PRNGKey(0))
+    terms = jax.jit(lambda b: problem.score_terms(b, problem.root_node_belief(b)))(belief)
     valid = np.asarray(terms.valid)
     reward, info = (np.asarray(t, np.float64)[valid] for t in (terms.reward, terms.info))
     assert valid.sum() > 20

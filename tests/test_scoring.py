@@ -17,6 +17,7 @@ from pajax.scoring import NO_ACTION, ScoreTerms
 
 LAMBDAS = np.arange(20, dtype=np.float32) * 0.1
 _SELECT = jax.jit(sc.select_subset, static_argnames=("pool_size",))
+_SELECT_BATCHED = jax.jit(jax.vmap(sc.select_subset, in_axes=(0, None)))
 
 
 # ------------------------------------------------------------------ references
@@ -232,12 +233,13 @@ def test_selected_actions_are_distinct_and_valid(size, num_lambdas, seed):
 
 def test_select_subset_batched_matches_looped_and_compiles_once():
     rng = np.random.default_rng(8)
-    batch = [gp_like_terms(rng, size=30, saturate=b == 1) for b in range(4)]
+    batch = [gp_like_terms(rng, size=30, saturate=b == 1) for b in range(6)]
     stacked = jax.tree.map(lambda *x: jnp.stack(x), *batch)
     chex.clear_trace_counter()
     select = jax.jit(chex.assert_max_traces(sc.select_subset, n=1))
     looped = np.stack([select(t, jnp.asarray(LAMBDAS)) for t in batch])
-    batched = jax.vmap(sc.select_subset, in_axes=(0, None))(stacked, jnp.asarray(LAMBDAS))
+    # the batched call of the tie-heavy test below (6 x 1800 actions): one compiled program
+    batched = _SELECT_BATCHED(stacked, jnp.asarray(LAMBDAS))
     np.testing.assert_array_equal(batched, looped)
     np.testing.assert_array_equal(looped, np.stack([ref_subset(*t, LAMBDAS) for t in batch]))
 
@@ -324,17 +326,17 @@ def test_select_subset_with_more_than_32_lambdas_is_exact():
 def test_select_subset_unsorted_lambdas_are_exact():
     rng = np.random.default_rng(15)
     lambdas = jnp.asarray(rng.permutation(LAMBDAS))
-    for trial in range(4):
-        terms = gp_like_terms(rng, size=40, saturate=trial % 2 == 0)
+    for trial in range(4):  # the size of test_select_subset_is_exact_on_gp_like_terms: its compiled call
+        terms = gp_like_terms(rng, size=30, saturate=trial % 2 == 0)
         np.testing.assert_array_equal(jax.jit(sc.select_subset)(terms, lambdas),
                                       ref_subset(*terms, lambdas))
 
 
 def test_select_subset_vmapped_matches_looped_on_tie_heavy_terms():
     rng = np.random.default_rng(16)
-    batch = [gp_like_terms(rng, size=40, saturate=b % 2 == 0) for b in range(6)]
+    batch = [gp_like_terms(rng, size=30, saturate=b % 2 == 0) for b in range(6)]
     stacked = jax.tree.map(lambda *x: jnp.stack(x), *batch)
-    batched = jax.jit(jax.vmap(sc.select_subset, in_axes=(0, None)))(stacked, jnp.asarray(LAMBDAS))
+    batched = _SELECT_BATCHED(stacked, jnp.asarray(LAMBDAS))
     looped = np.stack([ref_subset(*t, LAMBDAS) for t in batch])
     np.testing.assert_array_equal(batched, looped)
 
@@ -433,9 +435,11 @@ def test_gp_form_gradient_wrt_length_scale():
         rows = sc.soft_select(terms, jnp.asarray([0.0, 1.0]), 0.5)
         return jnp.sum(rows @ terms.reward)
 
-    grad = jax.grad(soft_best_reward)(jnp.float32(2.0))
+    # compiled (op by op every operation, and each of its derivatives, compiles on its own)
+    grad = jax.jit(jax.grad(soft_best_reward))(jnp.float32(2.0))
+    value = jax.jit(soft_best_reward)
     eps = 1e-2
-    fd = (soft_best_reward(jnp.float32(2.0 + eps)) - soft_best_reward(jnp.float32(2.0 - eps))) / (2 * eps)
+    fd = (value(jnp.float32(2.0 + eps)) - value(jnp.float32(2.0 - eps))) / (2 * eps)
     assert np.isfinite(grad) and abs(float(grad)) > 1e-4
     np.testing.assert_allclose(grad, fd, rtol=2e-2, atol=1e-4)
 
