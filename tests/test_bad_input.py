@@ -16,6 +16,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from _shared import cached, reset_batch
 
 from experiments import runner
 from pajax import PAParams, PAPOMCPOWConfig, POMCPConfig, POMCPOWConfig, plan, run_episodes
@@ -37,16 +38,31 @@ def _keys(n, seed=0):
 def sensor():
     problem = SensorPlacement(height=5, width=5, length_scale=1.5, delta=1, horizon=3, path_capacity=4,
                               node_capacity=3)
-    _, beliefs = jax.vmap(problem.reset)(_keys(2))
+    _, beliefs = reset_batch(problem, _keys(2))
     return problem, beliefs
 
 
+@pytest.fixture(scope="module")
+def searched_sensor():
+    """The sensor task, budget and batch of tests/test_determinism.py (whose episodes compile
+    the same searches) and its three planners."""
+    from test_determinism import BUDGET, PLANNERS, TASKS
+
+    from experiments.registry import build
+
+    built = [build(TASKS["sensor"], {"name": name}, BUDGET) for name in PLANNERS]
+    problem = built[0][1]
+    _, beliefs = reset_batch(problem, _keys(2))
+    return problem, beliefs, {type(config).__name__: config for _, _, config in built}
+
+
 # ------------------------------------------------------------------------------ plan
-@pytest.mark.parametrize("config", PLANNERS, ids=lambda c: type(c).__name__)
-def test_plan_rejects_a_sensor_belief_with_a_nan_mean(sensor, config):
+@pytest.mark.parametrize("name", ["POMCPConfig", "POMCPOWConfig", "PAPOMCPOWConfig"])
+def test_plan_rejects_a_sensor_belief_with_a_nan_mean(searched_sensor, name):
     """The reported probe: every planner returned actions (the integer observation code
     turned NaN into an ordinary number)."""
-    problem, beliefs = sensor
+    problem, beliefs, configs = searched_sensor
+    config = configs[name]
     bad = beliefs.replace(gp=beliefs.gp.replace(mean=beliefs.gp.mean.at[1, 3].set(jnp.nan)))
     with pytest.raises(ValueError, match=r"^beliefs contain NaN or inf in episode\(s\) \[1\]$"):
         plan(problem, config, _keys(2), bad)
@@ -198,15 +214,18 @@ def test_run_episodes_rejects_a_non_integer_step_limit(max_steps):
 
 
 # ---------------------------------------------------------------------------- env_step
+@cached
 def _env_states():
+    """Built once per process, each reset (and the sensor's step) one compiled call rather
+    than one compile per operation."""
     tiger = Tiger()
     sensor = SensorPlacement(height=5, width=5, length_scale=1.5, delta=1)
     # one sensor at the centre, cell 12
-    sensor_env = sensor.env_step(None, sensor.reset(jax.random.key(0))[0], jnp.int32(12)).env_state
+    sensor_env = jax.jit(sensor.env_step)(None, jax.jit(sensor.reset)(jax.random.key(0))[0], jnp.int32(12)).env_state
     light = LightDark()
     fire = Wildfire(height=12, width=12, zone_size=3, fire_size=2, counter_init=5)
-    return [(tiger, tiger.reset(jax.random.key(0))[0]), (sensor, sensor_env),
-            (light, light.reset(jax.random.key(0))[0]), (fire, fire.reset(jax.random.key(0))[0])]
+    return [(tiger, jax.jit(tiger.reset)(jax.random.key(0))[0]), (sensor, sensor_env),
+            (light, jax.jit(light.reset)(jax.random.key(0))[0]), (fire, jax.jit(fire.reset)(jax.random.key(0))[0])]
 
 
 @pytest.mark.parametrize("index", range(4), ids=["tiger", "sensor", "light_dark", "wildfire"])
@@ -240,7 +259,7 @@ def test_update_belief_under_jit_turns_an_impossible_observation_into_nan():
     out = np.asarray(update(jnp.full((2, 2), 0.5), jnp.zeros(2, jnp.int32), jnp.array([1, 5], jnp.int32)))
     assert np.all(np.isfinite(out[0])) and np.all(np.isnan(out[1]))
     sensor = SensorPlacement(height=5, width=5, length_scale=1.5, delta=1)
-    _, beliefs = jax.vmap(sensor.reset)(_keys(2))
+    _, beliefs = reset_batch(sensor, _keys(2))
     _, _, update = env_calls(sensor)
     out = update(beliefs, jnp.array([3, 4], jnp.int32), jnp.array([30, 2**31 - 1], jnp.int32))
     first, second = (jax.tree_util.tree_map(lambda x: x[b], out) for b in (0, 1))
