@@ -11,6 +11,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from _shared import reset_batch
 
 from pajax.beliefs import gp as gpb
 from pajax.grids import distance_to
@@ -20,6 +21,7 @@ from pajax.search import (
     GumbelSelection,
     LinearScore,
     PAParams,
+    PaperScore,
     PAPOMCPOWConfig,
     PrioritySelection,
     SubsetSelection,
@@ -44,11 +46,17 @@ def _tiger_beliefs(batch=1):
 @pytest.mark.parametrize("selection", [SubsetSelection(), SubsetSelection(tie_break=TieBreak.INDEX)])
 def test_linear_score_with_identity_weights_plans_as_the_paper_score(selection):
     """LinearScore(("reward", "info"), identity) gives the paper's terms exactly: the
-    same searches, bit for bit (sensor task, 6x6)."""
-    problem = SensorPlacement(height=6, width=6, length_scale=1.5, horizon=3, delta=1)
+    same searches, bit for bit (the sensor task, PA-POMCPOW planner, budget and batch of
+    tests/test_determinism.py, whose episodes compile the same search)."""
+    from test_determinism import BUDGET, TASKS
+
+    from experiments.registry import build
+
+    _, problem, planner = build(TASKS["sensor"], {"name": "pa_pomcpow"}, BUDGET)
     keys = _keys(2, seed=4)
-    _, beliefs = jax.vmap(problem.reset)(keys)
-    paper = PAPOMCPOWConfig(tree_queries=30, lambdas=(0.0, 0.5, 1.0, 2.0), max_depth=5, selection=selection)
+    _, beliefs = reset_batch(problem, keys)
+    paper = dataclasses.replace(planner, selection=selection)
+    assert isinstance(paper.score, PaperScore)
     linear = dataclasses.replace(paper, score=LinearScore())
     a_paper, s_paper = plan(problem, paper, keys, beliefs)
     a_linear, s_linear = plan(problem, linear, keys, beliefs)
