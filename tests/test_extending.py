@@ -10,25 +10,21 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from _rules import OneShotRule
 
 from experiments import registry
 from pajax.search import plan
 from pajax.search.jsonform import JsonForm
-from pajax.search.selection import DONE, SELECTION_RULES
+from pajax.search.selection import SELECTION_RULES
 
 
 # ---- the new module: a toy rule, E(h) = the k valid actions of lowest id ----
 @dataclasses.dataclass(frozen=True)
-class LowestIds(JsonForm):
-    """Toy selection rule: the ``k`` valid actions of lowest id, in id order, once."""
+class LowestIds(OneShotRule, JsonForm):
+    """Toy selection rule: the ``k`` valid actions of lowest id, in id order, once (the
+    members every one-scoring plain rule shares come from ``OneShotRule``)."""
 
     k: int = 2
-    cursor_dtypes = ()
-    stochastic = False
-    revising = False
-
-    def check(self, lambdas):
-        pass
 
     def size(self, num_lambdas):
         return int(self.k)
@@ -38,12 +34,6 @@ class LowestIds(JsonForm):
         ids = jnp.arange(terms.valid.shape[0])
         order = jnp.argsort(jnp.where(terms.valid, ids, ids.shape[0] + ids))[: self.k].astype(jnp.int32)
         return order, terms.valid[order], terms.reward[order]
-
-    def cursor_values(self, cursor):
-        return ()
-
-    def cursor_after(self, actions, k, scores):
-        return DONE
 
 
 @pytest.fixture

@@ -10,13 +10,13 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 import pytest
+from _rules import OneShotRule
 
 from pajax.problems import Tiger
 from pajax.scoring import ScoreTerms
 from pajax.search import PAPOMCPOWConfig, PlannerParts, StepNeeds, plan
 from pajax.search.config import NoRunTimeParams
 from pajax.search.requests import RolloutRequest, StepRequest
-from pajax.search.selection import DONE
 
 NUM_EXTRA = 40
 
@@ -34,16 +34,10 @@ class _RankedTiger(Tiger):
 
 
 @dataclasses.dataclass(frozen=True)
-class _WorstFirst:
+class _WorstFirst(OneShotRule):
     """A selection rule the search code has never seen: the K lowest-scoring actions."""
 
     k: int = 5
-    cursor_dtypes = ()
-    stochastic = False
-    revising = False
-
-    def check(self, lambdas):
-        pass
 
     def size(self, num_lambdas):
         return self.k
@@ -52,12 +46,6 @@ class _WorstFirst:
         scores = terms.reward + lambdas[0] * terms.info
         order = jnp.argsort(scores)[: self.k].astype(jnp.int32)
         return order, terms.valid[order], scores[order]
-
-    def cursor_values(self, cursor):
-        return ()
-
-    def cursor_after(self, actions, k, scores):
-        return DONE
 
 
 def _next_last(remaining, rng):

@@ -9,6 +9,7 @@ import re
 import jax
 import jax.numpy as jnp
 import pytest
+from _rules import OneShotRule
 
 from pajax.episodes import run_episodes
 from pajax.problems import Tiger
@@ -26,33 +27,20 @@ from pajax.search.protocols import (
     members,
 )
 from pajax.search.scores import LinearScore, PaperScore
-from pajax.search.selection import DONE, DynamicSubset, GumbelSelection, PrioritySelection, SubsetSelection
+from pajax.search.selection import DynamicSubset, GumbelSelection, PrioritySelection, SubsetSelection
 from pajax.search.stats import summarize_tree
 from pajax.search.tree import Tree
 
 
 @dataclasses.dataclass(frozen=True)
-class _Rule:
+class _Rule(OneShotRule):
     """A complete plain selection rule (every member of SelectionRule)."""
-
-    cursor_dtypes = ()
-    stochastic = False
-    revising = False
-
-    def check(self, lambdas):
-        pass
 
     def size(self, num_lambdas):
         return 1
 
     def select(self, terms, lambdas, cursor, salt):
         return jnp.zeros(1, jnp.int32), terms.valid[:1], terms.reward[:1]
-
-    def cursor_values(self, cursor):
-        return ()
-
-    def cursor_after(self, actions, k, scores):
-        return DONE
 
 
 @dataclasses.dataclass(frozen=True)
