@@ -35,13 +35,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from experiments.sensor_config import make_planner, make_problem
 from pajax import scoring
 from pajax.beliefs import gp as gpb
+from pajax.experiment.sensor_config import make_planner, make_problem
 
 __all__ = ["main", "naive_subset", "score_and_select"]
 
-# The sensor experiments' settings (experiments/sensor_config.py).
+# The sensor experiments' settings (pajax/experiment/sensor_config.py).
 LAMBDAS = np.asarray(make_planner("pa_pomcpow", 1).lambdas, np.float32)
 NOISE_STD = float(make_problem().noise_std)
 BATCH = 32

@@ -1,7 +1,7 @@
 """Benchmark: planning time per simulation on the sensor task, episodes batched in lockstep.
 
 For each grid, batch size B and planner (the experiment's configs,
-``experiments/sensor_config.py``), B episodes are reset, one planning step is compiled and
+``pajax/experiment/sensor_config.py``), B episodes are reset, one planning step is compiled and
 warmed up, then timed: the figure is the lockstep search's wall time / (simulations x B),
 i.e. milliseconds per simulation per episode, median over repeats (the planners' repeats
 interleaved, since the machine's load drifts). The PA-POMCPOW / POMCPOW ratio is taken in
@@ -36,7 +36,7 @@ import time
 import jax
 
 from experiments import profiling
-from experiments.sensor_config import PRESETS, make_planner, make_problem
+from pajax.experiment.sensor_config import PRESETS, make_planner, make_problem
 from pajax.search import plan
 
 __all__ = ["main", "ms_per_simulation"]

@@ -1,6 +1,6 @@
 """Benchmark: planning time per simulation on the wildfire task, episodes in lockstep.
 
-For each planner (the experiment's configs, ``experiments.wildfire_config.make_planner``)
+For each planner (the experiment's configs, ``pajax.experiment.wildfire_config.make_planner``)
 and batch size B, B episodes of the default 40 x 40 task are reset, one planning step is
 compiled and warmed up, then timed: the figure is the lockstep search's wall time /
 (simulations x B), i.e. milliseconds per simulation per episode, median over repeats
@@ -28,7 +28,7 @@ import time
 import jax
 
 from experiments import profiling
-from experiments.wildfire_config import BUDGETS, make_planner, make_problem
+from pajax.experiment.wildfire_config import BUDGETS, make_planner, make_problem
 from pajax.search import plan
 
 __all__ = ["PLANNERS", "main", "ms_per_simulation", "profile_parts"]

@@ -29,7 +29,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from experiments.wildfire_config import make_problem
+from pajax.experiment.wildfire_config import make_problem
 from pajax.tasks.wildfire import decode_cells, episode_loss, expert_action
 
 __all__ = ["Config", "Snapshot", "draw_figure", "draw_panels", "draw_wind", "draw_zones", "main", "run_episode"]

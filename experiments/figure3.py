@@ -30,9 +30,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from experiments.registry import to_json
-from experiments.sensor_config import make_planner, make_problem
 from pajax.beliefs import gp as gpb
+from pajax.experiment.registry import to_json
+from pajax.experiment.sensor_config import make_planner, make_problem
 from pajax.search import plan
 
 __all__ = [

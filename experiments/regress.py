@@ -16,7 +16,7 @@ Points (:data:`POINTS`; each with its committed reference file):
   simulator calls;
 * Table 2 (``results/table2/table2.jsonl``: loss = -total reward, undiscounted):
   PA-POMCPOW at 100 calls;
-* Tiger (``results/tiger/tiger.jsonl``, :mod:`experiments.tiger_config`, rollouts that
+* Tiger (``results/tiger/tiger.jsonl``, :mod:`pajax.experiment.tiger_config`, rollouts that
   listen): each planner at 100 and 1,000 calls, 20 steps, total reward.
 
 Figures compared per point: the protocol's score of an episode (``total_reward``; Table 2's
@@ -70,7 +70,7 @@ from pajax.sweep.spec import point_id
 __all__ = ["ALPHA", "POINTS", "TIERS", "PanelPoint", "compare", "main", "paired_test", "run_panel", "t_critical"]
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
-RUNNER = "experiments.runner:run"
+RUNNER = "pajax.experiment.runner:run"
 ALPHA = 0.01  # the panel's family-wise false-alarm rate (chosen: one spurious failure in 100 runs)
 
 

@@ -9,7 +9,7 @@ planners x grids x budgets, ``table1_greedy.json`` for Greedy, which does not se
 runs grid 25, 100 simulator calls per step and ``--seeds`` seeds (default 4) of all four
 planners and prints the same table; its records go to ``--out-dir`` (kept) or to a
 temporary folder that is removed afterwards. After the sweeps, it prints the report of
-:mod:`experiments.report` (scores, first-step tree depth when the budget 500 is present,
+:mod:`pajax.experiment.report` (scores, first-step tree depth when the budget 500 is present,
 and time per simulation) and where the records are.
 """
 
@@ -23,7 +23,7 @@ import shutil
 import sys
 import tempfile
 
-from experiments import report
+from pajax.experiment import report
 from pajax.sweep import parse_spec, run_sweep, spec_root
 
 __all__ = ["main", "quick_specs", "full_specs"]

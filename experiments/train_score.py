@@ -2,7 +2,7 @@
 
     python -m experiments.train_score --config grid25 --out results/learned/grid25/
 
-``--config`` names a config of :mod:`experiments.learn_config` or a JSON file of the same
+``--config`` names a config of :mod:`pajax.experiment.learn_config` or a JSON file of the same
 form. The run writes into ``--out``: ``config.json`` (its settings), ``curve.jsonl`` (one
 line per iteration: mean return and SE, the gradient estimate, its SE and norm, wall time,
 theta), ``checkpoint.npz`` (theta and the optimizer state, atomic, every
@@ -22,8 +22,8 @@ import statistics
 import sys
 import time
 
-from experiments import learn_config
-from experiments.registry import build
+from pajax.experiment import learn_config
+from pajax.experiment.registry import build
 from pajax.learn import TrainConfig, Trainer, read_curve, train
 from pajax.learn.loop import CURVE
 
@@ -31,7 +31,7 @@ __all__ = ["load_config", "main", "make_trainer", "plot_curve", "print_summaries
 
 
 def load_config(name: str) -> dict:
-    """A config of :mod:`experiments.learn_config` by name, or a JSON file's."""
+    """A config of :mod:`pajax.experiment.learn_config` by name, or a JSON file's."""
     if name in learn_config.CONFIGS:
         return learn_config.CONFIGS[name]
     path = pathlib.Path(name)

@@ -18,9 +18,9 @@ import numpy as np
 import pytest
 from _shared import cached, reset_batch
 
-from experiments import runner
 from pajax import PAParams, PAPOMCPOWConfig, POMCPConfig, POMCPOWConfig, plan, run_episodes
 from pajax.beliefs import gp as gpb
+from pajax.experiment import runner
 from pajax.policies import FunctionPolicy
 from pajax.problems import EnvStep, LightDark, Problem, Step, Tiger
 from pajax.tasks.sensor_placement import SensorPlacement, greedy_action
@@ -48,7 +48,7 @@ def searched_sensor():
     the same searches) and its three planners."""
     from test_determinism import BUDGET, PLANNERS, TASKS
 
-    from experiments.registry import build
+    from pajax.experiment.registry import build
 
     built = [build(TASKS["sensor"], {"name": name}, BUDGET) for name in PLANNERS]
     problem = built[0][1]
@@ -444,7 +444,7 @@ def test_a_sweep_batch_beyond_the_memory_cap_is_refused_naming_batch_size(tmp_pa
     from pajax import sweep
 
     monkeypatch.setenv("PAJAX_SWEEP_MEMORY", "2e8")  # a 100 MB cap
-    raw = {"name": "big", "runner": "experiments.runner:run", "tasks": [{"name": "sensor_placement", "grid": 200}],
+    raw = {"name": "big", "runner": "pajax.experiment.runner:run", "tasks": [{"name": "sensor_placement", "grid": 200}],
            "planners": [{"name": "pomcpow"}], "budgets": [10], "seeds": {"start": 0, "count": 8}, "batch_size": 8,
            "output": str(tmp_path / "big.jsonl")}
     spec = sweep.parse_spec(raw)
@@ -458,7 +458,7 @@ def test_a_sweep_batch_beyond_the_memory_cap_is_refused_naming_batch_size(tmp_pa
 
 def test_make_problem_refuses_a_delta_that_one_placement_uses_to_block_the_grid():
     """make_problem(25, delta=1000) was accepted: no legal action after the first step."""
-    from experiments.sensor_config import make_problem
+    from pajax.experiment.sensor_config import make_problem
 
     with pytest.raises(ValueError, match=r"^task\.delta 1000 lets 1 placement\(s\) block every cell of the 25x25 grid"):
         make_problem(25, delta=1000)

@@ -1,11 +1,11 @@
-"""experiments.depth on hand-built trees of known depth, and the authors' max_height
+"""pajax.experiment.depth on hand-built trees of known depth, and the authors' max_height
 against a literal transcription of the Julia recursion (scripts/analyze_trees.jl)."""
 
 import jax
 import numpy as np
 import pytest
 
-from experiments import depth
+from pajax.experiment import depth
 from pajax.problems import Tiger
 from pajax.search import POMCPConfig, POMCPOWConfig, plan
 from pajax.search.tree import Tree

@@ -20,9 +20,9 @@ import sys
 
 import pytest
 
-from experiments.registry import build
-from experiments.runner import make_record
 from pajax.episodes import run_episodes
+from pajax.experiment.registry import build
+from pajax.experiment.runner import make_record
 
 TASKS = {
     "sensor": {"name": "sensor_placement", "grid": 8},

@@ -1,4 +1,4 @@
-"""experiments.diagnostics: Spearman against SciPy, entropy against NumPy, and the
+"""pajax.experiment.diagnostics: Spearman against SciPy, entropy against NumPy, and the
 agreement of repeated searches on problems whose answer is known."""
 
 import functools
@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from scipy import stats as scipy_stats
 
-from experiments import diagnostics
+from pajax.experiment import diagnostics
 from pajax.problems import Tiger
 from pajax.problems.tiger import OPEN_RIGHT
 from pajax.search import POMCPOWConfig

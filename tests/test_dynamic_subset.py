@@ -15,8 +15,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from experiments.registry import make_planner
-from experiments.runner import validate
+from pajax.experiment.registry import make_planner
+from pajax.experiment.runner import validate
 from pajax.problems import Tiger
 from pajax.search import DynamicSubset, GumbelSelection, PAPOMCPOWConfig, PrioritySelection, SubsetSelection, plan
 from pajax.search.prioritized import PANodes, apply_revision

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 from _rules import OneShotRule
 
-from experiments import registry
+from pajax.experiment import registry
 from pajax.search import plan
 from pajax.search.jsonform import JsonForm
 from pajax.search.selection import SELECTION_RULES

@@ -15,8 +15,8 @@ import numpy as np
 import pytest
 
 from experiments import figure3
-from experiments.sensor_config import make_planner, make_problem
 from pajax.episodes import run_episodes
+from pajax.experiment.sensor_config import make_planner, make_problem
 
 GRID, BUDGET, STEPS, MAX_STEPS = 12, 24, (0, 2, 3), 4
 

@@ -20,7 +20,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from experiments import runner
+from pajax.experiment import runner
 from pajax.problems import Tiger
 from pajax.problems.tiger import OPEN_RIGHT
 from pajax.search import PAPOMCPOWConfig, POMCPOWConfig, plan

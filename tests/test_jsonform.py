@@ -99,7 +99,7 @@ def test_every_part_round_trips_alone(part):
 
 
 def test_the_written_form():
-    """What the records' settings hold (experiments.runner.validate): tagged parts, a
+    """What the records' settings hold (pajax.experiment.runner.validate): tagged parts, a
     function by module:name, an enum by its value, "inf" for an infinity."""
     config = PAPOMCPOWConfig(lambdas=(1.0,), selection=DynamicSubset(GumbelSelection(k=2), margin=math.inf),
                              next=next_uniform, below_root_actions=ActionSet.ALL, init_v=-math.inf)
@@ -303,7 +303,7 @@ def test_the_committed_records_are_sampled():
 def test_a_committed_records_settings_read_back_as_its_config(path, line):
     """A record's resolved planner reads back (old keys included) as the config its point
     builds today, and writes the same values under every key the record holds."""
-    from experiments.registry import build
+    from pajax.experiment.registry import build
 
     record = json.loads(line)
     settings = record["settings"]["planner"]

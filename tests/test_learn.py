@@ -291,10 +291,10 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 
 
 def test_every_training_config_builds_its_trainer():
-    """Each config of experiments/learn_config.py builds (its task, planner, features and
+    """Each config of pajax/experiment/learn_config.py builds (its task, planner, features and
     train settings are checked at construction), without running an episode."""
-    from experiments.learn_config import CONFIGS
     from experiments.train_score import make_trainer
+    from pajax.experiment.learn_config import CONFIGS
 
     for name, config in CONFIGS.items():
         trainer = make_trainer(config)
@@ -321,9 +321,9 @@ def test_cli_trains_extends_and_plots(tmp_path, capsys):
 
 
 def test_params_from_puts_the_learned_score_in_a_sweep_point(tmp_path):
-    from experiments.learn_config import CONFIGS
-    from experiments.registry import build
-    from experiments.runner import validate
+    from pajax.experiment.learn_config import CONFIGS
+    from pajax.experiment.registry import build
+    from pajax.experiment.runner import validate
 
     config = CONFIGS["smoke"]
     task = config["task"]

@@ -50,7 +50,7 @@ def test_linear_score_with_identity_weights_plans_as_the_paper_score(selection):
     tests/test_determinism.py, whose episodes compile the same search)."""
     from test_determinism import BUDGET, TASKS
 
-    from experiments.registry import build
+    from pajax.experiment.registry import build
 
     _, problem, planner = build(TASKS["sensor"], {"name": "pa_pomcpow"}, BUDGET)
     keys = _keys(2, seed=4)

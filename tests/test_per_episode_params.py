@@ -219,8 +219,8 @@ def test_es_one_batch_equals_one_batch_per_side():
 def test_sensor_grid_score_weights_per_episode():
     """8x8 sensor placement, a learnable score: the batch with three weight sets against
     three runs of the same batch with each set shared (the same compiled shapes)."""
-    from experiments.learn_config import CONFIGS
-    from experiments.registry import build
+    from pajax.experiment.learn_config import CONFIGS
+    from pajax.experiment.registry import build
 
     smoke = CONFIGS["smoke"]
     entry, problem, planner = build(smoke["task"], {**smoke["planner"], "record_grad": False}, smoke["budget"])

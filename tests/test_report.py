@@ -1,4 +1,4 @@
-"""experiments.report against NumPy means and standard errors of synthetic records."""
+"""pajax.experiment.report against NumPy means and standard errors of synthetic records."""
 
 import json
 import os
@@ -9,7 +9,7 @@ import sys
 import numpy as np
 import pytest
 
-from experiments import report
+from pajax.experiment import report
 
 
 def _records(rng):
@@ -245,8 +245,9 @@ def _write_jsonl(path, records, tail=b""):
 
 
 def _point_records(n, **task):
-    return [{"sweep": "s", "runner": "experiments.runner:run", "task": {"name": "sensor_placement", "grid": 25, **task},
-             "planner": {"name": "pomcp"}, "budget": 100, "seed": seed, "total_reward": float(seed),
+    return [{"sweep": "s", "runner": "pajax.experiment.runner:run",
+             "task": {"name": "sensor_placement", "grid": 25, **task}, "planner": {"name": "pomcp"},
+             "budget": 100, "seed": seed, "total_reward": float(seed),
              "planning_time_s": [0.1], "simulations": [100], "first_step": {"max_depth": 1}}
             for seed in range(n)]
 
@@ -273,7 +274,7 @@ def test_a_point_and_seed_with_two_different_episodes_is_refused(tmp_path):
 
 def test_the_same_seed_of_another_runner_or_scope_is_not_a_repeat():
     whole = _point_records(2)
-    first = [{**r, "runner": "experiments.runner:run_first_step", "scope": "first_step"} for r in whole]
+    first = [{**r, "runner": "pajax.experiment.runner:run_first_step", "scope": "first_step"} for r in whole]
     assert len(report.drop_duplicates(whole + first)) == 4
 
 

@@ -1,8 +1,8 @@
-"""experiments.runner: first-step records against whole episodes, point validation."""
+"""pajax.experiment.runner: first-step records against whole episodes, point validation."""
 
 import pytest
 
-from experiments import runner as sensor_runner
+from pajax.experiment import runner as sensor_runner
 
 TASK = {"name": "sensor_placement", "grid": 20}
 
@@ -36,7 +36,7 @@ def test_every_planner_with_its_defaults_fits_every_task_with_its_defaults():
     simulation states (the sensor task's path_capacity caps POMCPOW's eps horizon)."""
     import warnings
 
-    from experiments.registry import PLANNERS, TASKS, task_entry
+    from pajax.experiment.registry import PLANNERS, TASKS, task_entry
     from pajax.search.driver import check_depth
 
     for task in TASKS:
@@ -53,7 +53,7 @@ def test_authors_preset_is_the_scripts_settings():
     """The values as sisl/PA-POMCPOW.jl 67c56f1's scripts wrote them (see sensor_config)."""
     import math
 
-    from experiments.registry import build
+    from pajax.experiment.registry import build
     from pajax.search import ActionSet, UntriedRule, next_uniform
 
     _, problem, pa = build({"name": "sensor_placement", "grid": 50, "preset": "authors"}, {"name": "pa_pomcpow"}, 7)
@@ -82,7 +82,7 @@ def test_authors_preset_is_the_scripts_settings():
 
 
 def test_paper_preset_is_the_default():
-    from experiments.registry import build
+    from pajax.experiment.registry import build
 
     plain = build({"name": "sensor_placement", "grid": 25}, {"name": "pa_pomcpow"}, 10)
     paper = build({"name": "sensor_placement", "grid": 25, "preset": "paper"}, {"name": "pa_pomcpow"}, 10)
@@ -93,11 +93,11 @@ def test_paper_preset_is_the_default():
 
 def test_recommended_preset_is_the_paper_protocol_with_the_value_leaf():
     """Only the leaf estimate, c and the observation widening are the recommended preset's
-    own (experiments/sensor_config.py); the task and every other planner setting are the
+    own (pajax/experiment/sensor_config.py); the task and every other planner setting are the
     paper's, and a spec still overrides them."""
     import dataclasses
 
-    from experiments.registry import build
+    from pajax.experiment.registry import build
 
     for grid in (25, 100):
         for name in ("pa_pomcpow", "pomcpow", "pomcp"):
@@ -217,8 +217,8 @@ def test_validate_returns_every_resolved_setting():
 
 
 def test_run_episodes_reports_the_steps_done_across_the_batch():
-    from experiments.sensor_config import make_problem
     from pajax.episodes import run_episodes
+    from pajax.experiment.sensor_config import make_problem
     from pajax.policies import FunctionPolicy
     from pajax.problems import Tiger
     from pajax.search import POMCPConfig

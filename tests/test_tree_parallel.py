@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 from test_search import DECISION_TIGER, DECISION_TIGER_WIDE, PLANNERS, _belief_after_listens, _check_counts, _keys
 
-from experiments.registry import make_planner
 from pajax.episodes import run_episodes
+from pajax.experiment.registry import make_planner
 from pajax.problems import Tiger
 from pajax.problems.tiger import LISTEN, OPEN_RIGHT
 from pajax.search import PAPOMCPOWConfig, POMCPConfig, POMCPOWConfig, UntriedRule, plan

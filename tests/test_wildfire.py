@@ -19,10 +19,10 @@ import numpy as np
 import pytest
 
 from experiments import figure2
-from experiments.registry import planner_names
-from experiments.wildfire_config import BUDGETS, make_planner, make_problem
 from pajax.beliefs.gaussian import GaussianBelief
 from pajax.episodes import run_episodes
+from pajax.experiment.registry import planner_names
+from pajax.experiment.wildfire_config import BUDGETS, make_planner, make_problem
 from pajax.problems.base import Problem
 from pajax.search import SubsetSelection, plan
 from pajax.tasks.wildfire import (
@@ -894,7 +894,7 @@ def test_table2_specs_are_the_papers_grid():
     main = sweep.load_spec(root / "table2.json")
     expert = sweep.load_spec(root / "table2_expert.json")
     for spec in (main, expert):
-        assert spec.runner == "experiments.runner:run" and spec.tasks == ({"name": "wildfire"},)
+        assert spec.runner == "pajax.experiment.runner:run" and spec.tasks == ({"name": "wildfire"},)
         assert spec.seeds == range(100)
         sweep.check_points(spec, sweep.grid_points(spec))
     assert [p["name"] for p in main.planners] == ["pa_pomcpow", "pomcpow", "pomcp"]
@@ -941,7 +941,7 @@ def test_figure2_writes_a_png(tmp_path):
 
 
 def test_the_authors_preset_builds_their_score_and_selection():
-    from experiments.registry import build
+    from pajax.experiment.registry import build
     from pajax.search.selection import SubsetSelection, TieBreak, next_uniform
 
     _, problem, planner = build({"name": "wildfire", "preset": "authors"}, {"name": "pa_pomcpow"}, 100)
@@ -986,7 +986,7 @@ def test_expert_candidate_is_the_first_pick_and_leaves_the_rest_of_the_subset(fo
 
 
 def test_the_recommended_preset_is_the_authors_with_expert_leaves_and_candidate():
-    from experiments.registry import build
+    from pajax.experiment.registry import build
 
     for name in ("pa_pomcpow", "pomcpow", "pomcp"):
         _, problem, planner = build({"name": "wildfire", "preset": "recommended"}, {"name": name}, 100)

@@ -63,7 +63,7 @@ def _episode_score(record, score: str) -> float:
 @dataclasses.dataclass(frozen=True)
 class TrainConfig:
     """The training loop's settings (the chosen values and their reasons:
-    ``experiments/learn_config.py``).
+    ``pajax/experiment/learn_config.py``).
 
     Attributes:
         estimator: ``"reinforce"`` or ``"es"``.

@@ -210,7 +210,7 @@ class Problem:
         """``[A, F]`` features of every action at ``belief`` (the belief a search plans
         from) such that actions with equal features are interchangeable there, their values
         equal up to what the features leave out; on a scale where a difference of about
-        1e-3 is immaterial. :mod:`experiments.diagnostics` groups root actions into classes
+        1e-3 is immaterial. :mod:`pajax.experiment.diagnostics` groups root actions into classes
         of equal (rounded) features. Default ``None``: the problem defines no classes."""
         del belief
         return None

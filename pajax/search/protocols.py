@@ -211,7 +211,7 @@ class PlannerStats(Protocol):
         ...
 
     def record(self) -> dict[str, int | float]:
-        """Its per-step figures of the JSON episode record (``experiments.runner.
+        """Its per-step figures of the JSON episode record (``pajax.experiment.runner.
         make_record`` lists each key over the steps)."""
         ...
 

@@ -6,7 +6,10 @@ runs batches and yields each one's records as it completes; only the driver writ
 them to the output, so resuming works the same with every backend.
 
 The runner is named by import path, ``"module:function"``, and is imported where the
-batch runs (a Ray worker imports it too, so it must be importable there).
+batch runs (a Ray worker imports it too, so it must be importable there). A runner module
+that moved keeps its old name in :data:`MOVED_RUNNERS`, the one table of former names:
+:func:`import_callable` resolves through it, and a resume counts a record of the old
+name as the new name's (:func:`current_path`).
 """
 
 from __future__ import annotations
@@ -28,13 +31,30 @@ __all__ = [
     "LocalBackend",
     "RayBackend",
     "RunnerError",
+    "MOVED_RUNNERS",
     "SweepPoint",
+    "current_path",
     "execute_batch",
     "import_callable",
     "make_backend",
 ]
 
 BACKENDS = ("local", "ray")
+
+# Runner modules that moved: {former module: current module}. Committed specs and records
+# (results/**.jsonl, never rewritten) name runners by the former paths, so each resolves to
+# the same function and its records count as that function's.
+MOVED_RUNNERS: dict[str, str] = {
+    "experiments.runner": "pajax.experiment.runner",  # the experiment layer moved into pajax/
+    "experiments.sensor_runner": "pajax.experiment.runner",  # the sensor task's runner before 4dce764
+}
+
+
+def current_path(path: str) -> str:
+    """``path`` (``"module:attribute"``) with a moved module's current name
+    (:data:`MOVED_RUNNERS`); any other path as it is."""
+    module, sep, attribute = path.partition(":")
+    return MOVED_RUNNERS.get(module, module) + sep + attribute
 
 
 class RunnerError(RuntimeError):
@@ -83,12 +103,13 @@ class Batch(NamedTuple):
 
 
 def import_callable(path: str) -> Callable[..., Any]:
-    """Imports a callable named ``"module:attribute"`` (the attribute may be dotted).
+    """Imports a callable named ``"module:attribute"`` (the attribute may be dotted; a moved
+    module's former name is read as its current one, :func:`current_path`).
 
     Raises:
         ValueError: the path is malformed, or does not name an importable callable.
     """
-    module_name, sep, attribute = path.partition(":")
+    module_name, sep, attribute = current_path(path).partition(":")
     if not sep or not module_name or not attribute:
         raise ValueError(f"{path!r} is not of the form 'module:function'")
     try:

@@ -52,7 +52,8 @@ sizes: a runner with an `estimate(task, planner, budget)` (attribute or module f
   returning bytes_per_episode, bytes_shared, simulations_per_episode, field) has one batch
   of every point sized first: over half the machine's memory ($PAJAX_SWEEP_MEMORY bytes
   replace the machine's) or 10**9 simulator calls is refused (exit 2, naming the field).
-  A runner's `aliases` (import paths it had before) count those records as its own;
+  A runner's `aliases` (import paths it had before) count those records as its own, as
+  do a moved runner module's former paths (MOVED_RUNNERS in pajax/sweep/backends.py);
   another runner's records are not done and are not resumed onto.
 
 records: one JSON object per line: the runner's figures plus sweep, point, runner, task,

@@ -10,7 +10,8 @@ repairs a partial last line, and runs only the missing episodes (see
 about as many seeds at every point.
 
 A record counts as done only for its own runner: the spec's ``runner``, or an import path
-the runner was known by before (its ``aliases`` attribute, a tuple of ``"module:function"``).
+the runner was known by before (its ``aliases`` attribute, a tuple of ``"module:function"``,
+or its module's former name, :data:`pajax.sweep.backends.MOVED_RUNNERS`).
 Resuming adds records to a point only if the records already there were made by the
 same runner, code (commit, uncommitted changes, versions) and settings; records without
 ``code`` or ``settings`` (written before records held them: *legacy* records) count as
@@ -30,7 +31,7 @@ from typing import Any, NamedTuple
 
 from tqdm import tqdm
 
-from pajax.sweep.backends import Batch, SweepPoint, make_backend
+from pajax.sweep.backends import Batch, SweepPoint, current_path, make_backend
 from pajax.sweep.provenance import code_key, code_state, settings_conflict
 from pajax.sweep.spec import (
     SpecError,
@@ -76,14 +77,17 @@ class SweepSummary(NamedTuple):
 
 
 def _runners(spec: SweepSpec) -> tuple[str, ...]:
-    """The import paths whose records are the spec's runner's: its own, then its ``aliases``."""
+    """The import paths whose records are the spec's runner's: its own, then its ``aliases``,
+    each under its module's current name (:func:`~pajax.sweep.backends.current_path`)."""
     aliases = getattr(_import(spec.runner, "runner"), "aliases", ())
-    return (spec.runner, *aliases)
+    return tuple(dict.fromkeys(current_path(path) for path in (spec.runner, *aliases)))
 
 
 def _own(record: Mapping[str, Any], runners: Sequence[str]) -> bool:
-    """Whether ``record`` is the runner's (a record without ``runner`` is counted as its own)."""
-    return "runner" not in record or record["runner"] in runners
+    """Whether ``record`` is the runner's (a record without ``runner`` is counted as its own;
+    one naming a moved module's former path, as the current path)."""
+    runner = record.get("runner")
+    return "runner" not in record or (isinstance(runner, str) and current_path(runner) in runners)
 
 
 def _done_keys(records: Sequence[Mapping[str, Any]], spec: SweepSpec) -> set:

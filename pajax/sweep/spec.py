@@ -3,7 +3,7 @@
 A sweep spec (JSON or TOML) names a *runner* by import path and the grid to run::
 
     name = "sensor_small"
-    runner = "experiments.sensor_runner:run"
+    runner = "pajax.experiment.runner:run"
     tasks = [{name = "sensor_placement", grid = 20}]
     planners = [{name = "pomcpow"}, {name = "pa_pomcpow", lambdas = [0.0, 0.5, 1.0]}]
     budgets = [100, 1000]               # simulator calls per planning step

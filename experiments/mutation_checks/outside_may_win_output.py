@@ -1,7 +1,8 @@
 """Output check of select._outside_may_win 15 (a test gap: the flag differs, the picks must not):
 run from a copy of mutants/ with MUTANT_UNDER_TEST set to the mutant, then to "", and compare the
 hashes. select_subset on 6 instances (A = 4,000-5,500 > 4 x pool_size, one with ties) equals
-select_subset_exact; prints a sha256 of the picks."""
+select_subset_exact; prints a sha256 of the picks.
+Mutation batch 5's check of that mutant (results/mutation/batch5/new_kills.csv)."""
 import hashlib
 
 import jax.numpy as jnp

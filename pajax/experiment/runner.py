@@ -1,18 +1,20 @@
 """The sweep runner of every task (Table 1, Table 2, tree depth, timing).
 
 ``run(task, planner, budget, seeds)`` runs the seeds' episodes in lockstep and returns one
-record per seed (the figures :mod:`experiments.report` reads). ``run_first_step`` plans
+record per seed (the figures :mod:`pajax.experiment.report` reads). ``run_first_step`` plans
 only the first step of each episode (the paper's tree-depth measurement: the initial tree
 over many realizations); its records carry ``"scope": "first_step"`` and equal the first
 step of ``run``'s episodes for the same seeds. ``run_depth`` is ``run_first_step`` whose
-records also carry the three depth measures of :mod:`experiments.depth` (``"depth"``);
+records also carry the three depth measures of :mod:`pajax.experiment.depth` (``"depth"``);
 ``run_agreement`` plans each seed's first step twice from the same belief
-(:mod:`experiments.diagnostics`, ``"scope": "agreement"``). ``validate`` checks a point
+(:mod:`pajax.experiment.diagnostics`, ``"scope": "agreement"``). ``validate`` checks a point
 before a sweep runs anything, and ``estimate`` gives the sizes of one of its episodes (the
 sweep's memory and work caps, :func:`pajax.sweep.check_points`). Task and planner dicts
-name a registered task and planner (:mod:`experiments.registry`) and hold overrides of
-their defaults. ``run`` and ``run_first_step`` were ``experiments.sensor_runner``'s before
-4dce764; their ``aliases`` say so, so the sweep counts the records of those names as theirs.
+name a registered task and planner (:mod:`pajax.experiment.registry`) and hold overrides of
+their defaults. Committed specs and records name these functions by the import paths
+they had in ``experiments/`` (this module's, and before 4dce764 the sensor task's runner's):
+the sweep resolves those through its table of moved runner modules
+(:data:`pajax.sweep.backends.MOVED_RUNNERS`) and counts their records as these functions'.
 """
 
 from __future__ import annotations
@@ -25,9 +27,9 @@ from typing import Any
 import jax
 import numpy as np
 
-from experiments import depth, diagnostics
-from experiments.registry import build, to_json
 from pajax.episodes import run_episodes
+from pajax.experiment import depth, diagnostics
+from pajax.experiment.registry import build, to_json
 from pajax.search import POMCPConfig
 from pajax.search.driver import check_depth
 
@@ -158,9 +160,6 @@ def run(task: dict, planner: dict, budget: int, seeds: list[int], progress=None)
     return [make_record(e) for e in episodes]
 
 
-run.aliases = ("experiments.sensor_runner:run",)
-
-
 def run_first_step(task: dict, planner: dict, budget: int, seeds: list[int], progress=None) -> list[dict]:
     """The first planning step only of each seed's episode; one record per seed.
 
@@ -171,9 +170,6 @@ def run_first_step(task: dict, planner: dict, budget: int, seeds: list[int], pro
     return [{"scope": "first_step", **make_record(e)} for e in episodes]
 
 
-run_first_step.aliases = ("experiments.sensor_runner:run_first_step",)
-
-
 def _searching(name: str, config) -> None:
     if not hasattr(config, "parts"):
         raise ValueError(f"planner: {name} does not search; this runner needs a planner")
@@ -181,7 +177,7 @@ def _searching(name: str, config) -> None:
 
 def run_depth(task: dict, planner: dict, budget: int, seeds: list[int]) -> list[dict]:
     """:func:`run_first_step`'s records (the same keys, the same figures) with the first
-    search tree's depth measures under ``"depth"`` (:func:`experiments.depth.depth_measures`:
+    search tree's depth measures under ``"depth"`` (:func:`pajax.experiment.depth.depth_measures`:
     true depth, levels, the authors' ``max_height`` and whether it fails); POMCP trees are
     laid out as BasicPOMCP's, the others as POMCPOW's."""
     _, problem, config = _build(task, planner, budget)
@@ -198,7 +194,7 @@ def run_depth(task: dict, planner: dict, budget: int, seeds: list[int]) -> list[
 
 def run_agreement(task: dict, planner: dict, budget: int, seeds: list[int]) -> list[dict]:
     """Two searches of each seed's first step from the same belief with independent keys
-    (:func:`experiments.diagnostics.plan_agreement`); one record per seed with
+    (:func:`pajax.experiment.diagnostics.plan_agreement`); one record per seed with
     ``"scope": "agreement"``. The first search is the seed's first step in :func:`run`."""
     _, problem, config = _build(task, planner, budget)
     _searching(planner.get("name"), config)

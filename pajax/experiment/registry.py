@@ -43,9 +43,9 @@ __all__ = ["PLANNERS", "PLANNER_ENTRIES", "PROJECT_ROOT", "PlannerEntry", "TASKS
            "describe_task", "learned_planner", "make_planner", "planner_names", "task_entry", "to_json"]
 
 TASKS: dict[str, str] = {
-    "sensor_placement": "experiments.sensor_config",
-    "wildfire": "experiments.wildfire_config",
-    "tiger": "experiments.tiger_config",
+    "sensor_placement": "pajax.experiment.sensor_config",
+    "wildfire": "pajax.experiment.wildfire_config",
+    "tiger": "pajax.experiment.tiger_config",
 }
 
 
@@ -126,7 +126,7 @@ PLANNER_ENTRIES: dict[str, PlannerEntry] = {
 PLANNERS: dict[str, type] = {name: entry.config for name, entry in PLANNER_ENTRIES.items()}
 
 
-PROJECT_ROOT = pathlib.Path(__file__).resolve().parents[1]  # a relative params_from is resolved here
+PROJECT_ROOT = pathlib.Path(__file__).resolve().parents[2]  # a relative params_from is resolved here
 _LEARNED_FIELDS = ("method", "gumbel_k", "temperature", "record_grad", "lambdas", "score")
 
 

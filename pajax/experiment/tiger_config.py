@@ -15,7 +15,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from experiments.registry import TaskEntry, describe_task
+from pajax.experiment.registry import TaskEntry, describe_task
 from pajax.problems import Tiger
 
 __all__ = ["MAX_DEPTH", "MAX_STEPS", "PLANNER_OVERRIDES", "TASK", "make_problem"]

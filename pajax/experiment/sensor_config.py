@@ -7,7 +7,7 @@ PA-POMCPOW). What the sensor experiments set differently is here, each with its 
 the paper (section), the authors' code (sisl/PA-POMCPOW.jl at commit 67c56f1), or
 "chosen because ...". docs/protocols.md lists the same table. Experiments build problems and
 planners only through :func:`make_problem` and :func:`make_planner` (or the registry,
-:mod:`experiments.registry`), so a sweep's JSONL records hold the exact overrides.
+:mod:`pajax.experiment.registry`), so a sweep's JSONL records hold the exact overrides.
 
 Protocols (a task dict's ``"preset"``): ``"paper"`` (the default: the paper's text where
 it says something, the choices above where it does not), ``"authors"`` (Table 1 as the
@@ -24,9 +24,9 @@ from __future__ import annotations
 import math
 from typing import Any
 
-from experiments.registry import TaskEntry, describe_task
-from experiments.registry import make_planner as _registry_planner
 from pajax.checks import is_int
+from pajax.experiment.registry import TaskEntry, describe_task
+from pajax.experiment.registry import make_planner as _registry_planner
 from pajax.tasks.sensor_placement import SensorPlacement, greedy_action
 
 __all__ = ["AUTHORS_PLANNERS", "AUTHORS_TASK", "AUTHORS_TREE_PLANNERS", "GRIDS", "LENGTH_SCALE_FRACTION",

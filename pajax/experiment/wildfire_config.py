@@ -6,7 +6,7 @@ authors' code sisl/PA-POMCPOW.jl at commit 67c56f1, or "chosen because ..."). Th
 holds what the experiments change on top of them (:data:`TASK_OVERRIDES`), the planners'
 overrides of their dataclass defaults and the budgets, and the registry entry
 (:data:`TASK`): experiments build problems and planners only through
-:mod:`experiments.registry`, so a sweep's records hold the exact overrides.
+:mod:`pajax.experiment.registry`, so a sweep's records hold the exact overrides.
 
 Table 2 reports the mean **loss** of an episode: minus its undiscounted total reward
 (:func:`pajax.tasks.wildfire.episode_loss`), i.e. ten times the counters of the zones the
@@ -17,8 +17,8 @@ from __future__ import annotations
 
 from typing import Any
 
-from experiments.registry import TaskEntry, describe_task
-from experiments.registry import make_planner as _registry_planner
+from pajax.experiment.registry import TaskEntry, describe_task
+from pajax.experiment.registry import make_planner as _registry_planner
 from pajax.tasks.wildfire import Wildfire, expert_action
 
 __all__ = ["AUTHORS_PLANNERS", "AUTHORS_TASK", "BUDGETS", "PLANNER_OVERRIDES", "PRESETS", "PRESET_TASKS",

@@ -1,10 +1,10 @@
 """Figures of the exploration runs that the report does not print (the recommended configuration).
 
-    python results/recommended/exploration/analyze.py summary FILE.jsonl ...
+    python experiments/exploration/analyze.py summary FILE.jsonl ...
         per point: mean total reward +- SE, steps, placements, planning time, seed range
-    python results/recommended/exploration/analyze.py paired FILE.jsonl ...
+    python experiments/exploration/analyze.py paired FILE.jsonl ...
         per pair of points with common seeds: mean difference of total reward +- SE
-    python results/recommended/exploration/analyze.py ties GRID SEEDS
+    python experiments/exploration/analyze.py ties GRID SEEDS
         (JAX; run from the repository root with PYTHONPATH=.) how many of PA-POMCPOW's 20
         root picks (paper scores, Algorithm 2) are made among exact score ties, at the
         first step of seeds 10000..10000+SEEDS-1
@@ -67,9 +67,9 @@ def ties(grid, count):
     import jax
     import numpy as np
 
-    from experiments.registry import build
     from pajax import scoring
     from pajax.episodes import env_calls, episode_keys, fold_keys
+    from pajax.experiment.registry import build
 
     _, problem, config = build({"name": "sensor_placement", "grid": grid}, {"name": "pa_pomcpow"}, 10)
     keys = episode_keys(list(range(10000, 10000 + count)))

@@ -1,11 +1,11 @@
 """The class rank correlation against the rounding step of the classes.
 
-    PYTHONPATH=. nice -n 5 python results/recommended/exploration/classes.py GRID SEEDS OUT.jsonl
+    PYTHONPATH=. nice -n 5 python experiments/exploration/classes.py GRID SEEDS OUT.jsonl
 
 Searches the first step of seeds 10000..10000+SEEDS-1 twice (PA-POMCPOW and POMCPOW, the
 recommended preset, 1000 calls; the searches of ``run_agreement``) and, for each rounding
 step, records per seed the plain and the class rank correlation
-(:mod:`experiments.diagnostics`), then prints mean +- SE (n) per planner and step.
+(:mod:`pajax.experiment.diagnostics`), then prints mean +- SE (n) per planner and step.
 """
 
 from __future__ import annotations
@@ -15,9 +15,9 @@ import sys
 
 import numpy as np
 
-from experiments import diagnostics
-from experiments.registry import build
-from experiments.report import mean_se
+from pajax.experiment import diagnostics
+from pajax.experiment.registry import build
+from pajax.experiment.report import mean_se
 
 RESOLUTIONS = (1e-9, 1e-6, 1e-4, 1e-3, 1e-2, 1e-1)
 

@@ -2,7 +2,7 @@
 
 A config is ``{"task": task dict, "planner": planner dict, "budget": tree queries,
 "train": TrainConfig fields}`` (the task and planner dicts as in a sweep spec:
-:mod:`experiments.registry`). What the paper leaves open is chosen here, each with its
+:mod:`pajax.experiment.registry`). What the paper leaves open is chosen here, each with its
 reason; ``--config PATH.json`` takes a file of the same form instead.
 
 Seed ranges: training uses seeds from ``train.seed_start`` >= 20,000
@@ -120,7 +120,7 @@ CONFIGS: dict[str, dict[str, Any]] = {
         "train": {**_TRAIN_25, "estimator": "es", "pairs": 8, "pair_batch": 8, "sigma": 0.1,
                   "learning_rate": 0.02, "iterations": 12, "seed_start": 21_000},
     },
-    # The wildfire task of Table 2 (experiments/wildfire_config.py: the paper's 40 x 40 task,
+    # The wildfire task of Table 2 (pajax/experiment/wildfire_config.py: the paper's 40 x 40 task,
     # max_depth 20) at 100 calls per step (Table 2's smallest budget: the cheapest to train
     # on), with grid25_reward_es's estimator (the one that won on the sensor task:
     # results/learned/README.md) and sigma. A wildfire episode costs about a tenth of a

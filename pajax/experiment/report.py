@@ -11,7 +11,7 @@ budget x planner; ``--score`` picks it (:data:`SCORES`): ``total_reward``, the d
 the undiscounted total reward, as the paper's Table 2 reports the wildfire task, or
 ``discounted_loss``, minus the discounted return (Table 2 as the authors' runner summed it); the table
 title names it), the tree depth of the first planning step (paper: "initial tree from 500
-simulations over 100 realizations"), the depth measures of :mod:`experiments.depth` where
+simulations over 100 realizations"), the depth measures of :mod:`pajax.experiment.depth` where
 the records carry them (``run_depth``), the agreement of repeated searches
 (``run_agreement``), the planning time per simulation, and with ``--paired VARIANT BASE``
 the per-seed differences of two planner columns over the seeds both hold (a paired
@@ -47,8 +47,8 @@ import os
 import sys
 from collections.abc import Iterable, Sequence
 
-from experiments import registry
-from pajax.sweep import point_id
+from pajax.experiment import registry
+from pajax.sweep import current_path, point_id
 from pajax.sweep.provenance import settings_conflict
 
 __all__ = ["SCORES", "agreement_table", "drop_duplicates", "check_settings", "depth_measures_table", "depth_table",
@@ -114,23 +114,27 @@ def _where(record: dict) -> str:
     return f"{record.get('_file', 'records')} line {record['_line']}" if "_line" in record else "a given record"
 
 
-_BOOKKEEPING = {"sweep", "timestamp", "host", "pajax_version", "code", "settings", "allow_mixed", "_file", "_line"}
+_BOOKKEEPING = {"sweep", "runner", "timestamp", "host", "pajax_version", "code", "settings", "allow_mixed", "_file",
+                "_line"}
 
 
 def _episode(record: dict) -> dict:
-    """What a record says about its episode: everything but bookkeeping and timings."""
+    """What a record says about its episode: everything but bookkeeping and timings (the
+    runner is part of :func:`drop_duplicates`' key, under its current import path)."""
     return {k: v for k, v in record.items() if k not in _BOOKKEEPING and "time" not in k}
 
 
 def drop_duplicates(records: list[dict]) -> list[dict]:
-    """Each (runner, scope, point, seed) once: a repeat holding the same episode (a file
-    given twice, two sweeps that ran one point) is dropped with a warning on stderr; a
-    repeat holding a different episode is a ValueError naming both records."""
+    """Each (runner, scope, point, seed) once (a runner under its current import path,
+    :func:`pajax.sweep.current_path`): a repeat holding the same episode (a file given
+    twice, two sweeps that ran one point) is dropped with a warning on stderr; a repeat
+    holding a different episode is a ValueError naming both records."""
     kept: dict[tuple, dict] = {}
     dropped = []
     for r in records:
         point = r.get("point") or point_id(r["task"], r["planner"], r["budget"])
-        key = (r.get("runner"), r.get("scope"), point, r.get("seed"))
+        runner = r.get("runner")
+        key = (current_path(runner) if isinstance(runner, str) else runner, r.get("scope"), point, r.get("seed"))
         first = kept.setdefault(key, r)
         if first is r:
             continue
@@ -377,7 +381,7 @@ def agreement_table(records: list[dict]) -> str:
     planner x budget; the rate at which the searches chose the same action, the mean
     Spearman rho of their root Q ± SE (over the seeds where it is defined: n), the same for
     the class rank correlation (over classes of root actions with equal rounded features,
-    :mod:`experiments.diagnostics`), the mean number of shared root actions and of shared
+    :mod:`pajax.experiment.diagnostics`), the mean number of shared root actions and of shared
     classes, and the mean root visit entropy (nats). The class columns read "–" where no
     record holds them (records written before them, problems without classes); a note
     under the table names the classes' rounding step."""
@@ -502,6 +506,8 @@ def full_report(records: list[dict], score: str = "total_reward",
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    """The command line (``python -m experiments.report``, the module docstring's usage);
+    0, 2 for bad records or arguments, 141 when the reader closed the pipe."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("jsonl", nargs="+")
     parser.add_argument("--out", help="also write the markdown here")
@@ -539,6 +545,3 @@ def _print_quietly(text: str) -> int:
         return 141
     return 0
 
-
-if __name__ == "__main__":
-    sys.exit(main())

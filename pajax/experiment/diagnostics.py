@@ -36,7 +36,7 @@ reward (results/recommended/exploration.md, "Class rank correlation", measures t
 figures at steps 1e-9 to 0.1).
 
 The first search of a seed uses the key of the seed's first planning step in
-:func:`experiments.runner.run` (so it is that step's search); search ``j >= 1`` uses
+:func:`pajax.experiment.runner.run` (so it is that step's search); search ``j >= 1`` uses
 ``fold_in(that key, j)``.
 """
 

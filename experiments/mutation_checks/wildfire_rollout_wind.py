@@ -3,7 +3,8 @@ copy of mutants/ with MUTANT_UNDER_TEST set to the mutant, then to "", and compa
 
 Returns of rollout_given for the random and the Expert rollout policy, both clear timings,
 6 states (reset, then 0-5 random steps) x 16 noises x 3 step limits; prints a sha256 of
-their float32 bytes and the count."""
+their float32 bytes and the count.
+Mutation batch 5's check of that mutant (results/mutation/batch5/equivalent.csv)."""
 import hashlib
 
 import jax
