@@ -151,3 +151,13 @@ def test_the_sweep_and_its_command_line_import_no_jax(code):
     env = {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, [str(ROOT), os.environ.get("PYTHONPATH")]))}
     done = subprocess.run([sys.executable, "-c", check], cwd=ROOT, env=env, capture_output=True, text=True)
     assert done.returncode == 0, done.stderr
+
+
+def test_results_hold_outputs_and_their_descriptions_only():
+    """No code under results/: scripts live in experiments/, results/ holds what they wrote
+    (records, tables, figures, logs) and the READMEs that name the commands."""
+    outputs = {".csv", ".json", ".jsonl", ".log", ".md", ".npz", ".png", ".txt"}
+    files = [p for p in (ROOT / "results").rglob("*") if p.is_file()]
+    assert files
+    others = sorted(str(p.relative_to(ROOT)) for p in files if p.suffix not in outputs)
+    assert others == []
