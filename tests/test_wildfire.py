@@ -1,6 +1,6 @@
 """The wildfire task against slow, obviously correct NumPy references and Monte Carlo.
 
-References are written independently of ``pajax/tasks/wildfire.py``: the fire sub-step is
+References are written independently of ``pajax/tasks/wildfire/``: the fire sub-step is
 a loop over cells and offsets (the authors' stencil as the literal Julia expression
 ``ii != 0 | jj != 0``), distances are brute-force minima over cells, the Kalman filter is
 the float64 information form, and observations are decoded from their bytes with NumPy.
