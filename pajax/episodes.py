@@ -18,7 +18,7 @@ import numpy as np
 from pajax.checks import MAX_SEED, check, check_bool, check_int
 from pajax.search import device
 from pajax.search.driver import plan_resolved, resolve_params
-from pajax.search.inputs import check_problem, checked_values, finite_flag
+from pajax.search.inputs import check_environment, checked_values, finite_flag
 from pajax.search.protocols import PlannerConfig, Policy, conform
 from pajax.search.stats import SearchStats
 
@@ -214,7 +214,7 @@ def run_episodes(problem, config, keys_or_seeds, max_steps: int, *, keep_tree: b
     if not is_policy:
         params = resolve_params(config, params, batch)  # bad params raise before the first step
     check_bool(keep_tree, "keep_tree")
-    check_problem(problem, ("reset", "env_step", "update_belief"))
+    check_environment(problem)
     checks = _Checks(problem, keys_or_seeds)
     reset, _, update_belief = env_calls(problem)
     env_step = device.vmapped(problem, _env_step_flagged, (0, 0, 0))

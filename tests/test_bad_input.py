@@ -407,9 +407,12 @@ def test_problem_keep_tree_and_a_policy_action_are_checked():
     """A string problem raised AttributeError; keep_tree took any value; a policy's float
     action was truncated to an integer."""
     beliefs = np.full((2, 2), 0.5, np.float32)
-    with pytest.raises(ValueError, match=r"^problem must be a Problem \(methods reset, step, valid_actions\), got str"):
+    with pytest.raises(ValueError, match=r"^problem must be a Problem \(the GenerativeModel and PlannerHooks roles, "
+                                         r"pajax\.problems\.protocols\), got str without num_actions, discount, "):
         plan("tiger", PLANNERS[0], _keys(2), beliefs)
-    with pytest.raises(ValueError, match=r"^problem must be a Problem \(methods reset, env_step, update_belief\)"):
+    with pytest.raises(ValueError, match=r"^problem must be a Problem \(the Environment role, pajax\.problems\."
+                                         r"protocols\), got NoneType without num_actions, discount, reset, env_step, "
+                                         r"update_belief"):
         run_episodes(None, PLANNERS[0], [0], 1)
     with pytest.raises(ValueError, match=r"^keep_tree must be a bool, got 'yes'"):
         plan(Tiger(), PLANNERS[0], _keys(2), beliefs, keep_tree="yes")

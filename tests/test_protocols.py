@@ -12,7 +12,7 @@ import pytest
 from _rules import OneShotRule
 
 from pajax.episodes import run_episodes
-from pajax.problems import Tiger
+from pajax.problems import Problem, Tiger
 from pajax.search import PAPOMCPOWConfig, PlannerParts, POMCPOWConfig, StepNeeds, plan
 from pajax.search.config import NoRunTimeParams
 from pajax.search.protocols import (
@@ -173,6 +173,31 @@ def test_the_built_in_parts_conform():
         conform(config, PlannerConfig, "config")
     from pajax.search.prioritized import PAStats
     conform(PAStats(1, 1, 0.0), PlannerStats, "planner")
+
+
+def test_the_tasks_play_every_role_and_a_missing_member_is_named():
+    from pajax.problems import LightDark, ScoredBandit, protocols
+    from pajax.tasks import SensorPlacement, Wildfire
+
+    roles = (protocols.Environment, protocols.GenerativeModel, protocols.PlannerHooks, protocols.ScoreHooks,
+             protocols.FeatureHooks, protocols.ExperimentHooks)
+    for task in (Tiger(), LightDark(), ScoredBandit(), SensorPlacement(height=5, width=5), Wildfire()):
+        for role in roles:
+            conform(task, role, "problem")
+
+    @dataclasses.dataclass(frozen=True)
+    class _NoModel(Problem):  # an environment alone: the base class gives no generative model
+        num_actions = 2
+        discount = 0.9
+
+    beliefs = jnp.full((2, 2), 0.5)
+    with pytest.raises(PartError, match=r"^problem must be a Problem \(the GenerativeModel and PlannerHooks roles, "
+                                        r"pajax\.problems\.protocols\), got _NoModel without sample_state, step, "
+                                        r"is_terminal, valid_actions, obs_weight$"):
+        plan(_NoModel(), POMCPOWConfig(), jax.random.split(jax.random.key(0), 2), beliefs)
+    with pytest.raises(PartError, match=r"^problem must be a problem with score terms \(the PaperScore family\), got "
+                                        r"_NoModel without score_terms$"):
+        PaperScore().check_problem(_NoModel())
 
 
 def test_members_lists_attributes_and_methods_in_declaration_order():

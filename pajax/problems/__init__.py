@@ -1,4 +1,9 @@
-"""pajax.problems: the POMDP interface (:class:`Problem`) and small classic problems.
+"""pajax.problems: the POMDP interface and small classic problems.
+
+A problem's roles are the protocols of :mod:`pajax.problems.protocols` (``Environment``,
+``GenerativeModel``, ``PlannerHooks``, ``ScoreHooks``, ``FeatureHooks``,
+``ExperimentHooks``), each listing what a task must implement; :class:`Problem` is the
+base class that gives their defaults.
 
 A problem is a frozen dataclass whose methods are pure JAX functions of one episode; the
 search jits and vmaps them. A minimal problem (a noisy coin you may guess or peek at)::
@@ -34,13 +39,23 @@ search jits and vmaps them. A minimal problem (a noisy coin you may guess or pee
     keys = jax.random.split(jax.random.key(0), 4)
     actions, stats = plan(Coin(), POMCPOWConfig(), keys, jnp.full((4, 2), 0.5))
 
-Add ``score_terms`` (a ``pajax.scoring.ScoreTerms``) to use PA-POMCPOW.
+Add ``score_terms`` (a ``pajax.scoring.ScoreTerms``, the ``ScoreHooks`` role) to use PA-POMCPOW.
 """
 
 from pajax.problems.bandit import ScoredBandit
 from pajax.problems.base import EnvStep, Problem, Step, uniform_valid_action
 from pajax.problems.light_dark import LightDark, LightDarkState
+from pajax.problems.protocols import (
+    Environment,
+    ExperimentHooks,
+    FeatureHooks,
+    GenerativeModel,
+    PlannerHooks,
+    ProblemFacts,
+    ScoreHooks,
+)
 from pajax.problems.tiger import Tiger
 
-__all__ = ["EnvStep", "LightDark", "LightDarkState", "Problem", "ScoredBandit", "Step", "Tiger",
+__all__ = ["EnvStep", "Environment", "ExperimentHooks", "FeatureHooks", "GenerativeModel", "LightDark",
+           "LightDarkState", "PlannerHooks", "Problem", "ProblemFacts", "ScoreHooks", "ScoredBandit", "Step", "Tiger",
            "uniform_valid_action"]

@@ -1,4 +1,6 @@
-"""The POMDP problem interface that the planners search.
+"""The POMDP problem base class, :class:`Problem`: the defaults of a problem's roles, whose
+contracts are the protocols of :mod:`pajax.problems.protocols` (the real environment, the
+generative model, the planner hooks, the score hooks, the experiment hooks).
 
 A problem is a frozen (hashable) dataclass whose methods are pure JAX functions of **one**
 episode: one belief, one state, one action. The search (:mod:`pajax.search.device`) is the
@@ -21,7 +23,9 @@ Four kinds of object flow through the interface:
   ``score_features(ctx, nb)`` instead).
 
 The real environment is separate (``reset``/``env_step``), because a task's true state may be
-much larger than a simulation state (the sensor task's true state is the whole field).
+much larger than a simulation state (the sensor task's true state is the whole field):
+:class:`~pajax.problems.protocols.Environment` and
+:class:`~pajax.problems.protocols.GenerativeModel` are separate roles.
 """
 
 from __future__ import annotations
@@ -64,32 +68,23 @@ def uniform_valid_action(key: PRNGKey, valid: Array) -> Array:
 
 @dataclasses.dataclass(frozen=True)
 class Problem:
-    """Base class of a POMDP. Subclasses are frozen dataclasses of static settings.
+    """Base class of a POMDP: the defaults of its roles. Subclasses are frozen dataclasses
+    of static settings.
 
-    Required (raise ``NotImplementedError`` here): ``num_actions``, ``discount``,
-    ``reset``, ``env_step``, ``update_belief``, ``sample_state``, ``step``,
-    ``is_terminal``, ``valid_actions``, ``obs_weight``. PA-POMCPOW additionally needs
-    ``score_terms`` (and, where the node belief is not the belief, ``root_node_belief`` and
-    ``update_node_belief``).
+    The roles and what a task must implement are the protocols of
+    :mod:`pajax.problems.protocols`; this class implements none of the required members
+    (``num_actions``, ``discount``; ``reset``, ``env_step``, ``update_belief``;
+    ``sample_state``, ``step``, ``is_terminal``, ``valid_actions``, ``obs_weight``;
+    ``score_terms`` for PA-POMCPOW), so a problem that lacks one is refused by name where
+    its role is checked (``plan``, ``run_episodes``, a score family), before any work.
+    What it gives, by role (the sections below): ``Environment``'s ``check_action`` and
+    ``obs_valid``; ``GenerativeModel``'s ``check_beliefs``, ``context`` and
+    ``root_valid_actions``; every ``PlannerHooks`` member (``max_search_depth``,
+    ``rollout_action``, ``obs_key``, ``rollout``); ``ScoreHooks``' ``root_node_belief`` and
+    ``update_node_belief``; both ``FeatureHooks`` members; both ``ExperimentHooks`` members.
     """
 
-    # ------------------------------------------------------------------ static facts
-    @property
-    def num_actions(self) -> int:
-        """A, the size of the (fixed) action index space."""
-        raise NotImplementedError
-
-    @property
-    def discount(self) -> float:
-        """gamma in (0, 1]."""
-        raise NotImplementedError
-
-    @property
-    def max_search_depth(self) -> int | None:
-        """The deepest search the simulation states support (``None``: any depth)."""
-        return None
-
-    # ------------------------------------------------------------------ input checks
+    # ------------------------------------------------------------------ Environment
     def check_action(self, action: Any, field: str = "action") -> None:
         """ValueError naming ``field`` unless a concrete ``action`` is one integer in
         ``[0, num_actions)`` (a traced one: only its shape and dtype are checked)."""
@@ -102,30 +97,6 @@ class Problem:
             value = int(action)
             check(0 <= value < self.num_actions, field, f"must lie in [0, {self.num_actions}), got {value}")
 
-    def check_beliefs(self, beliefs: PyTree) -> None:
-        """Problem-specific checks of B concrete beliefs (leaves ``[B, ...]``, NumPy), run
-        by :func:`pajax.search.plan` and the policies before any work; ValueError naming
-        ``beliefs`` and the episode. Default: none (shapes, dtypes and finiteness are
-        checked for every problem)."""
-        del beliefs
-
-    def check_feasible(self) -> None:
-        """ValueError naming the field if the settings let an episode reach a state with no
-        legal action before it ends (run by the experiments' ``validate``). Default: none."""
-
-    # ------------------------------------------------------------------ real environment
-    def reset(self, key: PRNGKey) -> tuple[PyTree, PyTree]:
-        """A new episode: ``(env_state, initial belief)``."""
-        raise NotImplementedError
-
-    def env_step(self, key: PRNGKey, env_state: PyTree, action: Array) -> EnvStep:
-        """One real step of the true environment."""
-        raise NotImplementedError
-
-    def update_belief(self, belief: PyTree, action: Array, obs: Array) -> PyTree:
-        """The agent's belief after a real ``(action, obs)``."""
-        raise NotImplementedError
-
     def obs_valid(self, obs: Array) -> Array:
         """[] bool: ``obs`` (one episode's real observation, traced under jit) is one that
         ``env_step`` can give. :func:`pajax.episodes.run_episodes` computes it inside the
@@ -135,36 +106,27 @@ class Problem:
         del obs
         return jnp.ones((), bool)
 
-    # ------------------------------------------------------------------ planning model
+    # ------------------------------------------------------------------ GenerativeModel
+    def check_beliefs(self, beliefs: PyTree) -> None:
+        """Problem-specific checks of B concrete beliefs (leaves ``[B, ...]``, NumPy), run
+        by :func:`pajax.search.plan` and the policies before any work; ValueError naming
+        ``beliefs`` and the episode. Default: none (shapes, dtypes and finiteness are
+        checked for every problem)."""
+        del beliefs
+
     def context(self, belief: PyTree) -> PyTree:
         """What every simulation of one search shares (default: the belief itself)."""
         return belief
-
-    def sample_state(self, key: PRNGKey, ctx: PyTree) -> PyTree:
-        """Draw s ~ b from the root context."""
-        raise NotImplementedError
-
-    def step(self, key: PRNGKey, ctx: PyTree, state: PyTree, action: Array) -> Step:
-        """The generative model G(s, a)."""
-        raise NotImplementedError
-
-    def is_terminal(self, ctx: PyTree, state: PyTree) -> Array:
-        """[] bool."""
-        raise NotImplementedError
-
-    def valid_actions(self, ctx: PyTree, state: PyTree) -> Array:
-        """[A] bool mask of the actions allowed in ``state``."""
-        raise NotImplementedError
 
     def root_valid_actions(self, ctx: PyTree) -> Array:
         """[A] bool mask of the actions allowed at the root (default: all)."""
         return jnp.ones((self.num_actions,), bool)
 
-    def obs_weight(
-        self, ctx: PyTree, state: PyTree, action: Array, next_state: PyTree, obs: Array
-    ) -> Array:
-        """Z(o | s, a, s'), [] >= 0, used to weight POMCPOW's node particles."""
-        raise NotImplementedError
+    # ------------------------------------------------------------------ PlannerHooks
+    @property
+    def max_search_depth(self) -> int | None:
+        """The deepest search the simulation states support (``None``: any depth)."""
+        return None
 
     def rollout_action(self, key: PRNGKey, ctx: PyTree, state: PyTree) -> Array:
         """The rollout policy (default: uniformly random valid action)."""
@@ -174,7 +136,7 @@ class Problem:
         """Host-side key under which two observations count as equal (exact match)."""
         return np.asarray(obs).tobytes()
 
-    # ------------------------------------------------------------------ PA-POMCPOW
+    # ------------------------------------------------------------------ ScoreHooks, FeatureHooks
     def root_node_belief(self, ctx: PyTree) -> PyTree:
         """The belief at the root node (default: the context, i.e. the belief)."""
         return ctx
@@ -186,10 +148,6 @@ class Problem:
         del ctx
         return self.update_belief(node_belief, action, obs)
 
-    def score_terms(self, ctx: PyTree, node_belief: PyTree) -> Any:
-        """``pajax.scoring.ScoreTerms`` (reward [A], info [A], valid [A]) at a node."""
-        raise NotImplementedError
-
     @property
     def score_feature_names(self) -> tuple[str, ...]:
         """The names of :meth:`score_features`' entries (default: the two score terms)."""
@@ -199,13 +157,17 @@ class Problem:
         """``pajax.scoring.ScoreFeatures`` at a node: ``{name: [A]}`` for every name of
         :attr:`score_feature_names` and the valid mask (the inputs of a learnable score,
         :class:`pajax.search.scores.LinearScore`). Default: ``reward`` and ``info`` of
-        :meth:`score_terms`."""
+        ``score_terms``."""
         from pajax.scoring import ScoreFeatures
 
         terms = self.score_terms(ctx, node_belief)
         return ScoreFeatures({"reward": terms.reward, "info": terms.info}, terms.valid)
 
-    # ------------------------------------------------------------------ diagnostics
+    # ------------------------------------------------------------------ ExperimentHooks
+    def check_feasible(self) -> None:
+        """ValueError naming the field if the settings let an episode reach a state with no
+        legal action before it ends (run by the experiments' ``validate``). Default: none."""
+
     def action_class_features(self, belief: PyTree) -> Array | None:
         """``[A, F]`` features of every action at ``belief`` (the belief a search plans
         from) such that actions with equal features are interchangeable there, their values
@@ -215,7 +177,7 @@ class Problem:
         del belief
         return None
 
-    # ------------------------------------------------------------------ leaf estimate
+    # ------------------------------------------------------------------ PlannerHooks: the leaf estimate
     def rollout(
         self, key: PRNGKey, ctx: PyTree, state: PyTree, steps: Array, max_steps: int
     ) -> Array:

@@ -95,7 +95,7 @@ class LightDark(Problem):
         var = (width**2 - 1) / 12.0
         return GaussianBelief(mean=jnp.zeros((1,), jnp.float32), cov=jnp.full((1, 1), var, jnp.float32))
 
-    # ------------------------------------------------------------------ real environment
+    # ------------------------------------------------------------------ Environment (pajax.problems.protocols)
     def reset(self, key: PRNGKey):
         position = jax.random.randint(key, (), -self.init_half_width, self.init_half_width + 1)
         return LightDarkState(position.astype(jnp.int32), jnp.zeros((), bool)), self._initial_belief()
@@ -127,7 +127,7 @@ class LightDark(Problem):
         """E_b[sigma(x)^2] for x ~ N(mean, var), up to the tiny noise-floor cross term."""
         return (mean - self.light) ** 2 + var + self.noise_floor**2
 
-    # ------------------------------------------------------------------ planning model
+    # ------------------------------------------------------------------ GenerativeModel
     def sample_state(self, key: PRNGKey, ctx) -> LightDarkState:
         draw = ctx.mean[0] + jnp.sqrt(ctx.cov[0, 0]) * jax.random.normal(key)
         position = jnp.clip(jnp.round(draw), -self.radius, self.radius).astype(jnp.int32)
@@ -156,7 +156,7 @@ class LightDark(Problem):
         position = next_state.position
         return jstats.norm.pdf(obs, position.astype(jnp.float32), self.noise_std(position))
 
-    # ------------------------------------------------------------------ PA-POMCPOW
+    # ------------------------------------------------------------------ ScoreHooks (PA-POMCPOW)
     def score_terms(self, ctx, node_belief):
         """E_b[r(s, a)] (declare: Gaussian mass of the cell 0) and linear-Gaussian info gain."""
         from pajax import scoring

@@ -90,7 +90,7 @@ class Tiger(Problem):
         table[LISTEN] = [[p, 1.0 - p], [1.0 - p, p]]
         return table
 
-    # ------------------------------------------------------------------ real environment
+    # ------------------------------------------------------------------ Environment (pajax.problems.protocols)
     def reset(self, key: PRNGKey):
         tiger = jax.random.bernoulli(key).astype(jnp.int32)
         return tiger, jnp.full((2,), 0.5, jnp.float32)
@@ -128,7 +128,7 @@ class Tiger(Problem):
             return updated
         return jnp.where((obs == 0) | (obs == 1), updated, jnp.nan)  # inside jit: a bad obs gives a NaN belief
 
-    # ------------------------------------------------------------------ planning model
+    # ------------------------------------------------------------------ GenerativeModel
     def sample_state(self, key: PRNGKey, ctx: Array) -> Array:
         return jax.random.categorical(key, jnp.log(ctx)).astype(jnp.int32)
 
@@ -159,7 +159,7 @@ class Tiger(Problem):
     def obs_weight(self, ctx, state, action, next_state, obs) -> Array:
         return jnp.asarray(self.obs_table())[action, state, obs]
 
-    # ------------------------------------------------------------------ PA-POMCPOW
+    # ------------------------------------------------------------------ ScoreHooks (PA-POMCPOW)
     def score_terms(self, ctx, node_belief: Array):
         """Finite-form E_b[r(s, a)] and exact expected entropy reduction, over all actions."""
         from pajax import scoring

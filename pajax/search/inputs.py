@@ -17,12 +17,13 @@ import jax.numpy as jnp
 import numpy as np
 
 from pajax.checks import check
+from pajax.problems.protocols import Environment, GenerativeModel
 from pajax.search import device
-from pajax.search.protocols import PlannerConfig, conform, require
+from pajax.search.protocols import PlannerConfig, SearchProblem, conform, conforms
 from pajax.types import dtype_of
 
-__all__ = ["check_active", "check_beliefs", "check_keys", "check_plan_inputs", "check_problem", "checked_values",
-           "finite_flag"]
+__all__ = ["check_active", "check_beliefs", "check_environment", "check_keys", "check_plan_inputs", "check_problem",
+           "checked_values", "finite_flag"]
 
 _VALUES_CHECKED = contextvars.ContextVar("pajax_belief_values_checked", default=False)
 
@@ -84,16 +85,16 @@ def _kind(dtype) -> str:
 
 
 def _check_structure(problem, keys, beliefs) -> None:
-    """Leaves ``[B, ...]`` with the structure, shapes and dtype kinds of ``problem.reset``'s belief."""
+    """Leaves ``[B, ...]`` with the structure, shapes and dtype kinds of ``problem.reset``'s
+    belief (for a problem with the :class:`~pajax.problems.protocols.Environment` role)."""
     batch = len(keys)
     leaves, treedef = jax.tree_util.tree_flatten(beliefs)
     for leaf in leaves:
         check(np.ndim(leaf) >= 1 and np.shape(leaf)[0] == batch, "beliefs",
               f"every leaf must have leading size B = {batch}, got shape {np.shape(leaf)}")
-    try:
-        spec = device.vmapped_shape(problem, _reset_belief, (0,), keys[:1])
-    except NotImplementedError:  # a problem without reset: only the batch size is checked
+    if not conforms(problem, Environment):  # a problem that only plans: only the batch size is checked
         return
+    spec = device.vmapped_shape(problem, _reset_belief, (0,), keys[:1])
     spec_leaves, spec_def = jax.tree_util.tree_flatten(spec)
     check(treedef == spec_def, "beliefs", f"must have the structure of {type(problem).__name__}.reset's belief "
                                           f"({spec_def}), got {treedef}")
@@ -118,10 +119,21 @@ def check_beliefs(problem, keys, beliefs, active=None) -> None:
     problem.check_beliefs(beliefs)
 
 
-def check_problem(problem, methods=("reset", "step", "valid_actions")) -> None:
-    """``problem`` has the :class:`pajax.problems.base.Problem` ``methods`` (a string or a
-    dataclass of settings in its place has not)."""
-    require(problem, "problem", f"a Problem (methods {', '.join(methods)})", methods=methods)
+def check_problem(problem) -> None:
+    """``problem`` can be searched: it has the :class:`~pajax.problems.protocols.GenerativeModel`
+    and :class:`~pajax.problems.protocols.PlannerHooks` roles (:class:`PartError` naming
+    each missing member; a string or a dataclass of settings in its place has neither)."""
+    conform(problem, SearchProblem, "problem",
+            "a Problem (the GenerativeModel and PlannerHooks roles, pajax.problems.protocols)")
+
+
+def check_environment(problem) -> None:
+    """``problem`` can be played: it has the :class:`~pajax.problems.protocols.Environment`
+    role (reset, env_step, update_belief, ...) and the
+    :class:`~pajax.problems.protocols.GenerativeModel` role (a policy's action is checked
+    at the root against ``root_valid_actions(context(belief))``)."""
+    conform(problem, Environment, "problem", "a Problem (the Environment role, pajax.problems.protocols)")
+    conform(problem, GenerativeModel, "problem", "a Problem (the GenerativeModel role, pajax.problems.protocols)")
 
 
 def check_plan_inputs(problem, config, keys, beliefs, active) -> jax.Array:

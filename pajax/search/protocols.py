@@ -4,7 +4,8 @@ conformance check.
 Every part a user can swap is one of these protocols: a planner config and its
 :class:`~pajax.search.parts.PlannerParts` (the callables the driver composes, the
 planner's statistics entry), PA-POMCPOW's selection rules (plain, stochastic, revising),
-score families and Next rules, a problem's leaf estimate and a policy. A part is checked
+score families and Next rules, a problem's leaf estimate and a policy (a problem's
+roles are the protocols of :mod:`pajax.problems.protocols`, checked the same way). A part is checked
 **once, when it is given** (a config's ``__post_init__``, ``PlannerParts``' construction,
 ``plan``'s input checks): :func:`conform` raises :class:`PartError` naming the part and
 each missing member. The search itself never asks a part what it has: an optional
@@ -14,10 +15,11 @@ flags), read as such.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any, Generator, Hashable, Protocol, Sequence, runtime_checkable
+from typing import TYPE_CHECKING, Any, Generator, Protocol, Sequence, runtime_checkable
 
 import numpy as np
 
+from pajax.problems.protocols import GenerativeModel, PlannerHooks
 from pajax.types import Array, PRNGKey, PyTree
 
 if TYPE_CHECKING:  # annotations only: these modules import this one
@@ -46,6 +48,7 @@ __all__ = [
     "TreeData",
     "TreeStats",
     "conform",
+    "conforms",
     "members",
     "require",
 ]
@@ -82,13 +85,24 @@ def members(protocol: type) -> tuple[tuple[str, ...], tuple[str, ...]]:
     return tuple(a for a in attributes if a not in methods), tuple(methods)
 
 
+def _missing(part: object, attributes: Sequence[str], methods: Sequence[str]) -> list[str]:
+    """The members of ``attributes`` that ``part`` lacks, then those of ``methods`` it has no callable for."""
+    missing = [m for m in attributes if not hasattr(part, m)]
+    return missing + [m for m in methods if not callable(getattr(part, m, None))]
+
+
 def require(part: object, name: str, what: str, attributes: Sequence[str] = (), methods: Sequence[str] = ()) -> None:
     """:class:`PartError` ``"{name} must be {what}, got {type} without {missing}"`` unless
     ``part`` has each of ``attributes`` and a callable for each of ``methods``."""
-    missing = [m for m in attributes if not hasattr(part, m)]
-    missing += [m for m in methods if not callable(getattr(part, m, None))]
+    missing = _missing(part, attributes, methods)
     if missing:
         raise PartError(f"{name} must be {what}, got {type(part).__name__} without {', '.join(missing)}")
+
+
+def conforms(part: object, protocol: type) -> bool:
+    """Whether ``part`` has every member of ``protocol`` (the test of :func:`conform`,
+    for a caller that adapts to a role a part may lack, once, when it is given)."""
+    return not _missing(part, *members(protocol))
 
 
 def conform(part: object, protocol: type, name: str, what: str | None = None) -> None:
@@ -110,31 +124,12 @@ class LeafEstimate(Protocol):
     def __call__(self, key: PRNGKey, ctx: PyTree, state: PyTree, steps: Array, max_steps: int) -> Array: ...
 
 
-class SearchProblem(Protocol):
-    """What the lockstep driver calls of a problem (:class:`pajax.problems.base.Problem`
-    implements it); PA-POMCPOW's score families ask for their own hooks."""
-
-    @property
-    def num_actions(self) -> int: ...
-
-    @property
-    def discount(self) -> float: ...
-
-    @property
-    def max_search_depth(self) -> int | None: ...
-
-    def context(self, belief: PyTree) -> PyTree: ...
-    def sample_state(self, key: PRNGKey, ctx: PyTree) -> PyTree: ...
-    def step(self, key: PRNGKey, ctx: PyTree, state: PyTree, action: Array) -> Any: ...
-    def is_terminal(self, ctx: PyTree, state: PyTree) -> Array: ...
-    def valid_actions(self, ctx: PyTree, state: PyTree) -> Array: ...
-    def root_valid_actions(self, ctx: PyTree) -> Array: ...
-    def obs_weight(self, ctx: PyTree, state: PyTree, action: Array, next_state: PyTree, obs: Array) -> Array: ...
-    def obs_key(self, obs: np.ndarray) -> Hashable: ...
-
-    def rollout(self, key: PRNGKey, ctx: PyTree, state: PyTree, steps: Array, max_steps: int) -> Array:
-        """The problem's :class:`LeafEstimate`."""
-        ...
+class SearchProblem(PlannerHooks, GenerativeModel, Protocol):
+    """What the lockstep driver calls of a problem: its
+    :class:`~pajax.problems.protocols.GenerativeModel` and
+    :class:`~pajax.problems.protocols.PlannerHooks` roles (``rollout`` is its
+    :class:`LeafEstimate`); PA-POMCPOW's score families check their own roles
+    (:class:`~pajax.problems.protocols.ScoreHooks`, :class:`~pajax.problems.protocols.FeatureHooks`)."""
 
 
 @runtime_checkable

@@ -35,9 +35,10 @@ import jax.numpy as jnp
 import numpy as np
 
 from pajax import scoring
+from pajax.problems.protocols import FeatureHooks, ScoreHooks
 from pajax.search.config import check
 from pajax.search.jsonform import JsonForm, OneOf
-from pajax.search.protocols import ScoreFamily, conform, require
+from pajax.search.protocols import ScoreFamily, conform
 
 __all__ = ["SCORE_FAMILIES", "LinearScore", "PaperScore", "check_family", "identity_weights"]
 
@@ -56,7 +57,7 @@ class PaperScore(JsonForm):
     default_weights = None
 
     def check_problem(self, problem) -> None:
-        require(problem, "problem", "a problem with score terms (the PaperScore family)", methods=("score_terms",))
+        conform(problem, ScoreHooks, "problem", "a problem with score terms (the PaperScore family)")
 
     def raw(self, problem, ctx, node_belief, all_valid, normalize: bool):
         terms = problem.score_terms(ctx, node_belief)
@@ -119,8 +120,7 @@ class LinearScore(JsonForm):
         return self.weights
 
     def check_problem(self, problem) -> None:
-        require(problem, "problem", "a problem with score features (a LinearScore)",
-                ("score_feature_names",), ("score_features",))
+        conform(problem, FeatureHooks, "problem", "a problem with score features (a LinearScore)")
         names = tuple(problem.score_feature_names)
         unknown = [f for f in self.features if f not in names]
         check(not unknown, "score.features",

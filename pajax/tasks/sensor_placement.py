@@ -332,7 +332,7 @@ class SensorPlacement(Problem):
     def _path_values(self, path: SensorPath) -> Array:
         return self._value(path.codes)
 
-    # ------------------------------------------------------------------ real environment
+    # ------------------------------------------------------------------ Environment (pajax.problems.protocols)
     def reset(self, key: PRNGKey) -> tuple[SensorEnvState, SensorBelief]:
         """A new field, ``num_initial`` known cells, and the belief conditioned on them."""
         field_key, cells_key = jax.random.split(key)
@@ -412,7 +412,7 @@ class SensorPlacement(Problem):
             num_obs=belief.num_obs + 1,
         )
 
-    # ------------------------------------------------------------------ planning model
+    # ------------------------------------------------------------------ GenerativeModel
     def sample_state(self, key: PRNGKey, ctx: SensorBelief) -> SensorPath:
         """A lazy state: nothing drawn yet (the root belief is the rest of it)."""
         del key, ctx
@@ -479,7 +479,7 @@ class SensorPlacement(Problem):
         _, _, action = jax.lax.while_loop(invalid, draw, draw((0, key, jnp.int32(0))))
         return action
 
-    # ------------------------------------------------------------------ leaf estimate
+    # ------------------------------------------------------------------ PlannerHooks: the leaf estimate
     def greedy_rollout_action(self, ctx: SensorBelief, path: SensorPath, factor: gpb.PathFactor) -> Array:
         """The greedy rollout's action: the valid cell of highest posterior mean given the
         root and the path (``factor`` is the path's), placed at when that mean exceeds
@@ -583,7 +583,7 @@ class SensorPlacement(Problem):
         carry, (actions, codes) = jax.lax.scan(body, init, (jax.random.split(key, max_steps), live))
         return carry[2], actions, codes
 
-    # ------------------------------------------------------------------ PA-POMCPOW
+    # ------------------------------------------------------------------ ScoreHooks, FeatureHooks (PA-POMCPOW)
     def root_node_belief(self, ctx: SensorBelief) -> SensorPath:
         """An empty path of ``node_capacity`` slots (scoring costs O(N C K) in it)."""
         return self.empty_path(self.node_capacity)
@@ -646,7 +646,7 @@ class SensorPlacement(Problem):
                   "sensor_distance": both(distance)}
         return ScoreFeatures(values, terms.valid)
 
-    # ------------------------------------------------------------------ diagnostics
+    # ------------------------------------------------------------------ ExperimentHooks: diagnostics
     def action_class_features(self, belief: SensorBelief) -> Array:
         """``[2N, 3]`` features of every action at ``belief``: 1 for a placement, 0 for an
         observation; the latent GP posterior mean and std at the action's cell, both in units

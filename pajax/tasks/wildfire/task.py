@@ -224,7 +224,7 @@ class Wildfire(FireDynamics, WindMeasurement, WindBelief, FastRollout, WildfireS
         obs = self.encode_obs(codes, sigma, next_state.counters, next_state.cells)
         return next_state, obs, reward
 
-    # ------------------------------------------------------------------ real environment
+    # ------------------------------------------------------------------ Environment (pajax.problems.protocols)
     def reset(self, key: PRNGKey) -> tuple[WildfireState, WildfireBelief]:
         """Truncated-Gaussian fuel, the central fire, ``U(-wind_init, wind_init)^2`` wind."""
         fuel_key, wind_key = jax.random.split(key)
@@ -242,7 +242,7 @@ class Wildfire(FireDynamics, WindMeasurement, WindBelief, FastRollout, WildfireS
         next_state, obs, reward = self._step(key, env_state, action)
         return EnvStep(next_state, obs, reward, jnp.all(next_state.counters == 0))
 
-    # ------------------------------------------------------------------ planning model
+    # ------------------------------------------------------------------ GenerativeModel
     def step(self, key: PRNGKey, ctx: WildfireBelief, state: WildfireState, action: Array) -> Step:
         next_state, obs, reward = self._step(key, state, action)
         return Step(next_state, obs, reward)
