@@ -41,6 +41,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from pajax.checks import check_one_of
 from pajax.search.tree import Tree
 
 __all__ = ["LAYOUTS", "AuthorsHeight", "AuthorsHeightError", "authors_height", "d3_children", "depth_measures",
@@ -50,8 +51,7 @@ LAYOUTS = ("pomcpow", "basicpomcp")
 
 
 def _check_layout(layout: str) -> None:
-    if layout not in LAYOUTS:
-        raise ValueError(f"layout: expected one of {LAYOUTS}, got {layout!r}")
+    check_one_of(layout, "layout", LAYOUTS)
 
 
 def _obs_children(tree: Tree, ha: int) -> list[int]:

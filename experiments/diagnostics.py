@@ -49,6 +49,7 @@ from collections.abc import Sequence
 import jax
 import numpy as np
 
+from pajax.checks import check, check_int, check_positive_float
 from pajax.episodes import env_calls, episode_keys, fold_keys
 from pajax.search import plan
 
@@ -66,8 +67,7 @@ def visit_entropy(counts: Sequence[float]) -> float:
     ``0 log 0 = 0``: 0 when one action has every visit, ``log K`` for K equal counts; NaN
     without visits."""
     n = np.asarray(counts, np.float64)
-    if n.ndim != 1 or np.any(n < 0):
-        raise ValueError(f"counts: expected a 1-D array of non-negative counts, got {counts!r}")
+    check(n.ndim == 1 and not np.any(n < 0), "counts", f"must be a 1-D array of non-negative counts, got {counts!r}")
     total = n.sum()
     if total <= 0:
         return math.nan
@@ -92,8 +92,8 @@ def spearman(x: Sequence[float], y: Sequence[float]) -> float:
     """Spearman's rank correlation (average ranks for ties): the Pearson correlation of
     the ranks; NaN for fewer than 3 pairs or a constant sequence."""
     x, y = np.asarray(x, np.float64), np.asarray(y, np.float64)
-    if x.shape != y.shape or x.ndim != 1:
-        raise ValueError(f"x, y: expected two 1-D sequences of one length, got shapes {x.shape}, {y.shape}")
+    check(x.shape == y.shape and x.ndim == 1, "x, y",
+          f"must be two 1-D sequences of one length, got shapes {x.shape}, {y.shape}")
     if len(x) < 3:
         return math.nan
     rx, ry = _average_ranks(x), _average_ranks(y)
@@ -115,20 +115,14 @@ def rank_correlation(actions_a, q_a, actions_b, q_b, min_shared: int = 3) -> tup
     return spearman([qa[a] for a in shared], [qb[a] for a in shared]), len(shared)
 
 
-def _check_resolution(resolution, field: str) -> None:
-    if not (isinstance(resolution, (int, float)) and not isinstance(resolution, bool) and resolution > 0):
-        raise ValueError(f"{field}: expected a number > 0, got {resolution!r}")
-
-
 def action_classes(features, resolution: float = CLASS_RESOLUTION) -> np.ndarray:
     """``[A]`` class ids (0, 1, ...) of ``A`` actions from their ``[A, F]`` features: two
     actions share a class when their features, rounded to multiples of ``resolution``, are
     equal (so values closer than ``resolution`` can still fall on two sides of a rounding
     boundary)."""
     f = np.asarray(features, np.float64)
-    if f.ndim != 2 or not np.all(np.isfinite(f)):
-        raise ValueError(f"features: expected a finite [A, F] array, got shape {f.shape}")
-    _check_resolution(resolution, "resolution")
+    check(f.ndim == 2 and np.all(np.isfinite(f)), "features", f"must be a finite [A, F] array, got shape {f.shape}")
+    check_positive_float(resolution, "resolution")
     keys = np.round(f / resolution) + 0.0  # + 0.0: -0.0 -> 0.0
     _, inverse = np.unique(keys, axis=0, return_inverse=True)
     return inverse.reshape(-1).astype(np.int64)
@@ -215,8 +209,7 @@ def repeated_searches(problem, config, keys_or_seeds, repeats: int = 2, *, belie
     """``(beliefs, searches)``: the ``[B]`` beliefs searched from and ``repeats`` lists of
     ``B`` :class:`pajax.search.SearchStats`, the searches of :func:`plan_agreement` (same
     arguments, same keys)."""
-    if isinstance(repeats, bool) or int(repeats) != repeats or repeats < 2:
-        raise ValueError(f"repeats: expected an integer >= 2, got {repeats!r}")
+    check_int(repeats, "repeats", 2)
     if not callable(getattr(config, "parts", None)):
         raise ValueError(f"config: {type(config).__name__} does not search (agreement needs a planner)")
     keys = episode_keys(keys_or_seeds)
@@ -248,7 +241,7 @@ def plan_agreement(problem, config, keys_or_seeds, repeats: int = 2, *, beliefs=
         params: the planner's run-time parameters (see :func:`pajax.search.plan`).
         class_resolution: the rounding step of the action classes (:func:`action_classes`).
     """
-    _check_resolution(class_resolution, "class_resolution")
+    check_positive_float(class_resolution, "class_resolution")
     beliefs, searches = repeated_searches(problem, config, keys_or_seeds, repeats, beliefs=beliefs, params=params)
     classes = belief_classes(problem, beliefs, class_resolution)
     records = []

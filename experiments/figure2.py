@@ -30,6 +30,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from experiments.wildfire_config import make_problem
+from pajax.checks import check, check_number, check_one_of, check_positive_int
 from pajax.tasks.wildfire import decode_cells, episode_loss, expert_action
 
 __all__ = ["Config", "Snapshot", "draw_figure", "draw_panels", "draw_wind", "draw_zones", "main", "run_episode"]
@@ -58,16 +59,12 @@ class Config:
     out: str = "results/figure2/figure2.png"
 
     def __post_init__(self):
-        if int(self.grid) < 1:
-            raise ValueError(f"grid: expected a positive integer, got {self.grid!r}")
-        if int(self.steps) < 0:
-            raise ValueError(f"steps: expected a non-negative integer, got {self.steps!r}")
-        if self.policy not in POLICIES:
-            raise ValueError(f"policy: expected one of {POLICIES}, got {self.policy!r}")
+        check_positive_int(self.grid, "grid")
+        check_positive_int(self.steps, "steps", minimum=0)
+        check_one_of(self.policy, "policy", POLICIES)
         if self.wind is not None:
-            object.__setattr__(self, "wind", tuple(float(w) for w in self.wind))
-            if len(self.wind) != 2:
-                raise ValueError(f"wind: expected two components, got {self.wind!r}")
+            object.__setattr__(self, "wind", tuple(check_number(w, "wind") for w in self.wind))
+            check(len(self.wind) == 2, "wind", f"must have two components, got {self.wind!r}")
 
 
 @dataclasses.dataclass(frozen=True)

@@ -33,6 +33,7 @@ import numpy as np
 from experiments.registry import to_json
 from experiments.sensor_config import make_planner, make_problem
 from pajax.beliefs import gp as gpb
+from pajax.checks import check, check_int, check_positive_int
 from pajax.search import plan
 
 __all__ = [
@@ -68,18 +69,13 @@ class Config:
     out: str = "results/figure3/figure3.png"
 
     def __post_init__(self):
-        object.__setattr__(self, "steps", tuple(int(s) for s in self.steps))
-        if int(self.grid) < 1:
-            raise ValueError(f"grid: expected a positive integer, got {self.grid!r}")
-        if int(self.budget) < 1:
-            raise ValueError(f"budget: expected a positive integer, got {self.budget!r}")
-        if not self.steps or min(self.steps) < 0 or len(set(self.steps)) != len(self.steps):
-            raise ValueError(f"steps: expected distinct non-negative steps, got {self.steps}")
-        if self.max_steps is not None and int(self.max_steps) <= max(self.steps):
-            raise ValueError(
-                f"max_steps: must exceed the last panel step {max(self.steps)}, "
-                f"got {self.max_steps}"
-            )
+        object.__setattr__(self, "steps", tuple(check_positive_int(s, "steps", minimum=0) for s in self.steps))
+        check_positive_int(self.grid, "grid")
+        check_positive_int(self.budget, "budget")
+        check(self.steps and len(set(self.steps)) == len(self.steps), "steps",
+              f"must be distinct non-negative steps, got {self.steps}")
+        if self.max_steps is not None:
+            check_int(self.max_steps, "max_steps", max(self.steps) + 1)  # past the last panel step
 
 
 @dataclasses.dataclass(frozen=True)

@@ -49,6 +49,7 @@ from experiments.mutation_summary import (
     mutation_text,
     status_sections,
 )
+from pajax.checks import check
 
 SEED = 20261221
 SAMPLE = OUT / "sample.json"
@@ -65,8 +66,7 @@ def group_of(path: str) -> str:
 
 def draw(records: list[dict], seed: int, n: int, reserve: int) -> dict:
     """Per group: population size and the first ``reserve`` names of a seeded shuffle."""
-    if not 0 < n <= reserve:
-        raise ValueError(f"n must lie in (0, reserve]; got n={n}, reserve={reserve}")
+    check(0 < n <= reserve, "n", f"must lie in (0, reserve]; got n={n}, reserve={reserve}")
     rng = np.random.default_rng(seed)
     groups = {}
     for module in MODULES:
@@ -80,8 +80,7 @@ def draw(records: list[dict], seed: int, n: int, reserve: int) -> dict:
 def sampled(sample: dict, n: int | None = None) -> dict[str, list[str]]:
     """``{group: the first n names of its shuffled list}`` (n from sample.json by default)."""
     n = sample["n"] if n is None else n
-    if not 0 < n <= min(len(g["order"]) for g in sample["groups"].values()):
-        raise ValueError(f"n must lie in (0, reserve]; got n={n}")
+    check(0 < n <= min(len(g["order"]) for g in sample["groups"].values()), "n", f"must lie in (0, reserve]; got n={n}")
     return {m: g["order"][:n] for m, g in sample["groups"].items()}
 
 

@@ -63,6 +63,7 @@ import sys
 from collections.abc import Mapping, Sequence
 from typing import Any
 
+from pajax.checks import check_in, check_one_of, check_positive_int
 from pajax.sweep import parse_spec, read_records, run_sweep
 from pajax.sweep.provenance import code_key, code_state, machine, settings_conflict
 from pajax.sweep.spec import point_id
@@ -142,10 +143,8 @@ def t_critical(level: float, dof: int) -> float:
     exact value for dof >= 15 at levels down to 1e-4 (checked against SciPy in the tests; every
     tier has at least 16 seeds a point).
     """
-    if not 0.0 < level < 1.0:
-        raise ValueError(f"level: expected a probability in (0, 1), got {level!r}")
-    if dof < 1:
-        raise ValueError(f"dof: expected a positive integer, got {dof!r}")
+    check_in(level, "level", 0, 1, low_open=True, high_open=True)  # a probability
+    check_positive_int(dof, "dof")
     z = statistics.NormalDist().inv_cdf(1.0 - level / 2.0)
     g1 = (z ** 3 + z) / 4.0
     g2 = (5 * z ** 5 + 16 * z ** 3 + 3 * z) / 96.0
@@ -248,8 +247,7 @@ def _settings_check(point: PanelPoint, fresh: Sequence[Mapping], committed: Sequ
 
 def select(tier: str, only: Sequence[str] = ()) -> list[tuple[PanelPoint, tuple[int, ...]]]:
     """The points of ``tier`` (restricted to the names in ``only``) with their seeds."""
-    if tier not in TIERS:
-        raise ValueError(f"tier: expected one of {sorted(TIERS)}, got {tier!r}")
+    check_one_of(tier, "tier", tuple(sorted(TIERS)))
     names = {p.name for p in POINTS}
     unknown = sorted(set(only) - names)
     if unknown:

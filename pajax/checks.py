@@ -17,8 +17,10 @@ __all__ = [
     "check",
     "check_bool",
     "check_finite",
+    "check_in",
     "check_int",
     "check_number",
+    "check_one_of",
     "check_positive_float",
     "check_positive_int",
     "is_concrete",
@@ -92,22 +94,32 @@ def check_number(value: Any, field: str, *, allow_inf: bool = False) -> float:
     return number
 
 
-def check_positive_int(value: Any, field: str, *, minimum: int = 1, strict: bool = False) -> None:
-    """Raises unless ``value`` is an integer >= ``minimum`` (1: positive, 0: non-negative).
-
-    Integral floats such as ``3.0`` pass, unless ``strict``: then ``value`` must be a Python
-    or NumPy int (a static size or count). A bool or a string never passes.
-    """
-    if strict:
-        ok = is_int(value) and value >= minimum
-        kind = "a positive Python int" if minimum == 1 else f"a Python int >= {minimum}"
-    else:
-        try:
-            ok = not isinstance(value, _NOT_NUMBERS) and int(value) == value and value >= minimum
-        except (TypeError, ValueError):
-            ok = False
-        kind = {1: "a positive integer", 0: "a non-negative integer"}.get(minimum, f"an integer >= {minimum}")
+def check_positive_int(value: Any, field: str, *, minimum: int = 1) -> int:
+    """Returns ``int(value)``; raises unless ``value`` is a Python or NumPy int >= ``minimum``
+    (1: positive, 0: non-negative). A float never passes, ``3.0`` included, nor a bool or a
+    string (a size or a count: a caller holding an integral float converts it itself)."""
+    ok = is_int(value) and value >= minimum
+    kind = {1: "a positive integer", 0: "a non-negative integer"}.get(minimum, f"an integer >= {minimum}")
     check(ok, field, f"must be {kind}, got {value!r}")
+    return int(value)
+
+
+def check_in(value: Any, field: str, low: float, high: float, *, low_open: bool = False,
+             high_open: bool = False) -> float:
+    """Returns ``float(value)``; raises unless it is a finite number in the interval from
+    ``low`` to ``high`` (each end closed unless ``low_open`` / ``high_open``: a discount
+    lies in (0, 1], a probability in [0, 1]). A bool or a string is not a number."""
+    number = check_number(value, field)
+    ok = (low < number if low_open else low <= number) and (number < high if high_open else number <= high)
+    bounds = f"{'(' if low_open else '['}{low}, {high}{')' if high_open else ']'}"
+    check(ok, field, f"must lie in {bounds}, got {value!r}")
+    return number
+
+
+def check_one_of(value: Any, field: str, allowed: tuple) -> Any:
+    """Returns ``value``; raises unless it is one of ``allowed`` (a setting's names)."""
+    check(value in allowed, field, f"must be one of {allowed}, got {value!r}")
+    return value
 
 
 def check_positive_float(value: Any, field: str, *, allow_zero: bool = False) -> float:

@@ -22,7 +22,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from pajax.checks import check_positive_int
+from pajax.checks import check, check_one_of, check_positive_int
 from pajax.types import Array
 
 __all__ = [
@@ -94,11 +94,7 @@ KERNEL_NAMES = tuple(_KERNELS)
 
 def get_kernel(name: str) -> KernelFn:
     """Returns the kernel function called ``name`` (one of :data:`KERNEL_NAMES`)."""
-    if name not in _KERNELS:
-        raise ValueError(
-            f"kernel: unknown kernel {name!r}; expected one of {KERNEL_NAMES}"
-        )
-    return _KERNELS[name]
+    return _KERNELS[check_one_of(name, "kernel", KERNEL_NAMES)]
 
 
 def gram(kernel_fn: KernelFn, params: KernelParams, x1: Array, x2: Array) -> Array:
@@ -114,11 +110,8 @@ def gram(kernel_fn: KernelFn, params: KernelParams, x1: Array, x2: Array) -> Arr
       [n, m] matrix ``K[a, b] = kernel_fn(x1[a], x2[b], params)``.
     """
     x1, x2 = jnp.asarray(x1), jnp.asarray(x2)
-    if x1.ndim != 2 or x2.ndim != 2 or x1.shape[1] != x2.shape[1]:
-        raise ValueError(
-            "x1, x2: expected [n, D] and [m, D] point sets, "
-            f"got {x1.shape} and {x2.shape}"
-        )
+    check(x1.ndim == 2 and x2.ndim == 2 and x1.shape[1] == x2.shape[1], "x1, x2",
+          f"must be [n, D] and [m, D] point sets, got {x1.shape} and {x2.shape}")
     row = jax.vmap(kernel_fn, in_axes=(None, 0, None))
     return jax.vmap(row, in_axes=(0, None, None))(x1, x2, params)
 
@@ -171,11 +164,8 @@ def kernel_row(table: Array, cell: Array, height: int, width: int) -> Array:
     Returns:
       [N] row ``k(cell, c)`` for every cell ``c``, N = H * W.
     """
-    if table.shape != (2 * height - 1, 2 * width - 1):
-        raise ValueError(
-            f"table: expected shape {(2 * height - 1, 2 * width - 1)} for a "
-            f"{height} x {width} grid, got {table.shape}"
-        )
+    check(table.shape == (2 * height - 1, 2 * width - 1), "table",
+          f"must have shape {(2 * height - 1, 2 * width - 1)} for a {height} x {width} grid, got {table.shape}")
     i, j = jnp.divmod(jnp.asarray(cell, jnp.int32), width)
     block = jax.lax.dynamic_slice(
         table, (height - 1 - i, width - 1 - j), (height, width)

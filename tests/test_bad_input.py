@@ -580,3 +580,30 @@ def test_run_episodes_names_an_invalid_observation_and_its_episode(problem, mess
     policy = FunctionPolicy(greedy_action if isinstance(problem, SensorPlacement) else _first_action)
     with pytest.raises(ValueError, match=rf"^{message} in episode\(s\) \[0, 1\] \(seed\(s\) \[3, 4\]\) at step 0$"):
         run_episodes(problem, policy, [3, 4], 2)
+
+
+# ------------------------------------------------- the shared checks (pajax.checks)
+@pytest.mark.parametrize("value", [3.0, np.float64(3.0), True, "3", None])
+def test_a_count_is_never_a_float_a_bool_or_a_string(value):
+    """check_positive_int took 3.0 unless ``strict``; the grid sizes, a GP belief's capacity
+    and the fit's steps all go through it."""
+    from pajax.checks import check_positive_int
+
+    with pytest.raises(ValueError, match=rf"^capacity must be a positive integer, got {re.escape(repr(value))}$"):
+        check_positive_int(value, "capacity")
+    with pytest.raises(ValueError, match=r"^capacity must be a positive integer"):
+        gpb.init_belief(gpb.grid_gp("exponential", height=2, width=2, length_scale=1.0, noise_std=0.1), value)
+    assert check_positive_int(np.int64(3), "capacity") == 3 and check_positive_int(0, "n", minimum=0) == 0
+
+
+def test_an_interval_and_a_choice_name_the_field():
+    from pajax.checks import check_in, check_one_of
+
+    assert check_in(1, "gamma", 0, 1, low_open=True) == 1.0 and check_one_of("a", "form", ("a", "b")) == "a"
+    for value in (0.0, 1.5, "0.5", True, float("nan")):
+        with pytest.raises(ValueError, match=r"^gamma must (lie in \(0, 1\]|be a finite number), got "):
+            check_in(value, "gamma", 0, 1, low_open=True)
+    with pytest.raises(ValueError, match=r"^level must lie in \(0, 1\), got 1\.0$"):
+        check_in(1.0, "level", 0, 1, low_open=True, high_open=True)
+    with pytest.raises(ValueError, match=r"^form must be one of \('a', 'b'\), got 'c'$"):
+        check_one_of("c", "form", ("a", "b"))

@@ -79,7 +79,7 @@ def test_update_is_batched_like_looped_and_compiles_once():
 
 def test_bad_input_raises():
     belief = GaussianBelief(jnp.zeros(2), jnp.eye(2))
-    with pytest.raises(ValueError, match=re.escape("belief: mean must be [D] and cov [D, D], got (2,), (2, 3)")):
+    with pytest.raises(ValueError, match=re.escape("belief.mean, belief.cov must be [D] and [D, D], got (2,), (2, 3)")):
         kalman_update(GaussianBelief(jnp.zeros(2), jnp.ones((2, 3))), jnp.ones((1, 2)), jnp.eye(1), jnp.ones(1))
     with pytest.raises(ValueError, match="obs_matrix"):
         kalman_update(belief, jnp.ones((1, 3)), jnp.eye(1), jnp.ones(1))

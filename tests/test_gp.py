@@ -290,9 +290,9 @@ def test_full_buffer_raises_eagerly_and_flags_under_jit(gp):
     belief = gpm.condition_many(
         gpm.init_belief(gp, 2), jnp.array([1, 2]), jnp.array([0.5, 0.5])
     )
-    with pytest.raises(ValueError, match="belief: observation buffer full"):
+    with pytest.raises(ValueError, match="^belief has no room: observation buffer full"):
         gpm.condition(belief, 3, 1.0)
-    with pytest.raises(ValueError, match="belief: observation buffer full"):
+    with pytest.raises(ValueError, match="^belief has no room: observation buffer full"):
         gpm.condition_many(gpm.init_belief(gp, 2), jnp.array([1, 2, 3]), jnp.zeros(3))
     dropped = jax.jit(gpm.condition)(belief, jnp.int32(3), jnp.float32(1.0))
     assert bool(dropped.overflowed) and not bool(belief.overflowed)
@@ -415,7 +415,7 @@ def test_condition_under_jit_marks_only_cells_outside_the_grid(gp):
     for cell in (-1, gp.num_cells):
         assert np.all(np.isnan(np.asarray(condition(belief, cell, 0.5).values))), cell
     batched = jax.tree_util.tree_map(lambda x: jnp.stack([x, x]), belief)
-    with pytest.raises(ValueError, match=r"^belief: expected one \(unbatched\) belief; vmap the call instead$"):
+    with pytest.raises(ValueError, match=r"^belief must be one \(unbatched\) belief; vmap the call instead$"):
         gpm.condition(batched, 0, 0.5)
 
 

@@ -13,7 +13,7 @@ from typing import NamedTuple
 import jax.numpy as jnp
 from jax.scipy.linalg import cho_factor, cho_solve
 
-from pajax.checks import check_finite
+from pajax.checks import check, check_finite
 from pajax.types import Array
 
 __all__ = ["GaussianBelief", "expected_posterior_cov", "kalman_update"]
@@ -34,14 +34,13 @@ class GaussianBelief(NamedTuple):
 def _check_model(belief: GaussianBelief, obs_matrix, obs_cov) -> None:
     """Shape checks always; NaN checks when the values are concrete."""
     mean, cov = belief
-    if jnp.ndim(mean) != 1 or jnp.shape(cov) != (jnp.shape(mean)[0],) * 2:
-        raise ValueError(f"belief: mean must be [D] and cov [D, D], got {jnp.shape(mean)}, "
-                         f"{jnp.shape(cov)}")
-    if jnp.ndim(obs_matrix) != 2 or jnp.shape(obs_matrix)[1] != jnp.shape(mean)[0]:
-        raise ValueError(f"obs_matrix must be [M, D], got {jnp.shape(obs_matrix)}")
+    check(jnp.ndim(mean) == 1 and jnp.shape(cov) == (jnp.shape(mean)[0],) * 2, "belief.mean, belief.cov",
+          f"must be [D] and [D, D], got {jnp.shape(mean)}, {jnp.shape(cov)}")
+    check(jnp.ndim(obs_matrix) == 2 and jnp.shape(obs_matrix)[1] == jnp.shape(mean)[0], "obs_matrix",
+          f"must be [M, D], got {jnp.shape(obs_matrix)}")
     obs_dim = jnp.shape(obs_matrix)[0]
-    if jnp.shape(obs_cov) != (obs_dim, obs_dim):
-        raise ValueError(f"obs_cov must be [M, M] = {(obs_dim, obs_dim)}, got {jnp.shape(obs_cov)}")
+    check(jnp.shape(obs_cov) == (obs_dim, obs_dim), "obs_cov",
+          f"must be [M, M] = {(obs_dim, obs_dim)}, got {jnp.shape(obs_cov)}")
     for name, value in (("belief.mean", mean), ("belief.cov", cov), ("obs_matrix", obs_matrix),
                         ("obs_cov", obs_cov)):
         check_finite(value, name)
@@ -74,10 +73,9 @@ def kalman_update(
       The posterior belief.
     """
     _check_model(belief, obs_matrix, obs_cov)
-    if jnp.shape(obs) != (jnp.shape(obs_matrix)[0],):
-        raise ValueError(f"obs must be [M], got {jnp.shape(obs)}")
-    if obs_offset is not None and jnp.shape(obs_offset) != jnp.shape(obs):
-        raise ValueError(f"obs_offset must be [M], got {jnp.shape(obs_offset)}")
+    check(jnp.shape(obs) == (jnp.shape(obs_matrix)[0],), "obs", f"must be [M], got {jnp.shape(obs)}")
+    if obs_offset is not None:
+        check(jnp.shape(obs_offset) == jnp.shape(obs), "obs_offset", f"must be [M], got {jnp.shape(obs_offset)}")
     check_finite(obs, "obs")
     mean, cov = belief
     gain, post_cov = _gain_and_cov(cov, obs_matrix, obs_cov)

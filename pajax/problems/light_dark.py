@@ -28,7 +28,7 @@ import jax
 import jax.numpy as jnp
 import jax.scipy.stats as jstats
 
-from pajax.checks import check, check_int, check_number, check_positive_float
+from pajax.checks import check_in, check_int, check_number, check_positive_float
 from pajax.problems.base import EnvStep, Problem, Step
 from pajax.types import Array, PRNGKey
 
@@ -64,7 +64,7 @@ class LightDark(Problem):
                             ("move_reward", self.move_reward)):
             check_number(value, name)
         check_positive_float(self.noise_floor, "noise_floor")
-        check(0.0 < check_number(self.gamma, "gamma") <= 1.0, "gamma", f"must lie in (0, 1], got {self.gamma}")
+        check_in(self.gamma, "gamma", 0, 1, low_open=True)
 
     @property
     def num_actions(self) -> int:

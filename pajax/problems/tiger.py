@@ -20,7 +20,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from pajax.checks import check, check_bool, check_int, check_number, is_concrete
+from pajax.checks import check, check_bool, check_in, check_int, check_number, is_concrete
 from pajax.problems.base import EnvStep, Problem, Step
 from pajax.types import Array, PRNGKey
 
@@ -50,10 +50,9 @@ class Tiger(Problem):
     rollout_listen: bool = False
 
     def __post_init__(self):
-        accuracy = check_number(self.listen_accuracy, "listen_accuracy")
-        check(0.5 <= accuracy <= 1.0, "listen_accuracy", f"must lie in [0.5, 1], got {self.listen_accuracy}")
+        check_in(self.listen_accuracy, "listen_accuracy", 0.5, 1)
         check_int(self.num_extra_actions, "num_extra_actions", 0)
-        check(0.0 < check_number(self.gamma, "gamma") <= 1.0, "gamma", f"must lie in (0, 1], got {self.gamma}")
+        check_in(self.gamma, "gamma", 0, 1, low_open=True)
         for name, value in (("listen_reward", self.listen_reward), ("tiger_reward", self.tiger_reward),
                             ("escape_reward", self.escape_reward)):
             check_number(value, name)

@@ -152,8 +152,8 @@ def select_subset_ranked(terms: ScoreTerms, lambdas: Array, ranks: Array) -> Arr
     _check_terms(terms)
     _check_lambda(lambdas, "lambdas", vector=True)
     _check_some_valid(terms)
-    if jnp.shape(ranks) != jnp.shape(terms.reward):
-        raise ValueError(f"ranks: expected shape {jnp.shape(terms.reward)}, got {jnp.shape(ranks)}")
+    check(jnp.shape(ranks) == jnp.shape(terms.reward), "ranks",
+          f"must have shape {jnp.shape(terms.reward)}, got {jnp.shape(ranks)}")
     reward, info, valid = terms
     lambdas = jnp.asarray(lambdas, reward.dtype)
     return _greedy_subset(reward, info, valid, jnp.asarray(ranks, jnp.int32), lambdas)[0]
@@ -393,7 +393,7 @@ def select_subset(
         ("rounds", rounds),
         ("max_rounds", max_rounds),
     ):
-        check_positive_int(value, name, strict=True)
+        check_positive_int(value, name)
     reward, info, valid = terms
     num_actions = reward.shape[0]
     lambdas = jnp.asarray(lambdas, reward.dtype)
@@ -465,10 +465,11 @@ def select_priority(
     """
     _check_terms(terms)
     _check_lambda(lam, "lam", vector=False)
-    check_positive_int(k, "k", strict=True)
-    check_positive_int(block_size, "block_size", strict=True)
-    if exclude is not None and jnp.shape(exclude) != jnp.shape(terms.valid):
-        raise ValueError(f"exclude must be [A] like terms.valid, got {jnp.shape(exclude)}")
+    check_positive_int(k, "k")
+    check_positive_int(block_size, "block_size")
+    if exclude is not None:
+        check(jnp.shape(exclude) == jnp.shape(terms.valid), "exclude",
+              f"must be [A] like terms.valid, got {jnp.shape(exclude)}")
     available = terms.valid if exclude is None else terms.valid & ~exclude
     if is_concrete(available):
         check(np.any(np.asarray(available)), "terms.valid (minus exclude)", "has every action masked")
@@ -526,8 +527,7 @@ def soft_select(terms: ScoreTerms, lambdas: Array, temperature) -> Array:
     _check_terms(terms)
     _check_lambda(lambdas, "lambdas", vector=True)
     _check_some_valid(terms)
-    if jnp.ndim(temperature) != 0:
-        raise ValueError(f"temperature must be a scalar, got shape {jnp.shape(temperature)}")
+    check(jnp.ndim(temperature) == 0, "temperature", f"must be a scalar, got shape {jnp.shape(temperature)}")
     if is_concrete(temperature):
         check(float(temperature) > 0, "temperature", f"must be > 0, got {temperature}")
     reward, info, valid = terms

@@ -121,12 +121,9 @@ def expected_reward_finite(probs: Array, reward_table: Array) -> Array:
     Returns:
       [A] expected reward.
     """
-    if jnp.ndim(probs) != 1 or jnp.ndim(reward_table) != 2:
-        raise ValueError("probs must be [S] and reward_table [S, A]")
-    if jnp.shape(reward_table)[0] != jnp.shape(probs)[0]:
-        raise ValueError(
-            f"reward_table has {jnp.shape(reward_table)[0]} states, probs {jnp.shape(probs)[0]}"
-        )
+    check(jnp.ndim(probs) == 1 and jnp.ndim(reward_table) == 2, "probs", "must be [S] and reward_table [S, A]")
+    check(jnp.shape(reward_table)[0] == jnp.shape(probs)[0], "reward_table",
+          f"has {jnp.shape(reward_table)[0]} states, probs {jnp.shape(probs)[0]}")
     _check_probs(probs, "probs")
     check_finite(reward_table, "reward_table")
     return jnp.asarray(probs) @ jnp.asarray(reward_table)
@@ -143,12 +140,11 @@ def expected_reward_linear(mean: Array, a_matrix: Array, offset: Array) -> Array
     Returns:
       [A] expected reward.
     """
-    if jnp.ndim(mean) != 1 or jnp.ndim(a_matrix) != 2 or jnp.ndim(offset) != 1:
-        raise ValueError("mean must be [D], a_matrix [A, D] and offset [A]")
-    if jnp.shape(a_matrix)[1] != jnp.shape(mean)[0]:
-        raise ValueError(f"a_matrix is {jnp.shape(a_matrix)}, mean {jnp.shape(mean)}")
-    if jnp.shape(offset)[0] != jnp.shape(a_matrix)[0]:
-        raise ValueError(f"offset is {jnp.shape(offset)}, a_matrix {jnp.shape(a_matrix)}")
+    check(jnp.ndim(mean) == 1 and jnp.ndim(a_matrix) == 2 and jnp.ndim(offset) == 1, "mean",
+          "must be [D], a_matrix [A, D] and offset [A]")
+    check(jnp.shape(a_matrix)[1] == jnp.shape(mean)[0], "a_matrix", f"is {jnp.shape(a_matrix)}, mean {jnp.shape(mean)}")
+    check(jnp.shape(offset)[0] == jnp.shape(a_matrix)[0], "offset",
+          f"is {jnp.shape(offset)}, a_matrix {jnp.shape(a_matrix)}")
     check_finite(mean, "mean")
     return jnp.asarray(a_matrix) @ jnp.asarray(mean) + offset
 
@@ -170,12 +166,12 @@ def expected_reward_gp(
     Returns:
       [A] expected reward.
     """
-    if jnp.ndim(mean) != 1 or jnp.ndim(action_cells) != 1:
-        raise ValueError("mean must be [N] and action_cells [A]")
-    if jnp.shape(action_offset) != jnp.shape(action_cells):
-        raise ValueError(f"action_offset is {jnp.shape(action_offset)}, expected [A]")
-    if action_weight is not None and jnp.shape(action_weight) != jnp.shape(action_cells):
-        raise ValueError(f"action_weight is {jnp.shape(action_weight)}, expected [A]")
+    check(jnp.ndim(mean) == 1 and jnp.ndim(action_cells) == 1, "mean", "must be [N] and action_cells [A]")
+    check(jnp.shape(action_offset) == jnp.shape(action_cells), "action_offset",
+          f"is {jnp.shape(action_offset)}, expected [A]")
+    if action_weight is not None:
+        check(jnp.shape(action_weight) == jnp.shape(action_cells), "action_weight",
+              f"is {jnp.shape(action_weight)}, expected [A]")
     if is_concrete(action_cells):
         cells = np.asarray(action_cells)
         inside = not cells.size or (cells.min() >= 0 and cells.max() < jnp.shape(mean)[0])
@@ -205,10 +201,9 @@ def info_gain_finite(probs: Array, obs_model: Array) -> Array:
     Returns:
       [A] information gain, >= 0.
     """
-    if jnp.ndim(probs) != 1 or jnp.ndim(obs_model) != 3:
-        raise ValueError("probs must be [S] and obs_model [A, S, O]")
-    if jnp.shape(obs_model)[1] != jnp.shape(probs)[0]:
-        raise ValueError(f"obs_model is {jnp.shape(obs_model)}, probs {jnp.shape(probs)}")
+    check(jnp.ndim(probs) == 1 and jnp.ndim(obs_model) == 3, "probs", "must be [S] and obs_model [A, S, O]")
+    check(jnp.shape(obs_model)[1] == jnp.shape(probs)[0], "obs_model",
+          f"is {jnp.shape(obs_model)}, probs {jnp.shape(probs)}")
     _check_probs(probs, "probs")
     _check_probs(obs_model, "obs_model")
     joint = probs[None, :, None] * obs_model  # [A, S, O]
@@ -239,13 +234,12 @@ def info_gain_linear_gaussian(cov: Array, obs_matrix: Array, obs_cov: Array) -> 
     Returns:
       [A] information gain, >= 0.
     """
-    if jnp.ndim(cov) != 2 or jnp.ndim(obs_matrix) != 3 or jnp.ndim(obs_cov) != 3:
-        raise ValueError("cov must be [D, D], obs_matrix [A, M, D] and obs_cov [A, M, M]")
+    check(jnp.ndim(cov) == 2 and jnp.ndim(obs_matrix) == 3 and jnp.ndim(obs_cov) == 3, "cov",
+          "must be [D, D], obs_matrix [A, M, D] and obs_cov [A, M, M]")
     num_actions, obs_dim, state_dim = jnp.shape(obs_matrix)
-    if jnp.shape(cov) != (state_dim, state_dim):
-        raise ValueError(f"cov is {jnp.shape(cov)}, obs_matrix {jnp.shape(obs_matrix)}")
-    if jnp.shape(obs_cov) != (num_actions, obs_dim, obs_dim):
-        raise ValueError(f"obs_cov is {jnp.shape(obs_cov)}, expected [A, M, M]")
+    check(jnp.shape(cov) == (state_dim, state_dim), "cov", f"is {jnp.shape(cov)}, obs_matrix {jnp.shape(obs_matrix)}")
+    check(jnp.shape(obs_cov) == (num_actions, obs_dim, obs_dim), "obs_cov",
+          f"is {jnp.shape(obs_cov)}, expected [A, M, M]")
     check_finite(cov, "cov")
     check_finite(obs_cov, "obs_cov")
     innovation_cov = jnp.einsum("amd,de,ane->amn", obs_matrix, cov, obs_matrix) + obs_cov
@@ -262,12 +256,9 @@ def info_gain_gp(var_at_action: Array, noise_std) -> Array:
     Returns:
       [A] information term.
     """
-    if jnp.ndim(var_at_action) != 1:
-        raise ValueError(f"var_at_action must be [A], got {jnp.shape(var_at_action)}")
-    if jnp.ndim(noise_std) not in (0, 1) or (
-        jnp.ndim(noise_std) == 1 and jnp.shape(noise_std) != jnp.shape(var_at_action)
-    ):
-        raise ValueError(f"noise_std must be [] or [A], got {jnp.shape(noise_std)}")
+    check(jnp.ndim(var_at_action) == 1, "var_at_action", f"must be [A], got {jnp.shape(var_at_action)}")
+    check(jnp.ndim(noise_std) == 0 or jnp.shape(noise_std) == jnp.shape(var_at_action), "noise_std",
+          f"must be [] or [A], got {jnp.shape(noise_std)}")
     check_finite(noise_std, "noise_std")
     return var_at_action - noise_std
 

@@ -12,9 +12,7 @@ from __future__ import annotations
 import enum
 from typing import Any
 
-import numpy as np
-
-from pajax.checks import check, check_positive_float
+from pajax.checks import check, check_in, check_int, check_positive_float
 
 __all__ = ["ActionSet", "NoRunTimeParams", "UntriedRule", "check", "check_finite_nonneg", "check_tree_parallel",
            "check_tree_queries", "search_depth"]
@@ -60,21 +58,15 @@ def check_finite_nonneg(value: float, name: str) -> None:
     check_positive_float(value, name, allow_zero=True)
 
 
-def _check_count(value, name: str) -> None:
-    """``name``: an integer >= 1 (a bool or a float like 2.7 is rejected)."""
-    ok = isinstance(value, (int, np.integer)) and not isinstance(value, bool) and value >= 1
-    check(ok, name, f"must be an integer >= 1, got {value!r}")
-
-
 def check_tree_queries(value) -> None:
     """``tree_queries``: an integer >= 1 (a bool or a float like 2.7 is rejected)."""
-    _check_count(value, "tree_queries")
+    check_int(value, "tree_queries", 1)
 
 
 def check_tree_parallel(value) -> None:
     """``tree_parallel``: an integer >= 1, the simulations of one tree run concurrently
     (1: sequential search; see :mod:`pajax.search.driver`)."""
-    _check_count(value, "tree_parallel")
+    check_int(value, "tree_parallel", 1)
 
 
 class NoRunTimeParams:
@@ -94,6 +86,5 @@ class NoRunTimeParams:
 def search_depth(config, discount: float, limit: int | None = None) -> int:
     """The depth limit a planner with ``config`` searches to, for discount ``gamma``, on a
     problem whose simulation states hold ``limit`` steps (``None``: any depth)."""
-    if not 0.0 < discount <= 1.0:
-        raise ValueError(f"discount must lie in (0, 1], got {discount}")
+    check_in(discount, "discount", 0, 1, low_open=True)
     return config.depth(discount, limit)

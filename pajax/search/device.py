@@ -39,6 +39,8 @@ from typing import Any, Callable, Hashable
 import jax
 import numpy as np
 
+from pajax.checks import check
+
 __all__ = ["CACHE_SIZE", "PerEpisode", "cached", "gathered", "mapped", "split_problem", "to_host", "tree_row",
            "vmapped", "vmapped_shape", "with_fields"]
 
@@ -99,8 +101,7 @@ def with_fields(problem, values: dict[str, Any]):
     if not values:
         return problem
     unknown = set(values) - {f.name for f in dataclasses.fields(problem)}
-    if unknown:
-        raise ValueError(f"params.task: {type(problem).__name__} has no field(s) {sorted(unknown)}")
+    check(not unknown, "params.task", f"names no field(s) of {type(problem).__name__}: {sorted(unknown)}")
     problem = copy.copy(problem)
     for name, value in values.items():
         object.__setattr__(problem, name, value)

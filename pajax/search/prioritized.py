@@ -216,8 +216,7 @@ class PAPOMCPOWConfig(POMCPOWConfig):
 
     def check_params(self, params: PAParams) -> PAParams:
         """``params`` with its arrays as float32, checked (ValueError names the field)."""
-        if not isinstance(params, PAParams):
-            raise ValueError(f"params must be a PAParams, got {type(params).__name__}")
+        check(isinstance(params, PAParams), "params", f"must be a PAParams, got {type(params).__name__}")
         shapes = {"lambdas": (len(self.lambdas),), "reward_weight": (), "info_weight": (),
                   "score_weights": self.score.weight_shape, "temperature": ()}
         stochastic = self.selection.stochastic

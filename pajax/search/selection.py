@@ -50,6 +50,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from pajax import scoring
+from pajax.checks import check_int
 from pajax.search.config import check
 from pajax.search.jsonform import JsonForm, OneOf, build, from_dict, join
 from pajax.search.protocols import PartError, RevisingRule, SelectionRule, StochasticRule, conform
@@ -120,7 +121,7 @@ def relabel(num_actions: int, salt):
     over the whole grid.
     """
     prime = _tie_prime(num_actions)
-    if num_actions * prime >= 2**31:
+    if num_actions * prime >= 2**31:  # a capacity of the relabelling, not an input check
         raise ValueError(f"num_actions={num_actions} too large for the int32 relabelling")
     ids = jnp.arange(num_actions, dtype=jnp.int32)
     return (ids * prime + jnp.asarray(salt, jnp.int32) % num_actions) % num_actions
@@ -252,11 +253,6 @@ class PrioritySelection(JsonForm):
 _GUMBEL_SEED = 0x6A3B  # base key of the per-node Gumbel noise (folded with the node's salt)
 
 
-def _positive_int(value, name: str) -> None:
-    ok = isinstance(value, (int, np.integer)) and not isinstance(value, bool) and value >= 1
-    check(ok, name, f"must be an integer >= 1, got {value!r}")
-
-
 def _logits(terms, lam, temperature):
     """``(r + lam i) / tau`` at the valid actions, 0 elsewhere: [A], finite, with no
     gradient through the invalid entries."""
@@ -289,7 +285,7 @@ class GumbelSelection(JsonForm):
     cursor_dtypes = ()
 
     def __post_init__(self):
-        _positive_int(self.k, "k")
+        check_int(self.k, "k", 1)
         ok = isinstance(self.temperature, (int, float)) and not isinstance(self.temperature, bool)
         check(ok and math.isfinite(self.temperature) and self.temperature > 0, "temperature",
               f"must be a finite number > 0, got {self.temperature!r}")
@@ -388,7 +384,7 @@ class DynamicSubset(JsonForm):
               f"must be a SubsetSelection or a GumbelSelection (E(h) in one scoring), got {self.base!r}")
         for name, value in (("reserve", self.reserve), ("min_visits", self.min_visits),
                             ("max_revisions", self.max_revisions)):
-            _positive_int(value, name)
+            check_int(value, name, 1)
         ok = isinstance(self.margin, (int, float)) and not isinstance(self.margin, bool)
         check(ok and not math.isnan(self.margin) and self.margin >= 0, "margin",
               f"must be a number >= 0 (inf: never revise), got {self.margin!r}")

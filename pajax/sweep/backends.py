@@ -21,6 +21,7 @@ from collections.abc import Callable, Iterator, Mapping, Sequence
 from typing import Any, NamedTuple
 
 import pajax
+from pajax.checks import check_int, check_one_of, check_positive_float
 
 __all__ = [
     "BACKENDS",
@@ -250,10 +251,9 @@ class RayBackend:
         cpus_per_task: float = 1.0,
         max_in_flight: int | None = None,
     ):
-        if not cpus_per_task > 0:
-            raise ValueError(f"cpus_per_task must be positive, got {cpus_per_task}")
-        if max_in_flight is not None and max_in_flight < 1:
-            raise ValueError(f"max_in_flight must be at least 1, got {max_in_flight}")
+        check_positive_float(cpus_per_task, "cpus_per_task")  # Ray takes fractions of a CPU
+        if max_in_flight is not None:
+            check_int(max_in_flight, "max_in_flight", 1)
         _import_ray()  # fail here, before the sweep runs anything
         self.address = address
         self.num_cpus = num_cpus
@@ -343,8 +343,7 @@ def make_backend(name: str, address: str | None = None):
     Raises:
         ValueError: unknown name, or an address given to the local backend.
     """
-    if name not in BACKENDS:
-        raise ValueError(f"backend must be one of {BACKENDS}, got {name!r}")
+    check_one_of(name, "backend", BACKENDS)
     if name == "local":
         if address is not None:
             raise ValueError("address is only used by the 'ray' backend")

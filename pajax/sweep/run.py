@@ -30,6 +30,7 @@ from typing import Any, NamedTuple
 
 from tqdm import tqdm
 
+from pajax.checks import is_int
 from pajax.sweep.backends import Batch, SweepPoint, make_backend
 from pajax.sweep.provenance import code_key, code_state, settings_conflict
 from pajax.sweep.spec import (
@@ -37,7 +38,6 @@ from pajax.sweep.spec import (
     SweepSpec,
     _describe,
     _import,
-    _is_int,
     check_points,
     grid_points,
     select_points,
@@ -93,7 +93,7 @@ def _done_keys(records: Sequence[Mapping[str, Any]], spec: SweepSpec) -> set:
     runners = _runners(spec)
     keys = set()
     for number, record in enumerate(records, start=1):
-        if not isinstance(record.get("point"), str) or not _is_int(record.get("seed")):
+        if not isinstance(record.get("point"), str) or not is_int(record.get("seed")):
             raise SpecError(
                 f"output {spec.output!r}: record {number} has no "
                 f"point/seed; it is not a sweep output"

@@ -52,7 +52,7 @@ import tomllib
 from collections.abc import Mapping, Sequence
 from typing import Any
 
-from pajax.checks import MAX_SEED
+from pajax.checks import MAX_SEED, check_int
 from pajax.sweep.backends import SweepPoint, import_callable
 
 __all__ = [
@@ -138,20 +138,13 @@ def point_id(task: Mapping[str, Any], planner: Mapping[str, Any], budget: int) -
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
-def _is_int(value: Any) -> bool:
-    return isinstance(value, int) and not isinstance(value, bool)
-
-
 def _check_int(value: Any, field: str, minimum: int, maximum: int | None = None, why: str = "") -> int:
-    """``value``; SpecError unless an int in ``[minimum, maximum]`` (``why``: the cap's reason)."""
-    if (
-        not _is_int(value)
-        or value < minimum
-        or (maximum is not None and value > maximum)
-    ):
-        bound = f"in [{minimum}, {maximum}]" if maximum is not None else f">= {minimum}"
-        raise SpecError(f"{field} must be an integer {bound}, got {value!r}{why}")
-    return value
+    """``int(value)``: :func:`pajax.checks.check_int`, its ValueError a SpecError (``why``: the
+    cap's reason, appended)."""
+    try:
+        return check_int(value, field, minimum, maximum)
+    except ValueError as err:
+        raise SpecError(f"{err}{why}") from None
 
 
 def _check_str(value: Any, field: str) -> str:
@@ -212,9 +205,9 @@ def _check_configs(value: Any, field: str) -> tuple[dict[str, Any], ...]:
 
 
 def _check_budgets(value: Any) -> tuple[int, ...]:
-    budgets = _check_list(value, "budgets")
-    for index, budget in enumerate(budgets):
-        _check_int(budget, f"budgets[{index}]", 1, MAX_BUDGET, " (simulator calls per planning step; MAX_BUDGET)")
+    why = " (simulator calls per planning step; MAX_BUDGET)"
+    budgets = [_check_int(budget, f"budgets[{index}]", 1, MAX_BUDGET, why)
+               for index, budget in enumerate(_check_list(value, "budgets"))]
     _check_distinct(budgets, "budgets")
     return tuple(budgets)
 
@@ -230,9 +223,7 @@ def _check_seeds(value: Any) -> range | tuple[int, ...]:
         start = _check_int(value["start"], "seeds.start", 0, MAX_SEED)
         count = _check_int(value["count"], "seeds.count", 1, MAX_SEED + 1 - start)
         return range(start, start + count)
-    seeds = _check_list(value, "seeds")
-    for index, seed in enumerate(seeds):
-        _check_int(seed, f"seeds[{index}]", 0, MAX_SEED)
+    seeds = [_check_int(seed, f"seeds[{index}]", 0, MAX_SEED) for index, seed in enumerate(_check_list(value, "seeds"))]
     _check_distinct(seeds, "seeds")
     return tuple(seeds)
 

@@ -36,7 +36,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from pajax.beliefs import gp as gpb
-from pajax.checks import check, check_int, check_number, check_positive_float, is_concrete
+from pajax.checks import check, check_in, check_int, check_number, check_one_of, check_positive_float, is_concrete
 from pajax.grids import distance_to
 from pajax.problems.base import EnvStep, Problem, Step
 from pajax.scoring import ScoreFeatures, ScoreTerms, info_gain_gp
@@ -205,16 +205,14 @@ class SensorPlacement(Problem):
               f"episode's GP belief alone would hold about {4 * cells * (self.max_observations + 2) / 1e9:.3g} GB)")
         check(self.num_initial < self.max_observations, "num_initial",
               f"must be below max_observations={self.max_observations}, got {self.num_initial}")
-        check(0.0 < check_number(self.gamma, "gamma") <= 1.0, "gamma", f"must be a value in (0, 1], got {self.gamma!r}")
+        check_in(self.gamma, "gamma", 0, 1, low_open=True)
         check_number(self.place_cost, "place_cost")
         for name, value in (("obs_resolution", self.obs_resolution), ("obs_clip", self.obs_clip),
                             ("length_scale", self.length_scale), ("variance", self.variance)):
             check_positive_float(value, name)
-        check(self.score_form in SCORE_FORMS, "score_form",
-              f"must be one of {SCORE_FORMS}, got {self.score_form!r}")
-        check(self.rollout_actions in ROLLOUT_ACTIONS, "rollout_actions",
-              f"must be one of {ROLLOUT_ACTIONS}, got {self.rollout_actions!r}")
-        check(self.leaf in LEAVES, "leaf", f"must be one of {LEAVES}, got {self.leaf!r}")
+        check_one_of(self.score_form, "score_form", SCORE_FORMS)
+        check_one_of(self.rollout_actions, "rollout_actions", ROLLOUT_ACTIONS)
+        check_one_of(self.leaf, "leaf", LEAVES)
         self.prior  # validates kernel, noise_std
 
     def check_feasible(self) -> None:

@@ -10,7 +10,7 @@ import optax
 
 from pajax.beliefs.gp.posterior import _check_mask, _check_values, _innovation_cholesky
 from pajax.beliefs.gp.prior import JITTER
-from pajax.checks import check_positive_float, check_positive_int
+from pajax.checks import check, check_positive_float, check_positive_int
 from pajax.kernels import KernelParams, get_kernel, gram
 from pajax.types import Array
 
@@ -38,8 +38,7 @@ def log_marginal_likelihood(
       mask: optional [n] bool, False entries are ignored.
     """
     kernel_fn = get_kernel(kernel)
-    if jnp.ndim(coords) != 2:
-        raise ValueError(f"coords: expected [n, D], got shape {jnp.shape(coords)}")
+    check(jnp.ndim(coords) == 2, "coords", f"must be [n, D], got shape {jnp.shape(coords)}")
     n = jnp.shape(coords)[0]
     _check_values("values", values, (n,))
     mask = _check_mask(jnp.ones(n, bool) if mask is None else mask, (n,))

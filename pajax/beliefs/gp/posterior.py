@@ -159,15 +159,11 @@ def _check_mask(mask, shape: tuple[int, ...]) -> Array:
 
 def _check_room(belief: GPBelief, extra: int) -> None:
     """Raises eagerly when a concrete belief has no room for ``extra`` observations."""
-    if jnp.ndim(belief.count) != 0:
-        raise ValueError(
-            "belief: expected one (unbatched) belief; vmap the call instead"
-        )
-    if is_concrete(belief.count) and int(belief.count) + extra > belief.capacity:
-        raise ValueError(
-            f"belief: observation buffer full ({int(belief.count)} of capacity "
-            f"{belief.capacity}, {extra} more requested); use a larger capacity"
-        )
+    check(jnp.ndim(belief.count) == 0, "belief", "must be one (unbatched) belief; vmap the call instead")
+    if is_concrete(belief.count):
+        check(int(belief.count) + extra <= belief.capacity, "belief",
+              f"has no room: observation buffer full ({int(belief.count)} of capacity {belief.capacity}, "
+              f"{extra} more requested); use a larger capacity")
 
 
 # ------------------------------------------------------------- rank-one conditioning

@@ -13,6 +13,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from pajax.checks import check_one_of
 from pajax.tasks.wildfire.state import WildfireState, decode_cells, encode_cells
 from pajax.types import Array, PRNGKey
 
@@ -24,8 +25,7 @@ CLEAR_TIMINGS = ("after", "before")
 
 def stencil_mask(stencil: str) -> np.ndarray:
     """[5, 5] bool: the offsets ``(di, dj) = (r - 2, c - 2)`` of the ignition stencil."""
-    if stencil not in STENCILS:
-        raise ValueError(f"stencil: expected one of {STENCILS}, got {stencil!r}")
+    check_one_of(stencil, "stencil", STENCILS)
     di, dj = np.meshgrid(np.arange(-2, 3), np.arange(-2, 3), indexing="ij")
     if stencil == "full":
         return (di != 0) | (dj != 0)

@@ -12,6 +12,7 @@ import functools
 import jax.numpy as jnp
 import numpy as np
 
+from pajax.checks import check
 from pajax.grids import distance_to
 from pajax.scoring import ScoreFeatures, ScoreTerms
 from pajax.tasks.wildfire.belief import WildfireBelief
@@ -165,8 +166,8 @@ class WildfireScores:
         measurement's ``sigma(d_f)``, which drives ``info``). Not included: a downwind
         feature (it needs the location of the nearest fire, which the distance transform
         does not give)."""
-        if self.expert_candidate:
-            raise ValueError("expert_candidate: lifts the Expert's action in score_terms (the paper score "
-                             "family); a learned score's features have no such entry")
+        check(not self.expert_candidate, "expert_candidate",
+              "lifts the Expert's action in score_terms (the paper score family); a learned score's features "
+              "have no such entry")
         terms, parts = self._score_parts(node_belief)
         return ScoreFeatures({"reward": terms.reward, "info": terms.info, **parts}, terms.valid)

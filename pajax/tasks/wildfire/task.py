@@ -7,13 +7,21 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-import math
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from pajax.checks import check_number, is_int
+from pajax.checks import (
+    check,
+    check_bool,
+    check_in,
+    check_int,
+    check_number,
+    check_one_of,
+    check_positive_float,
+    check_positive_int,
+)
 from pajax.problems.base import EnvStep, Problem, Step
 from pajax.tasks.wildfire.belief import WildfireBelief, WindBelief
 from pajax.tasks.wildfire.dynamics import CLEAR_TIMINGS, STENCILS, FireDynamics
@@ -127,62 +135,40 @@ class Wildfire(FireDynamics, WindMeasurement, WindBelief, FastRollout, WildfireS
                 ("burn_rate", self.burn_rate), ("substeps", self.substeps), ("fire_size", self.fire_size),
                 ("zone_size", self.zone_size), ("counter_init", self.counter_init))
         for name, value in ints:
-            if not is_int(value) or value < 1:
-                raise ValueError(f"{name}: expected a positive integer, got {value!r}")
-        for name, value in (("clear_burning", self.clear_burning), ("expert_candidate", self.expert_candidate)):
-            if not isinstance(value, (bool, np.bool_)):
-                raise ValueError(f"{name}: expected true or false, got {value!r}")
-        if not is_int(self.clear_radius) or self.clear_radius < 0:
-            raise ValueError(f"clear_radius: expected a non-negative integer, got {self.clear_radius!r}")
-        floats = (("fuel_std", self.fuel_std), ("breach_cost", self.breach_cost), ("wind_init", self.wind_init),
-                  ("wind_step", self.wind_step), ("noise_gain", self.noise_gain),
-                  ("burn_threshold", self.burn_threshold), ("noise_floor", self.noise_floor),
-                  ("noise_range", self.noise_range), ("obs_resolution", self.obs_resolution),
-                  ("fuel_mean", self.fuel_mean), ("gamma", self.gamma), ("theta", self.theta), ("beta", self.beta))
-        for name, value in floats:
-            check_number(value, name)
-        if self.fuel_max > _FUEL_MASK:
-            raise ValueError(f"fuel_max: at most {_FUEL_MASK} (7-bit cell codes), got {self.fuel_max}")
-        if self.zone_size > min(self.height, self.width):
-            raise ValueError(
-                f"zone_size: {self.zone_size} exceeds the grid {self.height} x {self.width}"
-            )
-        if 2 * self.zone_size > min(self.height, self.width):
-            raise ValueError(
-                f"zone_size: corner zones of {self.zone_size} overlap on a "
-                f"{self.height} x {self.width} grid (need 2 * zone_size <= each side)"
-            )
-        if self.fire_size > min(self.height, self.width):
-            raise ValueError(f"fire_size: {self.fire_size} exceeds the grid {self.height} x {self.width}")
-        if np.any(self.initial_burning & self.keepout):
-            raise ValueError(f"fire_size: the initial fire of {self.fire_size} overlaps a keep-out zone")
+            check_positive_int(value, name)
+        check_positive_int(self.clear_radius, "clear_radius", minimum=0)
+        check_bool(self.clear_burning, "clear_burning")
+        check_bool(self.expert_candidate, "expert_candidate")
+        check_int(self.fuel_max, "fuel_max", 1, _FUEL_MASK)  # 7-bit cell codes
+        check(self.zone_size <= min(self.height, self.width), "zone_size",
+              f"{self.zone_size} exceeds the grid {self.height} x {self.width}")
+        check(2 * self.zone_size <= min(self.height, self.width), "zone_size",
+              f"{self.zone_size}: corner zones overlap on a {self.height} x {self.width} grid "
+              f"(need 2 * zone_size <= each side)")
+        check(self.fire_size <= min(self.height, self.width), "fire_size",
+              f"{self.fire_size} exceeds the grid {self.height} x {self.width}")
+        check(not np.any(self.initial_burning & self.keepout), "fire_size",
+              f"{self.fire_size}: the initial fire overlaps a keep-out zone")
         for name, value in (("fuel_std", self.fuel_std), ("breach_cost", self.breach_cost),
                             ("wind_init", self.wind_init), ("wind_step", self.wind_step),
                             ("noise_gain", self.noise_gain)):
-            if not (math.isfinite(value) and value >= 0.0):
-                raise ValueError(f"{name}: expected a finite value >= 0, got {value!r}")
+            check_positive_float(value, name, allow_zero=True)
         for name, value in (("burn_threshold", self.burn_threshold), ("noise_floor", self.noise_floor),
                             ("noise_range", self.noise_range), ("obs_resolution", self.obs_resolution)):
-            if not (math.isfinite(value) and value > 0.0):
-                raise ValueError(f"{name}: expected a finite value > 0, got {value!r}")
-        if not (math.isfinite(self.fuel_mean) and 0.0 <= self.fuel_mean <= self.fuel_max):
-            raise ValueError(f"fuel_mean: expected a value in [0, fuel_max], got {self.fuel_mean!r}")
-        if not 0.0 < self.gamma <= 1.0:
-            raise ValueError(f"gamma: expected a value in (0, 1], got {self.gamma!r}")
-        for name, value in (("theta", self.theta), ("beta", self.beta)):
-            if not math.isfinite(value):
-                raise ValueError(f"{name}: expected a finite value, got {value!r}")
+            check_positive_float(value, name)
+        check_in(self.fuel_mean, "fuel_mean", 0, self.fuel_max)
+        check_in(self.gamma, "gamma", 0, 1, low_open=True)
+        check_number(self.theta, "theta")
+        check_number(self.beta, "beta")
         key_res = self.obs_key_resolution
-        if key_res is not None and not (check_number(key_res, "obs_key_resolution") >= self.obs_resolution):
-            raise ValueError(f"obs_key_resolution: expected None or a finite value >= obs_resolution "
-                             f"({self.obs_resolution}), got {key_res!r}")
-        for name, value, allowed in (("stencil", self.stencil, STENCILS),
-                                     ("noise_direction", self.noise_direction, NOISE_DIRECTIONS),
-                                     ("clear_timing", self.clear_timing, CLEAR_TIMINGS),
-                                     ("rollout_policy", self.rollout_policy, ROLLOUT_POLICIES),
-                                     ("score_form", self.score_form, SCORE_FORMS)):
-            if value not in allowed:
-                raise ValueError(f"{name}: expected one of {allowed}, got {value!r}")
+        check(key_res is None or check_number(key_res, "obs_key_resolution") >= self.obs_resolution,
+              "obs_key_resolution", f"must be None or a finite value >= obs_resolution ({self.obs_resolution}), "
+                                    f"got {key_res!r}")
+        check_one_of(self.stencil, "stencil", STENCILS)
+        check_one_of(self.noise_direction, "noise_direction", NOISE_DIRECTIONS)
+        check_one_of(self.clear_timing, "clear_timing", CLEAR_TIMINGS)
+        check_one_of(self.rollout_policy, "rollout_policy", ROLLOUT_POLICIES)
+        check_one_of(self.score_form, "score_form", SCORE_FORMS)
 
     # ------------------------------------------------------------------ static facts
     @property
