@@ -3,7 +3,7 @@
     python -m experiments.figure2 [--grid 40] [--seed 0] [--steps 4] [--policy expert]
                                   [--wind ROW COL] [--out results/figure2/figure2.png]
 
-Resets one episode of the wildfire task (``experiments/wildfire_config.make_problem``),
+Resets one episode of the wildfire task (``pajax.experiment.wildfire_config.make_problem``),
 optionally replaces the initial wind, and advances it ``steps`` steps with the Expert (or
 uniformly random valid actions), then draws the state: left the burn map (dark = burning,
 light = not burning, mid grey = burnt out), right the fuel map (lighter = more fuel), the
@@ -29,6 +29,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from pajax.checks import check, check_number, check_one_of, check_positive_int
 from pajax.experiment.wildfire_config import make_problem
 from pajax.tasks.wildfire import decode_cells, episode_loss, expert_action
 
@@ -58,16 +59,12 @@ class Config:
     out: str = "results/figure2/figure2.png"
 
     def __post_init__(self):
-        if int(self.grid) < 1:
-            raise ValueError(f"grid: expected a positive integer, got {self.grid!r}")
-        if int(self.steps) < 0:
-            raise ValueError(f"steps: expected a non-negative integer, got {self.steps!r}")
-        if self.policy not in POLICIES:
-            raise ValueError(f"policy: expected one of {POLICIES}, got {self.policy!r}")
+        check_positive_int(self.grid, "grid")
+        check_positive_int(self.steps, "steps", minimum=0)
+        check_one_of(self.policy, "policy", POLICIES)
         if self.wind is not None:
-            object.__setattr__(self, "wind", tuple(float(w) for w in self.wind))
-            if len(self.wind) != 2:
-                raise ValueError(f"wind: expected two components, got {self.wind!r}")
+            object.__setattr__(self, "wind", tuple(check_number(w, "wind") for w in self.wind))
+            check(len(self.wind) == 2, "wind", f"must have two components, got {self.wind!r}")
 
 
 @dataclasses.dataclass(frozen=True)

@@ -36,7 +36,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from pajax.beliefs import gp as gpb
-from pajax.checks import check, check_int, check_number, check_positive_float, is_concrete
+from pajax.checks import check, check_in, check_int, check_number, check_one_of, check_positive_float, is_concrete
 from pajax.grids import distance_to
 from pajax.problems.base import EnvStep, Problem, Step
 from pajax.scoring import ScoreFeatures, ScoreTerms, info_gain_gp
@@ -165,7 +165,7 @@ class SensorPlacement(Problem):
     # exp(-r^2/l) (kernel="authors").
     kernel: str = "exponential"
     # Chosen because the paper gives none and the authors' configs are lost: 0.1 x grid
-    # side (see experiments/sensor_config.py, which scales it with the grid).
+    # side (see pajax/experiment/sensor_config.py, which scales it with the grid).
     length_scale: float = 2.5
     variance: float = 1.0  # authors' code: LEIso(l, 0.0), log sigma = 0
     noise_std: float = math.exp(-3.0)  # authors' code: GP logNoise = -3
@@ -205,16 +205,14 @@ class SensorPlacement(Problem):
               f"episode's GP belief alone would hold about {4 * cells * (self.max_observations + 2) / 1e9:.3g} GB)")
         check(self.num_initial < self.max_observations, "num_initial",
               f"must be below max_observations={self.max_observations}, got {self.num_initial}")
-        check(0.0 < check_number(self.gamma, "gamma") <= 1.0, "gamma", f"must be a value in (0, 1], got {self.gamma!r}")
+        check_in(self.gamma, "gamma", 0, 1, low_open=True)
         check_number(self.place_cost, "place_cost")
         for name, value in (("obs_resolution", self.obs_resolution), ("obs_clip", self.obs_clip),
                             ("length_scale", self.length_scale), ("variance", self.variance)):
             check_positive_float(value, name)
-        check(self.score_form in SCORE_FORMS, "score_form",
-              f"must be one of {SCORE_FORMS}, got {self.score_form!r}")
-        check(self.rollout_actions in ROLLOUT_ACTIONS, "rollout_actions",
-              f"must be one of {ROLLOUT_ACTIONS}, got {self.rollout_actions!r}")
-        check(self.leaf in LEAVES, "leaf", f"must be one of {LEAVES}, got {self.leaf!r}")
+        check_one_of(self.score_form, "score_form", SCORE_FORMS)
+        check_one_of(self.rollout_actions, "rollout_actions", ROLLOUT_ACTIONS)
+        check_one_of(self.leaf, "leaf", LEAVES)
         self.prior  # validates kernel, noise_std
 
     def check_feasible(self) -> None:
@@ -332,7 +330,7 @@ class SensorPlacement(Problem):
     def _path_values(self, path: SensorPath) -> Array:
         return self._value(path.codes)
 
-    # ------------------------------------------------------------------ real environment
+    # ------------------------------------------------------------------ Environment (pajax.problems.protocols)
     def reset(self, key: PRNGKey) -> tuple[SensorEnvState, SensorBelief]:
         """A new field, ``num_initial`` known cells, and the belief conditioned on them."""
         field_key, cells_key = jax.random.split(key)
@@ -412,7 +410,7 @@ class SensorPlacement(Problem):
             num_obs=belief.num_obs + 1,
         )
 
-    # ------------------------------------------------------------------ planning model
+    # ------------------------------------------------------------------ GenerativeModel
     def sample_state(self, key: PRNGKey, ctx: SensorBelief) -> SensorPath:
         """A lazy state: nothing drawn yet (the root belief is the rest of it)."""
         del key, ctx
@@ -479,7 +477,7 @@ class SensorPlacement(Problem):
         _, _, action = jax.lax.while_loop(invalid, draw, draw((0, key, jnp.int32(0))))
         return action
 
-    # ------------------------------------------------------------------ leaf estimate
+    # ------------------------------------------------------------------ PlannerHooks: the leaf estimate
     def greedy_rollout_action(self, ctx: SensorBelief, path: SensorPath, factor: gpb.PathFactor) -> Array:
         """The greedy rollout's action: the valid cell of highest posterior mean given the
         root and the path (``factor`` is the path's), placed at when that mean exceeds
@@ -583,7 +581,7 @@ class SensorPlacement(Problem):
         carry, (actions, codes) = jax.lax.scan(body, init, (jax.random.split(key, max_steps), live))
         return carry[2], actions, codes
 
-    # ------------------------------------------------------------------ PA-POMCPOW
+    # ------------------------------------------------------------------ ScoreHooks, FeatureHooks (PA-POMCPOW)
     def root_node_belief(self, ctx: SensorBelief) -> SensorPath:
         """An empty path of ``node_capacity`` slots (scoring costs O(N C K) in it)."""
         return self.empty_path(self.node_capacity)
@@ -646,7 +644,7 @@ class SensorPlacement(Problem):
                   "sensor_distance": both(distance)}
         return ScoreFeatures(values, terms.valid)
 
-    # ------------------------------------------------------------------ diagnostics
+    # ------------------------------------------------------------------ ExperimentHooks: diagnostics
     def action_class_features(self, belief: SensorBelief) -> Array:
         """``[2N, 3]`` features of every action at ``belief``: 1 for a placement, 0 for an
         observation; the latent GP posterior mean and std at the action's cell, both in units
