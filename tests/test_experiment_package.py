@@ -161,3 +161,18 @@ def test_results_hold_outputs_and_their_descriptions_only():
     assert files
     others = sorted(str(p.relative_to(ROOT)) for p in files if p.suffix not in outputs)
     assert others == []
+
+
+@pytest.mark.parametrize("run", ["run_depth", "run_agreement"])
+def test_a_runner_that_needs_a_search_refuses_a_policy(run):
+    """A policy (Greedy) is told apart from a planner by the Policy protocol, before any work."""
+    with pytest.raises(ValueError, match="greedy does not search"):
+        getattr(runner, run)({"name": "sensor_placement", "grid": 10}, {"name": "greedy"}, 10, [0])
+
+
+def test_the_agreement_diagnostic_refuses_a_policy():
+    from pajax.experiment.diagnostics import repeated_searches
+    from pajax.policies import FunctionPolicy
+
+    with pytest.raises(ValueError, match="FunctionPolicy does not search"):
+        repeated_searches(None, FunctionPolicy(lambda problem, belief: 0), [0, 1])

@@ -52,6 +52,7 @@ import numpy as np
 from pajax.checks import check, check_int, check_positive_float
 from pajax.episodes import env_calls, episode_keys, fold_keys
 from pajax.search import plan
+from pajax.search.protocols import Policy
 
 __all__ = ["CLASS_RESOLUTION", "action_classes", "agreement", "belief_classes", "class_rank_correlation",
            "class_values", "plan_agreement", "rank_correlation", "repeated_searches", "spearman", "visit_entropy"]
@@ -210,7 +211,7 @@ def repeated_searches(problem, config, keys_or_seeds, repeats: int = 2, *, belie
     ``B`` :class:`pajax.search.SearchStats`, the searches of :func:`plan_agreement` (same
     arguments, same keys)."""
     check_int(repeats, "repeats", 2)
-    if not callable(getattr(config, "parts", None)):
+    if isinstance(config, Policy):
         raise ValueError(f"config: {type(config).__name__} does not search (agreement needs a planner)")
     keys = episode_keys(keys_or_seeds)
     if beliefs is None:

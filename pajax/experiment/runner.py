@@ -32,6 +32,7 @@ from pajax.experiment import depth, diagnostics
 from pajax.experiment.registry import build, to_json
 from pajax.search import POMCPConfig
 from pajax.search.driver import check_depth
+from pajax.search.protocols import Policy
 
 __all__ = ["WORK_FACTOR", "estimate", "make_record", "run", "run_agreement", "run_depth", "run_first_step",
            "validate"]
@@ -45,7 +46,7 @@ _NODE_BYTES = 256  # the host tree's lists per node (ids, counts, values: Python
 
 def _build(task: dict, planner: dict, budget: int):
     entry, problem, config = build(task, planner, budget)
-    if hasattr(config, "parts"):
+    if not isinstance(config, Policy):
         check_depth(problem, config)
     if hasattr(config, "score"):
         try:
@@ -99,7 +100,7 @@ def estimate(task: dict, planner: dict, budget: int) -> dict:
         device, state = _cached_sizes(problem)
     except TypeError:  # an unhashable problem
         device, state = _sizes(problem)
-    searching = hasattr(config, "parts")
+    searching = not isinstance(config, Policy)
     depth = check_depth(problem, config) if searching else 1  # a default max_depth (None) included
     tree = budget * (depth * (state + 16) + 2 * (problem.num_actions // 8 + _NODE_BYTES)) if searching else 0
     sizes = [k for k in ("grid", "height", "width") if k in task]
@@ -171,7 +172,7 @@ def run_first_step(task: dict, planner: dict, budget: int, seeds: list[int], pro
 
 
 def _searching(name: str, config) -> None:
-    if not hasattr(config, "parts"):
+    if isinstance(config, Policy):
         raise ValueError(f"planner: {name} does not search; this runner needs a planner")
 
 
