@@ -141,6 +141,29 @@ def test_compiled_calls_cache_is_bounded(monkeypatch):
     assert len(seen) > 6  # entries were evicted
 
 
+def test_search_settings_share_the_compiled_scoring_calls():
+    """The scoring calls are keyed by the fields they read (SCORING_FIELDS): configs that
+    differ in budget, c, widening or depth add no scoring entry; other lambdas do."""
+    from pajax.search.prioritized import SCORING_FIELDS, score_node, score_root, scoring_config
+
+    def scoring_entries():
+        return {key for key in device._CACHE if key[1] in (score_node, score_root)}
+
+    problem = Tiger()
+    base = PAPOMCPOWConfig(tree_queries=8, lambdas=(0.0, 1.0), max_depth=2)
+    plan(problem, base, _keys(), _belief())
+    before = scoring_entries()
+    assert before
+    for other in (dataclasses.replace(base, tree_queries=9, c=3.0, k_action=2.0, max_depth=3),
+                  dataclasses.replace(base, alpha_action=0.1, init_v=1.0)):
+        assert other != base and scoring_config(other) == scoring_config(base)
+        plan(problem, other, _keys(), _belief())
+        assert scoring_entries() == before
+    plan(problem, dataclasses.replace(base, lambdas=(0.0, 2.0)), _keys(), _belief())
+    assert scoring_entries() > before
+    assert all(getattr(scoring_config(base), name) == getattr(base, name) for name in SCORING_FIELDS)
+
+
 def test_split_problem_keeps_arrays_as_data():
     problem = _WeightedTiger()
     static, arrays = device.split_problem(problem)

@@ -82,7 +82,8 @@ from pajax.search.tree import HostRandom, RowStore, Tree
 from pajax.types import dtype_of
 
 __all__ = ["PANodes", "PAPOMCPOWConfig", "PAParams", "PAStats", "ScoreBatch", "ScoreRequest", "apply_revision",
-           "bucket_size", "prioritized_widen", "score_node", "score_root", "selection_stats", "selection_totals"]
+           "SCORING_FIELDS", "bucket_size", "prioritized_widen", "score_node", "score_root", "scoring_config",
+           "selection_stats", "selection_totals"]
 
 
 class PAParams(NamedTuple):
@@ -266,6 +267,22 @@ class PAPOMCPOWConfig(POMCPOWConfig):
 
 
 # ---------------------------------------------------------------------- device (one node)
+# The config fields that the scoring calls (score_root, score_node) read; every other field
+# steers the host search only.
+SCORING_FIELDS = ("lambdas", "selection", "score", "normalize", "below_root_actions")
+
+
+def scoring_config(config: PAPOMCPOWConfig) -> PAPOMCPOWConfig:
+    """``config`` as the scoring calls see it, their compile key: :data:`SCORING_FIELDS`
+    kept, every other field at its default. Configs that differ only in how the tree is
+    searched (budget, c, widening, depth, Next, ...) then share the compiled scoring calls
+    (a sweep over budgets compiles them once). A subclass is kept whole (its own members
+    may read other fields)."""
+    if type(config) is not PAPOMCPOWConfig:
+        return config
+    return PAPOMCPOWConfig(**{name: getattr(config, name) for name in SCORING_FIELDS})
+
+
 def _with_task(problem, task):
     return problem if task is None else device.with_fields(problem, task)
 
@@ -429,7 +446,7 @@ class _PAState:
     and its call count and wall time (shared by the B episodes)."""
 
     def __init__(self, view: SearchView):
-        self.score = device.gathered(view.problem, score_node, static=(view.config,))
+        self.score = device.gathered(view.problem, score_node, static=(scoring_config(view.config),))
         self.beliefs: RowStore | None = None
         self.calls, self.time = 0, 0.0
 
@@ -465,7 +482,7 @@ def _start(view: SearchView, trees: list[Tree[PANodes]]) -> _PAState:
     state = _PAState(view)
     begin = time.perf_counter()
     salts = np.asarray([_salt(rng) for rng in view.rngs], np.int32)
-    score_roots = device.mapped(view.problem, score_root, static=(config,))
+    score_roots = device.mapped(view.problem, score_root, static=(scoring_config(config),))
     belief, actions, ok, scores, extra = device.to_host(score_roots(view.params, view.ctx, salts))
     state.time += time.perf_counter() - begin
     state.calls += 1
