@@ -38,6 +38,12 @@ DECISION_TIGER = Tiger(gamma=0.5, rollout_listen=True)
 # widening) orders listen, then the no-ops at the uniform belief, and listen, open right,
 # no-ops after 3 listens.
 DECISION_TIGER_WIDE = Tiger(gamma=0.5, rollout_listen=True, num_extra_actions=50)
+# One batch of 12 episodes for the Tiger tests whose point does not depend on the batch:
+# tests/test_tree_parallel.py searches the same problems with 12 slots (3 trees x 4
+# workers), so both files share one set of compiled calls per problem and planner.
+TIGER_BATCH = 12
+# The Tiger of tests/test_tree_parallel.py (20 useless no-ops).
+WIDE_TIGER = Tiger(num_extra_actions=20)
 PLANNERS = {
     "pomcp": POMCPConfig(c=50.0),
     "pomcpow": POMCPOWConfig(c=50.0),
@@ -52,7 +58,7 @@ def _belief_after_listens(n, batch):
     for _ in range(n):  # each listen heard the tiger on the left
         b = b * np.array([0.85, 0.15])
         b = b / b.sum()
-    return jnp.tile(jnp.asarray(b, jnp.float32), (batch, 1))
+    return jnp.asarray(np.tile(np.asarray(b, np.float32), (batch, 1)))  # NumPy: no compile per batch
 
 
 def _keys(batch, seed=0):
@@ -63,7 +69,7 @@ def _keys(batch, seed=0):
 def test_tiger_listens_then_opens_the_correct_door(name):
     config = PLANNERS[name]
     problem = DECISION_TIGER_WIDE if name.startswith("pa_") else DECISION_TIGER
-    batch = 6
+    batch = TIGER_BATCH
     actions, stats = plan(problem, config, _keys(batch), _belief_after_listens(0, batch))
     assert np.all(actions == LISTEN), actions
     assert all(s.simulations == config.tree_queries for s in stats)
@@ -98,8 +104,8 @@ def test_invariants_counts_and_q_is_mean_of_backed_up_returns(config):
     """N(h) = sum of its children's n; for a listen node (reward -1, deterministic
     listening rollouts) n*Q = sum of the returns backed up = -n + gamma * sum over its
     children h' of (rollout value at h''s creation + the returns through h')."""
-    tiger = Tiger(rollout_listen=True)
-    _, stats = plan(tiger, config, _keys(2), _belief_after_listens(1, 2), keep_tree=True)
+    tiger = DECISION_TIGER
+    _, stats = plan(tiger, config, _keys(TIGER_BATCH), _belief_after_listens(1, TIGER_BATCH), keep_tree=True)
     depth = config.depth(tiger.discount)
     for s in stats:
         tree = s.tree
@@ -183,9 +189,9 @@ def test_pa_subset_never_exceeds_lambda_size_on_light_dark():
 @pytest.mark.parametrize("name", ["pomcp", "pomcpow", "pa_subset"])
 def test_same_key_same_result(name):
     config = dataclasses.replace(PLANNERS[name], tree_queries=200)
-    problem = Tiger(num_extra_actions=20)
-    first = plan(problem, config, _keys(3, 9), _belief_after_listens(1, 3))
-    second = plan(problem, config, _keys(3, 9), _belief_after_listens(1, 3))
+    problem = WIDE_TIGER
+    first = plan(problem, config, _keys(TIGER_BATCH, 9), _belief_after_listens(1, TIGER_BATCH))
+    second = plan(problem, config, _keys(TIGER_BATCH, 9), _belief_after_listens(1, TIGER_BATCH))
     np.testing.assert_array_equal(first[0], second[0])
     assert [s.deterministic() for s in first[1]] == [s.deterministic() for s in second[1]]
 
@@ -193,8 +199,8 @@ def test_same_key_same_result(name):
 @pytest.mark.parametrize("name", ["pomcp", "pomcpow", "pa_priority"])
 def test_episode_same_alone_and_in_a_batch(name):
     config = dataclasses.replace(PLANNERS[name], tree_queries=100)
-    problem = Tiger(num_extra_actions=5)
-    seeds = [11, 12, 13, 14, 15, 16, 17, 18]
+    problem = WIDE_TIGER
+    seeds = list(range(11, 11 + TIGER_BATCH))
     batch = run_episodes(problem, config, seeds, max_steps=3)
     alone = run_episodes(problem, config, [seeds[3]], max_steps=3)[0]
     inside = batch[3]
@@ -293,16 +299,20 @@ def test_random_tie_break_is_selection_over_relabelled_ids(num_actions):
     rng = np.random.default_rng(num_actions)
     config = PAPOMCPOWConfig(tree_queries=1, lambdas=tuple(0.1 * i for i in range(20)))
     lambdas = jnp.asarray(config.lambdas, jnp.float32)
+    # the references as one compiled call each (eagerly, every operation compiles its own)
+    order_of = jax.jit(relabel, static_argnums=0)
+    keys_of = jax.jit(relabel_keys, static_argnums=0)
+    exact = jax.jit(scoring.select_subset_exact)
     for salt in rng.integers(0, 2**31 - 1, 3).tolist():
-        reward = rng.integers(0, 4, num_actions) / 3  # thousands of exact ties
-        info = rng.integers(0, 3, num_actions) / 2
+        reward = (rng.integers(0, 4, num_actions) / 3).astype(np.float32)  # thousands of exact ties
+        info = (rng.integers(0, 3, num_actions) / 2).astype(np.float32)
         valid = rng.random(num_actions) < 0.9
-        terms = ScoreTerms(jnp.asarray(reward, jnp.float32), jnp.asarray(info, jnp.float32), jnp.asarray(valid))
-        order = np.asarray(relabel(num_actions, salt))
+        terms = ScoreTerms(jnp.asarray(reward), jnp.asarray(info), jnp.asarray(valid))
+        order = np.asarray(order_of(num_actions, salt))
         assert sorted(order.tolist()) == list(range(num_actions))
-        np.testing.assert_array_equal(np.asarray(relabel_keys(num_actions, salt))[order], np.arange(num_actions))
-        reordered = jax.tree_util.tree_map(lambda x, order=order: x[order], terms)
-        expected = order[np.asarray(scoring.select_subset_exact(reordered, lambdas))]
+        np.testing.assert_array_equal(np.asarray(keys_of(num_actions, salt))[order], np.arange(num_actions))
+        reordered = ScoreTerms(jnp.asarray(reward[order]), jnp.asarray(info[order]), jnp.asarray(valid[order]))
+        expected = order[np.asarray(exact(reordered, lambdas))]
         picked, ok, _ = SubsetSelection().select(terms, lambdas, (), salt)
         np.testing.assert_array_equal(np.where(np.asarray(ok), np.asarray(picked), -1), expected)
 
@@ -464,7 +474,7 @@ def test_a_default_config_plans_on_a_task_of_smaller_capacity(make):
     problem = SensorPlacement(height=5, width=5, length_scale=1.5, delta=1, horizon=3, path_capacity=4,
                               node_capacity=3)
     keys = _keys(2, 1)
-    _, beliefs = jax.vmap(problem.reset)(keys)
+    _, beliefs = reset_batch(problem, keys)  # the batched reset of tests/test_bad_input.py's same task
     config = make(tree_queries=12, **({"lambdas": (0.0, 1.0)} if make is PAPOMCPOWConfig else {}))
     with pytest.warns(UserWarning, match="max_search_depth 4"):
         _, stats = plan(problem, config, keys, beliefs)

@@ -107,8 +107,9 @@ def test_virtual_visits_widen_a_node_for_a_second_worker(monkeypatch):
 def test_pa_scores_a_node_once_when_workers_reach_it_together():
     """Subset selection never refills, so each scored node is recorded once: concurrent
     workers' scorings of one node keep the first answer (E(h) is not extended twice)."""
-    config = _parallel("pa_subset", 8, tree_queries=48)
-    _, stats = plan(DECISION_TIGER_WIDE, config, _keys(2), _belief_after_listens(0, 2), keep_tree=True)
+    # 3 trees x 4 workers: the compiled calls of test_tiger_decided_at_four_workers[pa_subset]
+    config = _parallel("pa_subset", 4, tree_queries=48)
+    _, stats = plan(DECISION_TIGER_WIDE, config, _keys(3), _belief_after_listens(0, 3), keep_tree=True)
     for s in stats:
         tree = s.tree
         assert tree.extra.scorings == len(tree.extra.actions) > 1
