@@ -128,12 +128,13 @@ def test_log_marginal_likelihood_gradient_matches_finite_differences(name):
     y = np.random.default_rng(3).normal(size=25)
     with jax.enable_x64(True):
 
+        @jax.jit  # one compiled call (eagerly, every operation and derivative compiles its own)
         def lml(theta):
             params = KernelParams(theta[0], theta[1])
             return gpm.log_marginal_likelihood(name, params, theta[2], x, y)
 
         theta = np.array([1.2, 3.0, 0.3])
-        grad = np.asarray(jax.grad(lml)(jnp.asarray(theta)))
+        grad = np.asarray(jax.jit(jax.grad(lml))(jnp.asarray(theta)))
         h = 1e-6
         fd = [
             (float(lml(theta + h * e)) - float(lml(theta - h * e))) / (2 * h)

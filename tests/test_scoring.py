@@ -18,6 +18,9 @@ from pajax.scoring import NO_ACTION, ScoreTerms
 LAMBDAS = np.arange(20, dtype=np.float32) * 0.1
 _SELECT = jax.jit(sc.select_subset, static_argnames=("pool_size",))
 _SELECT_BATCHED = jax.jit(jax.vmap(sc.select_subset, in_axes=(0, None)))
+# One compiled call per shape (eagerly, every operation compiles a program of its own).
+_EXACT = jax.jit(sc.select_subset_exact)
+_NORMALIZE = jax.jit(sc.normalize_terms)
 
 
 # ------------------------------------------------------------------ references
@@ -66,7 +69,7 @@ def gp_like_terms(rng, size=40, saturate=False):
     var = np.exp(smooth_field(rng, size, rng.uniform(3, 10)))
     var = np.minimum(3 * var / var.max(), 1.0) if saturate else var / var.max()
     reward = np.concatenate([mean - 1.0, np.zeros_like(mean)])
-    return sc.normalize_terms(terms_of(reward, np.concatenate([var, var]) - 0.1))
+    return _NORMALIZE(terms_of(reward, np.concatenate([var, var]) - 0.1))
 
 
 # ------------------------------------------------------------------ terms
@@ -100,7 +103,7 @@ def test_info_gain_finite_matches_enumeration():
             p_o = np.sum(probs * obs_model[a, :, o])
             gain -= p_o * ref_entropy(probs * obs_model[a, :, o] / p_o)
         expected.append(gain)
-    got = sc.info_gain_finite(jnp.asarray(probs, jnp.float32), jnp.asarray(obs_model, jnp.float32))
+    got = jax.jit(sc.info_gain_finite)(jnp.asarray(probs, jnp.float32), jnp.asarray(obs_model, jnp.float32))
     np.testing.assert_allclose(got, expected, atol=2e-5)
     assert abs(float(got[0])) < 1e-5
 
@@ -210,21 +213,22 @@ def test_select_subset_is_exact(kind, pool_size):
 
 def test_select_subset_is_exact_on_gp_like_terms():
     rng = np.random.default_rng(5)
-    select = jax.jit(sc.select_subset)
     for trial in range(12):
         terms = gp_like_terms(rng, size=int(rng.choice([30, 60])), saturate=trial % 3 == 0)
-        got = np.asarray(select(terms, jnp.asarray(LAMBDAS)))
+        got = np.asarray(_SELECT(terms, jnp.asarray(LAMBDAS)))
         np.testing.assert_array_equal(got, ref_subset(*terms, LAMBDAS))
-        np.testing.assert_array_equal(got, sc.select_subset_exact(terms, jnp.asarray(LAMBDAS)))
+        np.testing.assert_array_equal(got, _EXACT(terms, jnp.asarray(LAMBDAS)))
 
 
 @settings(max_examples=25, deadline=None)
-@given(st.sampled_from([7, 400]), st.sampled_from([5, 30]), st.integers(0, 2**31))
+# the sizes, Lambda counts and pool of test_select_subset_is_exact[*-4]: its compiled calls;
+# more weights than actions (5 x 20) and fewer (3,000 x 3), a pool smaller than Lambda (4 < 20)
+@given(st.sampled_from([5, 3000]), st.sampled_from([3, 20]), st.integers(0, 2**31))
 def test_selected_actions_are_distinct_and_valid(size, num_lambdas, seed):
     rng = np.random.default_rng(seed)
     terms = random_instance(rng, "ties" if seed % 2 else "iid", size)
     lambdas = jnp.asarray(rng.uniform(0, 2, num_lambdas), jnp.float32)
-    picks = np.asarray(_SELECT(terms, lambdas, pool_size=16))
+    picks = np.asarray(_SELECT(terms, lambdas, pool_size=4))
     chosen = picks[picks != NO_ACTION]
     assert len(set(chosen.tolist())) == len(chosen) == min(num_lambdas, int(terms.valid.sum()))
     assert np.all(np.asarray(terms.valid)[chosen])
@@ -266,7 +270,7 @@ def test_selection_scores_round_like_numpy():
     reward = (-np.float32(0.7) * info).astype(np.float32)  # score at 0.7 is 0 up to rounding
     terms = terms_of(reward, info)
     expected = ref_subset(*terms, lambdas)
-    np.testing.assert_array_equal(jax.jit(sc.select_subset_exact)(terms, lambdas), expected)
+    np.testing.assert_array_equal(_EXACT(terms, lambdas), expected)
     np.testing.assert_array_equal(_SELECT(terms, jnp.asarray(lambdas), pool_size=256), expected)
 
 
@@ -315,7 +319,7 @@ def test_select_subset_with_more_than_32_lambdas_is_exact():
     """|Lambda| > 32 runs the greedy loop as a scan (the authors' 0:0.01:1 has 101 values)."""
     rng = np.random.default_rng(18)
     lambdas = jnp.asarray(np.round(np.arange(0, 1.01, 0.01), 2), jnp.float32)  # 101 values
-    exact, pruned = jax.jit(sc.select_subset_exact), _SELECT
+    exact, pruned = _EXACT, _SELECT
     for kind, size in (("ties", 300), ("iid", 3000)):
         terms = random_instance(rng, kind, size)
         expected = ref_subset(*terms, lambdas)
@@ -328,8 +332,7 @@ def test_select_subset_unsorted_lambdas_are_exact():
     lambdas = jnp.asarray(rng.permutation(LAMBDAS))
     for trial in range(4):  # the size of test_select_subset_is_exact_on_gp_like_terms: its compiled call
         terms = gp_like_terms(rng, size=30, saturate=trial % 2 == 0)
-        np.testing.assert_array_equal(jax.jit(sc.select_subset)(terms, lambdas),
-                                      ref_subset(*terms, lambdas))
+        np.testing.assert_array_equal(_SELECT(terms, lambdas), ref_subset(*terms, lambdas))
 
 
 def test_select_subset_vmapped_matches_looped_on_tie_heavy_terms():
@@ -377,6 +380,7 @@ def test_score_gradients_match_finite_differences():
         reward, info = jnp.asarray(rng.standard_normal(7)), jnp.asarray(rng.standard_normal(7))
         valid = jnp.asarray(rng.random(7) < 0.8).at[0].set(True)
 
+        @jax.jit  # one compiled call (eagerly, every operation compiles its own)
         def best_score(lam, reward, info):
             return jnp.max(sc.action_scores(ScoreTerms(reward, info, valid), lam))
 
@@ -402,6 +406,7 @@ def test_soft_select_limits_and_gradients():
         np.testing.assert_array_equal(cold.argmax(1), hard)
         assert np.all(cold[:, ~np.asarray(terms.valid)] == 0)
 
+        @jax.jit
         def objective(lambdas, reward):
             rows = sc.soft_select(ScoreTerms(reward, terms.info, terms.valid), lambdas, 0.3)
             return jnp.sum(rows @ terms.info)
