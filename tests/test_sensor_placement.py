@@ -188,7 +188,7 @@ def test_rollout_action_is_uniform_over_valid(problem):
     state = _jit(problem, "step")(jax.random.key(1), belief, state, jnp.int32(14)).state
     valid = np.asarray(problem.valid_actions(belief, state))
     keys = jax.random.split(jax.random.key(7), 20000)
-    actions = np.asarray(jax.jit(jax.vmap(lambda k: problem.rollout_action(k, belief, state)))(keys))
+    actions = np.asarray(jax.jit(jax.vmap(problem.rollout_action, in_axes=(0, None, None)))(keys, belief, state))
     assert valid[actions].all()
     counts = np.bincount(actions, minlength=problem.num_actions)[valid]
     expected = len(actions) / valid.sum()
@@ -208,7 +208,7 @@ def test_rollout_actions_all_is_uniform_over_every_action(problem):
     valid = np.asarray(every.valid_actions(belief, state))
     assert not valid.all()
     keys = jax.random.split(jax.random.key(7), 20000)
-    actions = np.asarray(jax.jit(jax.vmap(lambda k: every.rollout_action(k, belief, state)))(keys))
+    actions = np.asarray(jax.jit(jax.vmap(every.rollout_action, in_axes=(0, None, None)))(keys, belief, state))
     counts = np.bincount(actions, minlength=every.num_actions)
     expected = len(actions) / every.num_actions
     chi2 = ((counts - expected) ** 2 / expected).sum()
@@ -306,7 +306,9 @@ def test_incremental_rollout_matches_the_generic_rollout(problem):
     keys = jax.random.split(jax.random.key(3), 4000)
 
     def batched(rollout):
-        return jax.jit(jax.vmap(lambda k, ctx, steps: rollout(k, ctx, state, steps, 7), in_axes=(0, None, None)))
+        # the state as an argument, not a constant of the program (XLA would fold it, slowly)
+        call = jax.jit(jax.vmap(lambda k, ctx, s, steps: rollout(k, ctx, s, steps, 7), in_axes=(0, None, None, None)))
+        return lambda k, ctx, steps: call(k, ctx, state, steps)
 
     fast, generic = batched(problem.rollout), batched(functools.partial(Problem.rollout, problem))
     a = np.asarray(fast(keys, belief, jnp.int32(6)))

@@ -450,8 +450,9 @@ def test_measurement_noise_monte_carlo(small):
     _, belief = _jit(small, "reset")(jax.random.key(0))
     action = 8 * 16 + 12  # distance 4: sigma = 0.1 + 4 / 8 = 0.6 ("paper", noise_range 8)
     n = 3000
-    out = jax.jit(jax.vmap(lambda k: small.step(k, belief, state, jnp.int32(action))))(
-        jax.random.split(jax.random.key(1), n))
+    # belief and state as arguments, not constants of the program (XLA would fold them, slowly)
+    out = jax.jit(jax.vmap(small.step, in_axes=(0, None, None, None)))(
+        jax.random.split(jax.random.key(1), n), belief, state, jnp.int32(action))
     obs = np.asarray(out.obs)
     measured = np.stack([_np_obs_wind(small, o) for o in obs])
     err = measured - np.asarray(out.state.wind, np.float64)
@@ -527,7 +528,7 @@ def test_sample_state_draws_the_wind_from_the_belief(small):
     belief = belief.replace(wind=GaussianBelief(jnp.asarray([0.3, -0.5], jnp.float32),
                                                 jnp.asarray(cov, jnp.float32)))
     n = 20000
-    states = jax.jit(jax.vmap(lambda k: small.sample_state(k, belief)))(jax.random.split(jax.random.key(1), n))
+    states = jax.jit(jax.vmap(small.sample_state, in_axes=(0, None)))(jax.random.split(jax.random.key(1), n), belief)
     wind = np.asarray(states.wind, np.float64)
     assert np.all(np.abs(wind.mean(0) - [0.3, -0.5]) < 4 * np.sqrt(np.diag(cov) / n))
     np.testing.assert_allclose(np.cov(wind.T), cov, atol=0.004)
@@ -667,10 +668,12 @@ def test_rollout_has_the_law_of_the_generic_rollout(small):
     env, belief = _jit(small, "reset")(jax.random.key(9))
     state = _jit(small, "step")(jax.random.key(1), belief, env, jnp.int32(40)).state
     n = 1500
-    fast = np.asarray(jax.jit(jax.vmap(lambda k: small.rollout(k, belief, state, 19, 19)))(
-        jax.random.split(jax.random.key(2), n)), np.float64)
-    slow = np.asarray(jax.jit(jax.vmap(lambda k: Problem.rollout(small, k, belief, state, 19, 19)))(
-        jax.random.split(jax.random.key(3), n)), np.float64)
+    # belief and state as arguments, not constants of the program (XLA would fold them, slowly)
+    fast = np.asarray(jax.jit(jax.vmap(lambda k, b, s: small.rollout(k, b, s, 19, 19), in_axes=(0, None, None)))(
+        jax.random.split(jax.random.key(2), n), belief, state), np.float64)
+    slow = np.asarray(jax.jit(jax.vmap(lambda k, b, s: Problem.rollout(small, k, b, s, 19, 19),
+                                       in_axes=(0, None, None)))(
+        jax.random.split(jax.random.key(3), n), belief, state), np.float64)
     assert fast.std() > 100 and slow.std() > 100  # the returns vary: the test has power
     z = (fast.mean() - slow.mean()) / np.sqrt(fast.var() / n + slow.var() / n)
     assert abs(z) < 4.5
@@ -683,8 +686,8 @@ def test_rollout_action_is_uniform_over_valid_actions(small):
     _, burning = map(np.asarray, decode_cells(state.cells))
     valid = (~burning & ~_np_corner_zones(16, 16, 3).any(0)).ravel()
     np.testing.assert_array_equal(np.asarray(small.valid_actions(belief, state)), valid)
-    actions = np.asarray(jax.jit(jax.vmap(lambda k: small.rollout_action(k, belief, state)))(
-        jax.random.split(jax.random.key(4), 40000)))
+    actions = np.asarray(jax.jit(jax.vmap(small.rollout_action, in_axes=(0, None, None)))(
+        jax.random.split(jax.random.key(4), 40000), belief, state))
     assert valid[actions].all()
     counts = np.bincount(actions, minlength=256)[valid]
     expected = len(actions) / valid.sum()
