@@ -6,8 +6,9 @@ bit-level guards of search results; agreement with the committed results is stat
 sizes, a few steps): twice in one process, and once more in a fresh process. That an
 episode alone equals the same episode inside a batch is tested in tests/test_search.py.
 
-Run as a script (``python tests/test_determinism.py``), this file prints the records of
-every case as JSON: the second process of the test.
+Run as a script (``python tests/test_determinism.py [TASK]``), this file prints the records
+of every case (of TASK's cases only, if given) as JSON: the second process of the test, one
+per task so that no single test waits for all six cases.
 """
 
 from __future__ import annotations
@@ -42,8 +43,8 @@ def _records(task: str, planner: str) -> list[dict]:
     return [{k: v for k, v in make_record(e).items() if k not in _TIMING} for e in episodes]
 
 
-def _all_records() -> dict[str, list[dict]]:
-    return {f"{t}/{p}": _records(t, p) for t, p in CASES}
+def _all_records(only: str | None = None) -> dict[str, list[dict]]:
+    return {f"{t}/{p}": _records(t, p) for t, p in CASES if only in (None, t)}
 
 
 @functools.cache
@@ -51,10 +52,11 @@ def _first_run(task: str, planner: str) -> list[dict]:
     return _records(task, planner)
 
 
-@pytest.fixture(scope="module")
-def other_process():
+@functools.cache
+def _other_process(task: str) -> dict[str, list[dict]]:
+    """The records of ``task``'s cases, made by a fresh Python process (run once per task)."""
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([os.path.dirname(os.path.dirname(__file__)), *sys.path])}
-    out = subprocess.run([sys.executable, __file__], capture_output=True, text=True, check=True, timeout=600,
+    out = subprocess.run([sys.executable, __file__, task], capture_output=True, text=True, check=True, timeout=600,
                          env=env).stdout
     return json.loads(out.strip().splitlines()[-1])
 
@@ -67,9 +69,11 @@ def test_same_seed_same_record_twice_in_one_process(task, planner):
 
 
 @pytest.mark.parametrize("task, planner", CASES)
-def test_same_seed_same_record_in_another_process(other_process, task, planner):
-    assert other_process[f"{task}/{planner}"] == _first_run(task, planner)
+def test_same_seed_same_record_in_another_process(task, planner):
+    other = _other_process(task)
+    assert sorted(other) == [f"{task}/{p}" for p in sorted(PLANNERS)]
+    assert other[f"{task}/{planner}"] == _first_run(task, planner)
 
 
 if __name__ == "__main__":
-    print(json.dumps(_all_records()))
+    print(json.dumps(_all_records(*sys.argv[1:2])))

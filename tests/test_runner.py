@@ -227,8 +227,10 @@ def test_run_episodes_reports_the_steps_done_across_the_batch():
     calls = []
     run_episodes(Tiger(), POMCPConfig(tree_queries=3), [0, 1, 2], 4, progress=lambda *a: calls.append(a))
     assert calls == [(3, 12), (6, 12), (9, 12), (12, 12)]  # Tiger never ends
-    calls = []  # Greedy places every step: both episodes end at the horizon, 10 steps
-    records = run_episodes(make_problem(20), FunctionPolicy(greedy_action), [0, 1], 48,
+    # Greedy places every step: the episodes end at the horizon, 10 steps (the grid and batch of
+    # test_greedy_is_the_same_under_the_recommended_preset: its compiled episode)
+    calls = []
+    records = run_episodes(make_problem(12), FunctionPolicy(greedy_action), [0, 1, 2], 48,
                            progress=lambda *a: calls.append(a))
-    assert [r.steps for r in records] == [10, 10]
-    assert calls == [(2 * (t + 1), 96) for t in range(9)] + [(20, 20)]
+    assert [r.steps for r in records] == [10, 10, 10]
+    assert calls == [(3 * (t + 1), 144) for t in range(9)] + [(30, 30)]
