@@ -280,7 +280,8 @@ def scoring_config(config: PAPOMCPOWConfig) -> PAPOMCPOWConfig:
     may read other fields)."""
     if type(config) is not PAPOMCPOWConfig:
         return config
-    return PAPOMCPOWConfig(**{name: getattr(config, name) for name in SCORING_FIELDS})
+    fields = vars(config)  # a frozen dataclass's own fields
+    return PAPOMCPOWConfig(**{name: fields[name] for name in SCORING_FIELDS})
 
 
 def _with_task(problem, task):
