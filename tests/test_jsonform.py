@@ -18,6 +18,7 @@ import pytest
 from pajax.search import (
     ActionSet,
     DynamicSubset,
+    FinalRule,
     GumbelSelection,
     LinearScore,
     PaperScore,
@@ -59,6 +60,8 @@ def _configs():
             out[f"{name}-{actions.value}"] = cls(below_root_actions=actions)
         for rule in UntriedRule:
             out[f"{name}-untried_{rule.value}"] = cls(untried=rule)
+        if cls is not POMCPConfig:
+            out[f"{name}-final_max_tries"] = cls(final=FinalRule.MAX_TRIES)
         out[f"{name}-tree_parallel"] = cls(tree_parallel=4, tree_queries=7, max_depth=3, c=0.0)
     out["pomcpow-inf"] = POMCPOWConfig(init_v=-math.inf, max_depth=None, eps=0.5, enable_action_pw=False,
                                        check_repeat_obs=False, check_repeat_act=False)

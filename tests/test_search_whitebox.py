@@ -25,9 +25,9 @@ from scipy import stats
 from pajax.beliefs.gaussian import GaussianBelief
 from pajax.problems import LightDark, Tiger
 from pajax.problems.light_dark import DECLARE
-from pajax.search import POMCPConfig, POMCPOWConfig, UntriedRule, plan
+from pajax.search import FinalRule, PAPOMCPOWConfig, POMCPConfig, POMCPOWConfig, UntriedRule, plan
 from pajax.search.pomcp import pomcp_best_action, pomcp_select
-from pajax.search.pomcpow import _ucb_2020, max_ucb, pomcpow_best_action, widening_allowed
+from pajax.search.pomcpow import _ucb_2020, max_tries_best_action, max_ucb, pomcpow_best_action, widening_allowed
 from pajax.search.tree import HostRandom, Tree
 
 BASIC = UntriedRule.BASICPOMCP  # POMCP's default rule
@@ -240,6 +240,27 @@ def test_pomcpow_best_action_is_max_q_last_tie_wins():
     assert pomcpow_best_action(make_tree([], 0)) == -1
     with pytest.raises(ValueError, match="^a root action value is NaN$"):  # the whole message
         pomcpow_best_action(make_tree([(0, 1, 1.0), (1, 1, math.nan)], 2))
+
+
+def test_max_tries_best_action_is_most_visited_last_tie_wins():
+    # (action, n, v): the most visited wins whatever its value; among ties the last inserted.
+    tree = make_tree([(4, 3, 1.0), (0, 9, -2.5), (7, 1, 5.0), (2, 9, -3.0), (5, 6, 0.0)], 28)
+    assert max_tries_best_action(tree) == 2
+    assert pomcpow_best_action(tree) == 7  # the same tree under MaxQ
+    assert max_tries_best_action(make_tree([(3, 2, -math.inf), (1, 1, 0.0)], 3)) == 3
+    assert max_tries_best_action(make_tree([], 0)) == -1
+    with pytest.raises(ValueError, match="^a root action value is NaN$"):
+        max_tries_best_action(make_tree([(0, 5, 1.0), (1, 1, math.nan)], 6))
+
+
+@pytest.mark.parametrize("cls", [POMCPOWConfig, PAPOMCPOWConfig])
+def test_final_rule_picks_the_planners_best_action(cls):
+    assert cls().final is FinalRule.MAX_Q and cls().parts().best_action is pomcpow_best_action
+    config = cls(final="max_tries")
+    assert config.final is FinalRule.MAX_TRIES and config.parts().best_action is max_tries_best_action
+    assert config.parts().simulate is cls().parts().simulate
+    with pytest.raises(ValueError, match="final must be a FinalRule or one of"):
+        cls(final="most_visited")
 
 
 @pytest.mark.parametrize("cls", [POMCPConfig, POMCPOWConfig])

@@ -8,7 +8,7 @@ B episodes, or ``PerEpisode(params)`` with a leading ``[B]`` axis gives each epi
 own.
 """
 
-from pajax.search.config import ActionSet, UntriedRule
+from pajax.search.config import ActionSet, FinalRule, UntriedRule
 from pajax.search.device import PerEpisode
 from pajax.search.driver import plan
 from pajax.search.parts import PlannerParts, SearchView, StepNeeds
@@ -32,6 +32,7 @@ from pajax.search.tree import Tree
 __all__ = [
     "ActionSet",
     "DynamicSubset",
+    "FinalRule",
     "GumbelSelection",
     "LinearScore",
     "PANodes",

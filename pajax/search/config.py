@@ -14,8 +14,8 @@ from typing import Any
 
 from pajax.checks import check, check_in, check_int, check_positive_float
 
-__all__ = ["ActionSet", "NoRunTimeParams", "UntriedRule", "check", "check_finite_nonneg", "check_tree_parallel",
-           "check_tree_queries", "search_depth"]
+__all__ = ["ActionSet", "FinalRule", "NoRunTimeParams", "UntriedRule", "check", "check_finite_nonneg",
+           "check_tree_parallel", "check_tree_queries", "search_depth"]
 
 
 class ActionSet(enum.Enum):
@@ -51,6 +51,20 @@ class UntriedRule(enum.Enum):
 
     BASICPOMCP = "basicpomcp"
     POMCPOW = "pomcpow"
+
+
+class FinalRule(enum.Enum):
+    """Which root child POMCPOW and PA-POMCPOW act on after the search (POMCPOW.jl's
+    ``final_criterion``, ``src/criteria.jl``).
+
+    ``MAX_Q`` (default, POMCPOW.jl's ``MaxQ()``): the largest value v. ``MAX_TRIES``
+    (``MaxTries()``, which the POMCPOW paper ran on Laser Tag and Sub Hunt): the largest
+    visit count n. Both compare with ``>=``, so the last tied child (insertion order)
+    wins, and both refuse a NaN value.
+    """
+
+    MAX_Q = "max_q"
+    MAX_TRIES = "max_tries"
 
 
 def check_finite_nonneg(value: float, name: str) -> None:

@@ -21,7 +21,8 @@ the code and the paper differ we follow the code:
   then **resamples a stored (s', r) pair** by weight and uses that pair's stored r (the
   paper recomputes R(s, a, s'));
 * backup ``n += 1``, ``N += 1``, ``v += (R - v) / n`` unless ``v == -inf``;
-* final action by MaxQ: the largest v, the **last** tied child (insertion order) winning.
+* final action by MaxQ: the largest v, the **last** tied child (insertion order) winning
+  (``final=FinalRule.MAX_TRIES``: MaxTries, the largest n, same tie rule).
 
 Our choices where the references are silent: a node's action set is fixed at creation,
 ``valid_actions(ctx, s')`` of the state that created it (``root_valid_actions`` at the
@@ -43,6 +44,7 @@ import numpy as np
 from pajax.checks import check_bool, check_int, check_number
 from pajax.search.config import (
     ActionSet,
+    FinalRule,
     NoRunTimeParams,
     UntriedRule,
     check,
@@ -55,8 +57,8 @@ from pajax.search.parts import PlannerParts, SearchView, StepNeeds
 from pajax.search.requests import RolloutRequest, StepRequest
 from pajax.search.tree import HostRandom, Tree, uniform_valid_action_host
 
-__all__ = ["POMCPOWConfig", "max_ucb", "pomcpow_best_action", "pomcpow_simulate", "random_widen",
-           "widening_allowed"]
+__all__ = ["POMCPOWConfig", "max_tries_best_action", "max_ucb", "pomcpow_best_action", "pomcpow_simulate",
+           "random_widen", "widening_allowed", "with_final"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -90,6 +92,9 @@ class POMCPOWConfig(JsonForm, NoRunTimeParams):
             does not know a ``StateBelief``, as the authors' sensor POMDP,
             ``src/pomdps/gaussianpomdp.jl`` at sisl/PA-POMCPOW.jl 67c56f1). The root
             always uses ``root_valid_actions``.
+        final: the :class:`~pajax.search.config.FinalRule` (or its value) that picks the
+            action after the search: ``MAX_Q`` (default, POMCPOW.jl's ``MaxQ``) or
+            ``MAX_TRIES`` (the most visited root child).
         tree_parallel: simulations of one tree run concurrently (W >= 1, default 1: the
             sequential search), with virtual visits that MaxUCB and both widening tests
             count (see :mod:`pajax.search.driver`); changes the search, so its effect on
@@ -111,6 +116,7 @@ class POMCPOWConfig(JsonForm, NoRunTimeParams):
     untried: UntriedRule = UntriedRule.POMCPOW
     below_root_actions: ActionSet = ActionSet.VALID
     tree_parallel: int = 1
+    final: FinalRule = FinalRule.MAX_Q
 
     JSON_ALIASES = {"untried_value_2020": ("untried", {True: UntriedRule.BASICPOMCP, False: UntriedRule.POMCPOW})}
 
@@ -123,6 +129,7 @@ class POMCPOWConfig(JsonForm, NoRunTimeParams):
                             ("enable_action_pw", self.enable_action_pw)):
             check_bool(value, name)
         object.__setattr__(self, "untried", enum_value(UntriedRule, self.untried, "untried"))
+        object.__setattr__(self, "final", enum_value(FinalRule, self.final, "final"))
         if self.max_depth is not None:
             check_int(self.max_depth, "max_depth", 1)
         check(0.0 < check_number(self.eps, "eps") < 1.0, "eps", f"must lie in (0, 1), got {self.eps}")
@@ -161,7 +168,7 @@ class POMCPOWConfig(JsonForm, NoRunTimeParams):
         return int(horizon)
 
     def parts(self) -> PlannerParts:
-        return PARTS if self.below_root_actions is ActionSet.VALID else PARTS_ALL_ACTIONS
+        return with_final(PARTS if self.below_root_actions is ActionSet.VALID else PARTS_ALL_ACTIONS, self.final)
 
 
 def widening_allowed(n_children: int, visits: int, k: float, alpha: float) -> bool:
@@ -317,6 +324,25 @@ def pomcpow_best_action(tree: Tree) -> int:
         if value >= best_v:
             best_v, best_a = value, tree.action[ha]
     return best_a
+
+
+def max_tries_best_action(tree: Tree) -> int:
+    """MaxTries at the root: the child with the most visits n, the last tied one winning
+    (POMCPOW.jl ``select_best(::MaxTries, ...)``, which also refuses a NaN value)."""
+    best_n, best_a = -1, -1
+    for ha in tree.children[0]:
+        if math.isnan(tree.v[ha]):
+            raise ValueError("a root action value is NaN")
+        if tree.n[ha] >= best_n:
+            best_n, best_a = tree.n[ha], tree.action[ha]
+    return best_a
+
+
+def with_final(parts: PlannerParts, final: FinalRule) -> PlannerParts:
+    """``parts`` whose final-action rule is ``final`` (POMCPOW's and PA-POMCPOW's)."""
+    if final is FinalRule.MAX_Q:
+        return parts
+    return dataclasses.replace(parts, best_action=max_tries_best_action)
 
 
 PARTS = PlannerParts(simulate=pomcpow_simulate, best_action=pomcpow_best_action,

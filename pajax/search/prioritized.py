@@ -56,7 +56,7 @@ from pajax.checks import check_bool, check_number, is_concrete
 from pajax.search import device, jsonform
 from pajax.search.config import ActionSet, check
 from pajax.search.parts import PlannerParts, SearchView, StepNeeds
-from pajax.search.pomcpow import POMCPOWConfig, pomcpow_best_action, pomcpow_simulate, widening_allowed
+from pajax.search.pomcpow import POMCPOWConfig, pomcpow_best_action, pomcpow_simulate, widening_allowed, with_final
 from pajax.search.protocols import (
     NextRule,
     RevisingRule,
@@ -209,7 +209,7 @@ class PAPOMCPOWConfig(POMCPOWConfig):
         check_family(self.score)
 
     def parts(self) -> PlannerParts:
-        return PARTS
+        return with_final(PARTS, self.final)
 
     def default_params(self) -> PAParams:
         """No run-time parameters: the config's Lambda compiled in, weights 1."""
