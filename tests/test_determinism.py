@@ -54,7 +54,16 @@ def _first_run(task: str, planner: str) -> list[dict]:
 
 @functools.cache
 def _other_process(task: str) -> dict[str, list[dict]]:
-    """The records of ``task``'s cases, made by a fresh Python process (run once per task)."""
+    """The records of ``task``'s cases, made by a fresh Python process (run once per task).
+
+    This process makes its own records of those cases first: their compiled programs are
+    then in the session's persistent compilation cache, which the fresh process reads
+    instead of compiling them again (the cache holds compiled code, never a result). So this
+    test checks that running the same programs gives the same records; that compiling
+    them afresh gives the same programs is what the golden trees check, against bits
+    committed from another process."""
+    for planner in PLANNERS:
+        _first_run(task, planner)
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([os.path.dirname(os.path.dirname(__file__)), *sys.path])}
     out = subprocess.run([sys.executable, __file__, task], capture_output=True, text=True, check=True, timeout=600,
                          env=env).stdout
