@@ -995,8 +995,4 @@ def test_the_recommended_preset_is_the_authors_with_expert_leaves_and_candidate(
         _, problem, planner = build({"name": "wildfire", "preset": "recommended"}, {"name": name}, 100)
         _, _, authors = build({"name": "wildfire", "preset": "authors"}, {"name": name}, 100)
         assert problem.score_form == "authors" and problem.rollout_policy == "expert" and problem.expert_candidate
-        if name == "pa_pomcpow":  # three values of Lambda, the authors' C's ends and middle
-            assert planner.lambdas == (0.5, 1.0, 1.5)
-            assert authors.lambdas == tuple(round(0.5 + 0.1 * i, 1) for i in range(11))
-            planner = dataclasses.replace(planner, lambdas=authors.lambdas)
         assert planner.c == 300.0 and dataclasses.replace(planner, c=authors.c) == authors
