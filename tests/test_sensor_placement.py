@@ -520,9 +520,9 @@ def test_pa_tie_break_index_matches_select_subset_and_random_spreads():
     lambdas = (0.0, 0.5, 1.0, 1.5)
 
     def root_actions(tie_break):
-        # one simulation: the root's E(h) is made before it, and no node below the root is
-        # scored (so the node-scoring call is never compiled)
-        cfg = PAPOMCPOWConfig(tree_queries=1, max_depth=8, lambdas=lambdas,
+        # |Lambda| simulations: each widens the root by its next E(h) action (the root's E(h)
+        # is what the test compares), and fewer nodes below the root are scored
+        cfg = PAPOMCPOWConfig(tree_queries=len(lambdas), max_depth=8, lambdas=lambdas,
                               selection=SubsetSelection(tie_break=TieBreak(tie_break)))
         _, stats = plan(problem, cfg, keys, beliefs)
         return [list(s.root_actions) for s in stats]
