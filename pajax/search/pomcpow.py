@@ -168,7 +168,7 @@ class POMCPOWConfig(JsonForm, NoRunTimeParams):
         return int(horizon)
 
     def parts(self) -> PlannerParts:
-        return with_final(PARTS if self.below_root_actions is ActionSet.VALID else PARTS_ALL_ACTIONS, self.final)
+        return _PARTS[self.below_root_actions, self.final]
 
 
 def widening_allowed(n_children: int, visits: int, k: float, alpha: float) -> bool:
@@ -314,28 +314,28 @@ def pomcpow_simulate(tree: Tree, rng: HostRandom, view: SearchView, state, root_
     return len(path)
 
 
+def _last_best_root_child(tree: Tree, key) -> int:
+    """The action of the root child with the largest ``key(ha)``, the last tied one
+    (insertion order) winning; -1 without children. Refuses a NaN value v, as POMCPOW.jl's
+    ``select_best`` does for every criterion."""
+    best, best_a = -math.inf, -1
+    for ha in tree.children[0]:
+        if math.isnan(tree.v[ha]):
+            raise ValueError("a root action value is NaN")
+        if key(ha) >= best:
+            best, best_a = key(ha), tree.action[ha]
+    return best_a
+
+
 def pomcpow_best_action(tree: Tree) -> int:
     """MaxQ at the root: the child with the largest v, the last tied one winning."""
-    best_v, best_a = -math.inf, -1
-    for ha in tree.children[0]:
-        value = tree.v[ha]
-        if math.isnan(value):
-            raise ValueError("a root action value is NaN")
-        if value >= best_v:
-            best_v, best_a = value, tree.action[ha]
-    return best_a
+    return _last_best_root_child(tree, tree.v.__getitem__)
 
 
 def max_tries_best_action(tree: Tree) -> int:
     """MaxTries at the root: the child with the most visits n, the last tied one winning
-    (POMCPOW.jl ``select_best(::MaxTries, ...)``, which also refuses a NaN value)."""
-    best_n, best_a = -1, -1
-    for ha in tree.children[0]:
-        if math.isnan(tree.v[ha]):
-            raise ValueError("a root action value is NaN")
-        if tree.n[ha] >= best_n:
-            best_n, best_a = tree.n[ha], tree.action[ha]
-    return best_a
+    (POMCPOW.jl ``select_best(::MaxTries, ...)``)."""
+    return _last_best_root_child(tree, tree.n.__getitem__)
 
 
 def with_final(parts: PlannerParts, final: FinalRule) -> PlannerParts:
@@ -350,3 +350,6 @@ PARTS = PlannerParts(simulate=pomcpow_simulate, best_action=pomcpow_best_action,
 # below_root_actions=ALL: the step does not compute s''s valid set, so every new node's
 # action set is all actions (StepBatch.n_valid = num_actions); the root keeps its own.
 PARTS_ALL_ACTIONS = dataclasses.replace(PARTS, step_needs=StepNeeds(obs_weights=True, valid_sets=False))
+# Every (action set, final rule) pair's parts, made once.
+_PARTS = {(actions, final): with_final(PARTS if actions is ActionSet.VALID else PARTS_ALL_ACTIONS, final)
+          for actions in ActionSet for final in FinalRule}

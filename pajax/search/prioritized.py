@@ -54,7 +54,7 @@ import numpy as np
 from pajax import scoring
 from pajax.checks import check_bool, check_number, is_concrete
 from pajax.search import device, jsonform
-from pajax.search.config import ActionSet, check
+from pajax.search.config import ActionSet, FinalRule, check
 from pajax.search.parts import PlannerParts, SearchView, StepNeeds
 from pajax.search.pomcpow import POMCPOWConfig, pomcpow_best_action, pomcpow_simulate, widening_allowed, with_final
 from pajax.search.protocols import (
@@ -209,7 +209,7 @@ class PAPOMCPOWConfig(POMCPOWConfig):
         check_family(self.score)
 
     def parts(self) -> PlannerParts:
-        return with_final(PARTS, self.final)
+        return _PARTS[self.final]
 
     def default_params(self) -> PAParams:
         """No run-time parameters: the config's Lambda compiled in, weights 1."""
@@ -654,3 +654,4 @@ PARTS = PlannerParts(
     tree_stats=_tree_stats,
     tree_data=PANodes,
 )
+_PARTS = {final: with_final(PARTS, final) for final in FinalRule}  # each final rule's parts, made once
