@@ -164,6 +164,26 @@ def test_search_settings_share_the_compiled_scoring_calls():
     assert all(getattr(scoring_config(base), name) == getattr(base, name) for name in SCORING_FIELDS)
 
 
+def _request(problem, scale, shared, ctx, x):
+    return {"sum": shared * scale + jnp.sum(ctx) * x, "row": ctx[0] + 0 * x}
+
+
+def test_gathered_serves_any_request_count_with_one_compiled_call():
+    """``gathered`` computes the first ``count`` requests (row ``rows[j]`` of ctx, entry j of
+    the args), leaves zeros after them, and one compiled call serves every count."""
+    call = device.gathered(Tiger(), _request, static=(2.0,))
+    ctx = np.arange(12, dtype=np.float32).reshape(4, 3)  # B = 4 episodes
+    rows, xs = np.array([2, 0, 3, 3, 1], np.int64), np.array([1.0, -2.0, 0.5, 3.0, 4.0], np.float32)
+    for count in (1, 3, 5, 0):
+        out = device.to_host(call(np.float32(1.5), np.int32(count), rows, ctx, xs))
+        expected = 1.5 * 2.0 + ctx[rows].sum(axis=1) * xs
+        np.testing.assert_allclose(out["sum"][:count], expected[:count], rtol=1e-6)
+        np.testing.assert_array_equal(out["row"][:count], ctx[rows, 0][:count])
+        assert not out["sum"][count:].any() and not out["row"][count:].any()
+    (jitted,) = [v for k, v in device._CACHE.items() if k[:2] == ("gathered", _request)]
+    assert jitted._cache_size() == 1
+
+
 def test_split_problem_keeps_arrays_as_data():
     problem = _WeightedTiger()
     static, arrays = device.split_problem(problem)

@@ -317,18 +317,6 @@ def test_random_tie_break_is_selection_over_relabelled_ids(num_actions):
         np.testing.assert_array_equal(np.where(np.asarray(ok), np.asarray(picked), -1), expected)
 
 
-def test_scoring_bucket_sizes_bound_padding_and_compiled_shapes():
-    from pajax.search.prioritized import bucket_size
-
-    for batch in (1, 5, 32, 64):
-        sizes = {bucket_size(count, batch) for count in range(1, batch + 1)}
-        assert len(sizes) <= 2 * max(batch - 1, 1).bit_length() + 1
-        for count in range(1, batch + 1):
-            size = bucket_size(count, batch)
-            assert count <= size <= batch
-            assert size - count < size / 3  # a padded entry costs a whole scoring
-
-
 # ---------------------------------------------------------------------- the authors' options
 def _one_root_child_tried(v_tried: float, total: int, v_untried: float = 0.0):
     """A root with a tried child (n = total, Q = ``v_tried``) and an untried one (n = 0)."""

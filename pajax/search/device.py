@@ -13,8 +13,9 @@ Three ways to batch a function ``fn(problem, *args)`` of one episode:
   functions with data-dependent loops, where vmap would run every member's loop: with
   ``TieBreak.INDEX`` scoring's pruned selection has fallback loops that one member needs
   and, vmapped, all members run; with the random tie-break vmap was no faster);
-* :func:`gathered`: like :func:`mapped` for K requests of B episodes: request ``j``
-  reads the batched ``ctx`` at row ``rows[j]`` on the device.
+* :func:`gathered`: like :func:`mapped` for up to N requests of B episodes, their number
+  a run-time argument (one compiled call for any number); request ``j`` reads the
+  batched ``ctx`` at row ``rows[j]`` on the device.
 
 The ``shared`` argument of :func:`mapped` and :func:`gathered` (a planner's ``params``) is
 one pytree for every episode, or a :class:`PerEpisode` of the same pytree with a leading
@@ -37,6 +38,7 @@ import dataclasses
 from typing import Any, Callable, Hashable
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 
 from pajax.checks import check
@@ -175,26 +177,37 @@ def mapped(problem, fn: Callable, static: tuple = ()) -> Callable:
 
 
 def gathered(problem, fn: Callable, static: tuple = ()) -> Callable:
-    """``call(shared, rows [K], ctx [B], *args [K])``: ``fn(problem, *static, shared,
-    ctx[rows[j]], *args[j])`` for K requests, one after another inside one call.
+    """``call(shared, count, rows [N], ctx [B], *args [N])``: ``fn(problem, *static, shared,
+    ctx[rows[j]], *args[j])`` for the first ``count`` of N request slots, one after another
+    inside one call; entries ``count:`` of each output are zeros.
 
-    ``shared`` (e.g. run-time ``params``) is the same for every request, or a
-    :class:`PerEpisode` whose row ``rows[j]`` request ``j`` reads. Each request's ``ctx``
-    (and per-episode params) is sliced on the device, never gathered into a copy or sent
-    to the host.
+    ``count`` is a run-time argument, so one compiled call serves any number of requests
+    up to N (the caller pads its requests to a fixed N, e.g. the number of trees) and the
+    padding costs nothing on the device. ``shared`` (e.g. run-time ``params``) is the same
+    for every request, or a :class:`PerEpisode` whose row ``rows[j]`` request ``j`` reads.
+    Each request's ``ctx`` (and per-episode params) is sliced on the device, never
+    gathered into a copy or sent to the host.
     """
     skeleton, arrays = split_problem(problem)
 
     def build(per_episode: bool):
         one = _bind(skeleton, fn, static)
+        # jitted inside the call, so that the shape query and the loop body share one trace
+        inner = jax.jit(one)
 
-        def call(arrays, shared, rows, ctx, *args):
-            def body(inputs):
-                row, *rest = inputs
+        def call(arrays, shared, count, rows, ctx, *args):
+            def request(j):
+                row = rows[j]
                 own = tree_row(shared, row) if per_episode else shared
-                return one(arrays, own, tree_row(ctx, row), *rest)
+                return inner(arrays, own, tree_row(ctx, row), *tree_row(args, j))
 
-            return jax.lax.map(body, (rows, *args))
+            shapes = jax.eval_shape(request, 0)
+            outputs = jax.tree_util.tree_map(lambda s: jnp.zeros((rows.shape[0], *s.shape), s.dtype), shapes)
+
+            def body(j, outputs):
+                return jax.tree_util.tree_map(lambda out, x: out.at[j].set(x), outputs, request(j))
+
+            return jax.lax.fori_loop(0, count, body, outputs)
 
         call.__name__ = call.__qualname__ = one.__name__
         return jax.jit(call)

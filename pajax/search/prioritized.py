@@ -82,7 +82,7 @@ from pajax.search.tree import HostRandom, RowStore, Tree
 from pajax.types import dtype_of
 
 __all__ = ["PANodes", "PAPOMCPOWConfig", "PAParams", "PAStats", "ScoreBatch", "ScoreRequest", "apply_revision",
-           "SCORING_FIELDS", "bucket_size", "prioritized_widen", "score_node", "score_root", "scoring_config",
+           "SCORING_FIELDS", "prioritized_widen", "score_node", "score_root", "scoring_config",
            "selection_stats", "selection_totals"]
 
 
@@ -368,18 +368,6 @@ def score_node(problem, config: PAPOMCPOWConfig, params: PAParams, ctx, belief, 
 
 
 # ---------------------------------------------------------------------- host: the search state
-def bucket_size(count: int, batch: int) -> int:
-    """The padded size of a scoring call for ``count`` of ``batch`` episodes: the next of
-    1, 2, 3, 4, 6, 8, 12, 16, ... (powers of two and 1.5x powers of two), capped at
-    ``batch``. At most ``2 log2(B) + 1`` shapes are ever compiled, and padding wastes at
-    most a third of a call (a padded entry costs a full scoring)."""
-    if count <= 2:
-        return min(max(count, 1), batch)
-    power = 1 << ((count - 1).bit_length() - 1)  # power < count <= 2 * power
-    size = power * 3 // 2 if count <= power * 3 // 2 else 2 * power
-    return min(size, batch)
-
-
 def _salt(rng: HostRandom) -> int:
     """A tie-break salt from a tree's own host stream (one draw per scoring)."""
     return rng.below(2**31 - 1)
@@ -497,10 +485,12 @@ def _start(view: SearchView, trees: list[Tree[PANodes]]) -> _PAState:
 
 
 def _serve_scores(view: SearchView, state: _PAState, asked: list) -> list[Answer]:
-    """One scoring call for the requesting trees only, padded by :func:`bucket_size`
-    (scoring all actions is the expensive call); answer ``j`` belongs to ``asked[j]``."""
+    """One scoring call for the requesting trees only (scoring all actions is the expensive
+    call): the request arrays are padded to one slot per tree slot, so one compiled call
+    serves every round, and the device scores the ``len(asked)`` requests alone; answer
+    ``j`` belongs to ``asked[j]``."""
     begin = time.perf_counter()
-    n = bucket_size(len(asked), view.num_slots)
+    n, count = view.num_slots, len(asked)
     rows = np.full(n, asked[0][0], np.int64)
     belief_rows, obs_rows = np.zeros(n, np.int64), np.zeros(n, np.int64)
     actions, update, below_root = np.zeros(n, np.int32), np.zeros(n, bool), np.zeros(n, bool)
@@ -515,9 +505,10 @@ def _serve_scores(view: SearchView, state: _PAState, asked: list) -> list[Answer
             field[j] = value
     assert state.beliefs is not None  # made by _start
     belief, chosen, ok, scores, extra = device.to_host(state.score(
-        view.params, rows, view.ctx, state.beliefs.gather(belief_rows), actions,
+        view.params, np.int32(count), rows, view.ctx, state.beliefs.gather(belief_rows), actions,
         view.rows.obs.gather(obs_rows), update, tuple(cursor), salts, below_root,
     ))
+    belief = jax.tree_util.tree_map(lambda x: x[:count], belief)  # the padding's rows are zeros
     out = ScoreBatch(state.beliefs.append(belief), chosen, ok, scores, extra)
     state.calls += 1
     state.time += time.perf_counter() - begin
