@@ -182,6 +182,8 @@ def test_gathered_serves_any_request_count_with_one_compiled_call():
         assert not out["sum"][count:].any() and not out["row"][count:].any()
     (jitted,) = [v for k, v in device._CACHE.items() if k[:2] == ("gathered", _request)]
     assert jitted._cache_size() == 1
+    with pytest.raises(ValueError, match="count"):
+        call(np.float32(1.5), np.int32(6), rows, ctx, xs)  # more requests than slots
 
 
 def test_split_problem_keeps_arrays_as_data():

@@ -212,4 +212,10 @@ def gathered(problem, fn: Callable, static: tuple = ()) -> Callable:
         call.__name__ = call.__qualname__ = one.__name__
         return jax.jit(call)
 
-    return _dispatch(("gathered", fn, skeleton, static), build, arrays)
+    dispatch = _dispatch(("gathered", fn, skeleton, static), build, arrays)
+
+    def checked(shared, count, rows, *args):
+        check(0 <= int(count) <= len(rows), "count", f"must be from 0 to the {len(rows)} request slots, got {count}")
+        return dispatch(shared, count, rows, *args)
+
+    return checked
