@@ -322,8 +322,9 @@ def _last_best_root_child(tree: Tree, key) -> int:
     for ha in tree.children[0]:
         if math.isnan(tree.v[ha]):
             raise ValueError("a root action value is NaN")
-        if key(ha) >= best:
-            best, best_a = key(ha), tree.action[ha]
+        value = key(ha)
+        if value >= best:
+            best, best_a = value, tree.action[ha]
     return best_a
 
 
